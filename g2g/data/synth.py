@@ -33,11 +33,7 @@ from g2g.data.storage import (
 from g2g.geometry import matrix_to_rot6d, rot6d_to_matrix
 
 
-def resolve_device(name: str) -> torch.device:
-    """'auto' -> cuda when present, else cpu."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
+from g2g.runtime import cpu_count as _cpu_count, resolve_device  # noqa: E402  (one place for both)
 
 
 def pair_seed(seed: int, hand: str, object_id: str, round_: int = 0) -> int:
@@ -343,14 +339,6 @@ def _make_pair_safe(out_dir: str, h: str, o: str) -> dict[str, Any]:
 
         return {"hand": h, "object": o, "error": f"{type(err).__name__}: {err}", "traceback": traceback.format_exc()}
 
-
-def _cpu_count() -> int:
-    import os
-
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:
-        return max(1, os.cpu_count() or 1)
 
 
 def synthesize(cfg: SynthConfig, out_dir: str | Path, hands: list[str], resume: bool = True,

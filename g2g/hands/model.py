@@ -26,6 +26,7 @@ import torch
 import torch.autograd.forward_ad as fwAD
 
 from g2g.config import ComponentConfig
+from g2g.runtime import cache_dir as _cache_dir
 from g2g.geometry import make_transform, matrix_to_quat_wxyz, pose_from_g, quat_wxyz_to_matrix
 from g2g.hands.collision import LinkGeometry, allot, read_collision_geometry
 from g2g.hands.spec import KEYPOINT_NAMES, HandSpec, HandSpecError, load_spec, read_urdf_info, spec_path_for
@@ -67,7 +68,7 @@ def _quiet_chain(urdf_text: str):
 
 def cache_dir() -> Path:
     """The g2g cache directory (env G2G_CACHE, default ~/.cache/g2g)."""
-    return Path(os.environ.get("G2G_CACHE", Path.home() / ".cache" / "g2g"))
+    return _cache_dir()
 
 
 def collision_only_urdf(urdf_path: Path) -> Path:

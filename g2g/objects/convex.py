@@ -24,9 +24,7 @@ import trimesh
 CACHE_VERSION = 1
 
 
-def cache_dir() -> Path:
-    """The g2g cache folder: ``$G2G_CACHE``, else ``~/.cache/g2g`` (read at each call)."""
-    return Path(os.environ.get("G2G_CACHE") or "~/.cache/g2g").expanduser()
+from g2g.runtime import cache_dir  # noqa: E402  (re-exported: one place reads G2G_CACHE)
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from g2g.physics.config import PhysicsTestConfig
+from g2g.runtime import cache_dir, cpu_count
 from g2g.physics.record import PhysicsRecord
 from g2g.physics.sim import HandSpec, ObjectSpec, run_chunk, worker_init
 
@@ -42,7 +43,7 @@ def hand_spec(hand: Any) -> HandSpec:
 
 
 def _cache_dir() -> Path:
-    return Path(os.environ.get("G2G_CACHE", Path.home() / ".cache" / "g2g"))
+    return cache_dir()
 
 
 def object_spec(obj: Any, cfg: PhysicsTestConfig) -> ObjectSpec:
@@ -206,10 +207,7 @@ _POOL_SIZE = 0
 def _num_workers(workers: int) -> int:
     if workers and workers > 0:
         return workers
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
+    return cpu_count()
 
 
 def _get_pool(n: int) -> ProcessPoolExecutor:

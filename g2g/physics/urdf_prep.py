@@ -24,6 +24,7 @@ import numpy as np
 
 from g2g.atomic import atomic_write_text
 from g2g.frames import rpy_to_matrix
+from g2g.runtime import cache_dir
 
 
 def _matrix_to_rpy(R: np.ndarray) -> np.ndarray:
@@ -102,7 +103,7 @@ def simplify_urdf_text(text: str, base_dir: Path, merge_fixed: bool = True, drop
 
 
 def _cache_dir() -> Path:
-    return Path(os.environ.get("G2G_CACHE", Path.home() / ".cache" / "g2g")) / "physics_urdf"
+    return cache_dir() / "physics_urdf"
 
 
 def sim_urdf(urdf_path: str | Path, merge_fixed: bool = True, drop_inertials: bool = True) -> Path:

@@ -1,0 +1,72 @@
+"""Facts about the process a run lives in, read in one place: cache folder, CPU count, torch device, distributed rank.
+
+Everything else asks here instead of reading ``G2G_CACHE``, ``os.cpu_count()`` or ``RANK`` itself, so a
+container limit, a torchrun launch or a moved cache is honoured everywhere at once. Importing this module
+is cheap (no torch import at module level).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+def cache_dir() -> Path:
+    """The g2g cache folder: ``$G2G_CACHE``, else ``~/.cache/g2g`` (read at each call)."""
+    return Path(os.environ.get("G2G_CACHE") or "~/.cache/g2g").expanduser()
+
+
+def cpu_count() -> int:
+    """CPUs this process may run on (the affinity mask, which honours containers and taskset)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def resolve_device(name: str = "auto") -> Any:
+    """A ``torch.device`` for a config's device string: 'auto' = this rank's CUDA device when present, else CPU."""
+    import torch
+
+    if name in ("", "auto"):
+        if torch.cuda.is_available():
+            return torch.device("cuda", dist_info().local_rank % max(1, torch.cuda.device_count()))
+        return torch.device("cpu")
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise ValueError(f"bad device {name!r}: expected 'auto', 'cpu', 'cuda' or 'cuda:N'") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {name!r} asked for, but torch sees no CUDA device")
+    return device
+
+
+@dataclass(frozen=True)
+class DistInfo:
+    """Where this process sits in a torchrun launch (rank 0 of 1 when not launched by torchrun)."""
+
+    rank: int = 0
+    local_rank: int = 0
+    world_size: int = 1
+
+    @property
+    def is_main(self) -> bool:
+        """Rank 0: the process that writes checkpoints, logs and metrics."""
+        return self.rank == 0
+
+    @property
+    def distributed(self) -> bool:
+        return self.world_size > 1
+
+
+def dist_info() -> DistInfo:
+    """Rank, local rank and world size from torchrun's environment variables."""
+    def read(key: str, default: int) -> int:
+        try:
+            return int(os.environ.get(key, default))
+        except ValueError:
+            return default
+
+    return DistInfo(rank=read("RANK", 0), local_rank=read("LOCAL_RANK", 0), world_size=read("WORLD_SIZE", 1))

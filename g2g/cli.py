@@ -15,8 +15,6 @@ from g2g.config import ConfigError, field_docs, load_config, save_config, to_tom
 
 # Subcommands that later pieces of the roadmap fill in. Each says so and exits non-zero until then.
 _NOT_YET: dict[str, str] = {
-    "train": "VAE and bridge training",
-    "translate": "grasp translation with a trained model",
     "eval": "evaluation runs over a test split",
     "sweep": "ablation sweeps from sweeps/*.toml",
     "report": "paper tables from finished runs",
@@ -175,6 +173,44 @@ def cmd_config(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from g2g.method.cli import train_command
+    from g2g.train.trainer import TrainingInterrupted
+
+    cfg = _experiment_config(args)
+    if _maybe_print_config(args, cfg):
+        return 0
+    try:
+        return train_command(cfg, args.stage, role=args.hand)
+    except TrainingInterrupted as stop:
+        print(f"g2g train {args.stage}: stopped at step {stop.step}; checkpoint kept at {stop.checkpoint}; "
+              "run the same command again to resume", file=sys.stderr)
+        return 130
+
+
+def cmd_translate(args: argparse.Namespace) -> int:
+    from g2g.method.cli import TranslateError, translate_command
+    from g2g.method.runs import RunError
+
+    try:
+        return translate_command(args.run, args.obs, args.out, samples=args.samples, steps=args.steps,
+                                 physics=args.physics, device=args.device, seed=args.seed)
+    except (TranslateError, RunError) as err:
+        raise CLIError(str(err)) from None
+
+
+def cmd_data_observe(args: argparse.Namespace) -> int:
+    from g2g.method.cli import TranslateError, observe_command
+
+    cfg = _experiment_config(args)
+    if _maybe_print_config(args, cfg):
+        return 0
+    try:
+        return observe_command(args.hand, args.grasps, args.out, args.rows, cfg)
+    except TranslateError as err:
+        raise CLIError(str(err)) from None
+
+
 def _not_yet(name: str) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
         print(f"g2g {name}: not implemented yet ({_NOT_YET[name]} lands in a later milestone)", file=sys.stderr)
@@ -235,6 +271,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("path", type=Path, help="data root, grasp file, or MultiGripperGrasp JSON")
     p.add_argument("--hand", default=None, help="hand of a MultiGripperGrasp file (default: from its name)")
     p.set_defaults(func=cmd_data_show)
+
+    p = data.add_parser("observe", help="write an observation file (g2g translate --obs) from stored grasps")
+    p.add_argument("--hand", required=True, help="hand of the grasps file")
+    p.add_argument("--grasps", type=Path, required=True, help="a dataset grasps .npz (data/ROOT/grasps/HAND/OBJECT.npz)")
+    p.add_argument("--rows", default="0:8", help="rows to observe: START:END or a comma list (default 0:8)")
+    p.add_argument("--out", type=Path, required=True, help="observation .npz to write")
+    _add_config_args(p)
+    p.set_defaults(func=cmd_data_observe)
+
+    p = sub.add_parser("train", help="train a stage: vae (both hands), objects, bridge, diffusion (resumable)")
+    p.add_argument("stage", choices=["vae", "objects", "bridge", "diffusion"], help="which stage to train")
+    p.add_argument("--hand", choices=["both", "source", "target"], default="both", help="vae: which hand(s)")
+    _add_config_args(p)
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("translate", help="translate observed source grasps with a trained bridge or diffusion run")
+    p.add_argument("--run", type=Path, required=True, help="run folder (output_dir holding bridge/, or the stage folder)")
+    p.add_argument("--obs", type=Path, required=True, help="observation .npz (see `g2g data observe`)")
+    p.add_argument("--out", type=Path, required=True, help="translated grasps .npz to write")
+    p.add_argument("--samples", type=int, default=1, help="target grasps per source grasp (default 1)")
+    p.add_argument("--steps", type=int, default=None, help="integration steps (default: the run's sampler)")
+    p.add_argument("--physics", action="store_true", help="also run the six-push test (needs object_id in the file)")
+    p.add_argument("--device", default="auto", help="torch device (default auto)")
+    p.add_argument("--seed", type=int, default=0, help="sampling seed")
+    p.set_defaults(func=cmd_translate)
 
     for name, what in _NOT_YET.items():
         p = sub.add_parser(name, help=f"{what} (not implemented yet)")

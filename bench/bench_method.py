@@ -1,0 +1,163 @@
+"""P1 (inference) and P4 (bridge training step) at the paper's size, on whatever device is present.
+
+    python bench/bench_method.py --json out.json [--batches 1 64 512] [--steps 100] [--train-batch 512]
+
+P1: two U-ViTs (12 x 512, 8 heads), a 768-d latent, 520 tokens (time, hand, global object, 512 local object
+tokens, 5 anchors), Euler-Maruyama; amortised ms per grasp for each batch size, fp32 and bf16 autocast, and the
+bf16-vs-fp32 difference of the sampled latents. The object tokens come from the encoder once per object (they do
+not change with the step), so they are inputs here.
+P4: one optimiser step at batch ``--train-batch`` (one object's OT minibatch under the pose cost, exact OT),
+forward + backward of both nets; shares of OT, data (bridge sampling) and network.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import torch
+
+
+def _sync() -> None:
+    if torch.cuda.is_available():
+        torch.cuda.synchronize()
+
+
+def paper_nets(device: torch.device, local_dim: int = 4):
+    from g2g.config import make_component_config
+    from g2g.method.bridge_stage import BridgeNets
+
+    cfg = make_component_config("backbone", "uvit")  # defaults are the paper's sizes
+    nets = BridgeNets(cfg, latent_dim=768, object_global_dim=128, object_local_dim=3 + local_dim, num_anchors=5)
+    return nets.to(device), cfg
+
+
+def condition(n: int, device: torch.device, tokens: int = 512, local_dim: int = 4):
+    from g2g.models.condition import BridgeCondition
+
+    g = torch.Generator(device="cpu").manual_seed(0)
+    glob = torch.randn(1, 128, generator=g).to(device).expand(n, -1)
+    loc = torch.randn(1, tokens, 3 + local_dim, generator=g).to(device).expand(n, -1, -1)
+    anc = torch.randn(n, 5, 3, generator=g).to(device) * 0.05
+    return BridgeCondition(object_global=glob, object_local=loc, anchors=anc)
+
+
+@torch.no_grad()
+def bench_inference(batches: list[int], steps: int, device: torch.device, repeats: int = 3) -> dict:
+    from g2g import registry
+    from g2g.config import make_component_config
+
+    nets, _ = paper_nets(device)
+    nets.eval()
+    scfg = make_component_config("sampler", "euler_maruyama")
+    scfg.steps = steps
+    sampler = registry.build("sampler", scfg)
+    out = {"params_per_net": sum(p.numel() for p in nets.parameters()) // 2, "steps": steps, "rows": []}
+    for B in batches:
+        cond = condition(B, device)
+        z0 = torch.randn(B, 768, device=device)
+        res = {}
+        for mode in ("fp32", "bf16"):
+            ctx = torch.autocast(device.type, dtype=torch.bfloat16) if mode == "bf16" else torch.autocast(device.type, enabled=False)
+
+            def run():
+                gen = torch.Generator(device=device).manual_seed(0)
+                with ctx:
+                    v = lambda t, z: nets(t, z, cond)[0]  # noqa: E731
+                    s = lambda t, z: nets(t, z, cond)[1]  # noqa: E731
+                    return sampler.sample(v, s, z0, 0.1, generator=gen)[0].float()
+
+            z1 = run()
+            _sync()
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                run()
+                _sync()
+                times.append(time.perf_counter() - t0)
+            res[mode] = {"s_per_batch": min(times), "ms_per_grasp": 1e3 * min(times) / B, "z1": z1}
+        diff = (res["bf16"]["z1"] - res["fp32"]["z1"]).abs()
+        out["rows"].append({"batch": B, **{f"{m}_ms_per_grasp": res[m]["ms_per_grasp"] for m in ("fp32", "bf16")},
+                            "bf16_vs_fp32_max_abs": float(diff.max()), "bf16_vs_fp32_mean_abs": float(diff.mean()),
+                            "z1_std": float(res["fp32"]["z1"].std())})
+        print(out["rows"][-1], flush=True)
+    return out
+
+
+def bench_train_step(batch: int, device: torch.device, repeats: int = 5) -> dict:
+    from g2g.bridge.sf2m import sf2m_loss, sf2m_targets
+    from g2g.costs.pose import PoseCost
+    from g2g.ot import OTPlanner
+
+    nets, _ = paper_nets(device)
+    nets.train()
+    opt = torch.optim.Adam(nets.parameters(), lr=2e-4)
+    planner = OTPlanner(PoseCost())
+    cond = condition(batch, device)
+    gsrc, gtgt = torch.randn(batch, 29), torch.randn(batch, 25)  # human and allegro g; the pose cost reads g[:, :9]
+    ds = planner.cost.descriptor(_Grasps(gsrc.to(device)))
+    dt = planner.cost.descriptor(_Grasps(gtgt.to(device)))
+    z0, z1 = torch.randn(batch, 768, device=device), torch.randn(batch, 768, device=device)
+    rows = []
+    for k in range(repeats + 2):
+        _sync(); t0 = time.perf_counter()
+        i, j, _ = planner.pairs(ds, dt)
+        _sync(); t1 = time.perf_counter()
+        t, zt, u, noise, lam = sf2m_targets(z0[i.to(device)], z1[j.to(device)], 0.1, None)
+        _sync(); t2 = time.perf_counter()
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=device.type == "cuda"):
+            v, s = nets(t, zt, cond)
+            loss, _ = sf2m_loss(v.float(), s.float(), u, noise, lam)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(nets.parameters(), 1.0)
+        opt.step()
+        _sync(); t3 = time.perf_counter()
+        if k >= 2:
+            rows.append((t1 - t0, t2 - t1, t3 - t2))
+    ot, data, net = (min(r[c] for r in rows) for c in range(3))
+    total = ot + data + net
+    return {"batch": batch, "s_per_step": total, "ot_s": ot, "data_s": data, "network_s": net,
+            "shares": {"ot": ot / total, "data": data / total, "network": net / total}}
+
+
+class _Grasps:
+    """The least a pose-cost descriptor needs: g."""
+
+    def __init__(self, g: torch.Tensor) -> None:
+        self.g = g
+        self.latent = None
+
+    def __len__(self) -> int:
+        return int(self.g.shape[0])
+
+
+def machine() -> dict:
+    info = {"torch": torch.__version__, "python": platform.python_version(), "cpu": platform.processor() or platform.machine(),
+            "date": time.strftime("%Y-%m-%d")}
+    if torch.cuda.is_available():
+        info["gpu"] = torch.cuda.get_device_name(0)
+    return info
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 512])
+    ap.add_argument("--steps", type=int, nargs="+", default=[100, 10])
+    ap.add_argument("--train-batch", type=int, default=512)
+    ap.add_argument("--json", default="")
+    args = ap.parse_args()
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    torch.backends.cuda.matmul.allow_tf32 = True
+    result = {"machine": machine(), "inference": [bench_inference(args.batches, s, device) for s in args.steps],
+              "train_step": bench_train_step(args.train_batch, device)}
+    print(json.dumps(result["train_step"]), flush=True)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(result, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,98 @@
+"""Stage 2: the latent Schrödinger bridge, trained with [SF]²M on OT-coupled latent pairs (paper Alg. 1, centre)."""
+
+from __future__ import annotations
+
+from typing import Any, Iterable
+
+import torch
+
+from g2g.bridge.sf2m import sf2m_loss, sf2m_targets
+from g2g.method.coupling import LatentStandardiser, couple, draw_objects, step_rng
+from g2g.train.module import TrainModule
+
+
+class BridgeNets(torch.nn.Module):
+    """v_θ and s_θ: two backbones, or one shared trunk with two heads (``bridge.shared_trunk``)."""
+
+    def __init__(self, backbone_cfg: Any, latent_dim: int, object_global_dim: int, object_local_dim: int,
+                 num_anchors: int, shared_trunk: bool = False) -> None:
+        from g2g import registry
+
+        super().__init__()
+        dims = dict(latent_dim=latent_dim, object_global_dim=object_global_dim, object_local_dim=object_local_dim,
+                    num_anchors=num_anchors)
+        self.shared_trunk = shared_trunk
+        if shared_trunk:
+            self.trunk = registry.build("backbone", backbone_cfg, num_outputs=2, **dims)
+        else:
+            self.v = registry.build("backbone", backbone_cfg, num_outputs=1, **dims)
+            self.s = registry.build("backbone", backbone_cfg, num_outputs=1, **dims)
+
+    def forward(self, t: torch.Tensor, z: torch.Tensor, cond: Any) -> tuple[torch.Tensor, torch.Tensor]:
+        """(v, s), each (B, Z)."""
+        if self.shared_trunk:
+            out = self.trunk(t, z, cond)
+            return out[:, 0], out[:, 1]
+        return self.v(t, z, cond)[:, 0], self.s(t, z, cond)[:, 0]
+
+
+class BridgeModule(TrainModule):
+    """Frozen source/target VAEs and object encoder, trainable bridge nets; one step = a few objects' OT pairs."""
+
+    def __init__(self, nets: BridgeNets, src_vae: torch.nn.Module, tgt_vae: torch.nn.Module,
+                 src_std: LatentStandardiser, tgt_std: LatentStandardiser, encoder: torch.nn.Module,
+                 dataset: Any, val_dataset: Any, planner: Any, cost_label: str, latent_cost: bool, sigma: float,
+                 objects_per_step: int, seed: int = 0, train_encoder: bool = False) -> None:
+        super().__init__()
+        self.nets = nets
+        self.src_vae, self.tgt_vae, self.encoder = src_vae, tgt_vae, encoder
+        self.src_std, self.tgt_std = src_std, tgt_std
+        for m in (src_vae, tgt_vae) + (() if train_encoder else (encoder,)):
+            m.eval()
+            m.requires_grad_(False)
+        self.train_encoder = train_encoder
+        self.dataset, self.val_dataset, self.planner = dataset, val_dataset, planner
+        self.cost_label, self.latent_cost = cost_label, latent_cost
+        self.sigma, self.objects_per_step, self.seed = float(sigma), int(objects_per_step), int(seed)
+
+    def train(self, mode: bool = True) -> "BridgeModule":
+        super().train(mode)
+        for m in (self.src_vae, self.tgt_vae) + (() if self.train_encoder else (self.encoder,)):
+            m.eval()  # frozen parts never leave eval mode (no dropout, fixed norms)
+        return self
+
+    def _batches(self, dataset: Any, step: int, rank: int, world_size: int) -> list[Any]:
+        rng = step_rng(self.seed, step, rank)
+        ids = draw_objects(dataset.object_ids, self.objects_per_step, step, rank, world_size, self.seed)
+        return [dataset.batch(oid, rng) for oid in ids]
+
+    def train_batch(self, step: int, rank: int, world_size: int, generator: Any = None) -> Any:
+        return self._batches(self.dataset, step, rank, world_size)
+
+    def pairs(self, batches: list[Any]) -> Any:
+        return couple(batches, self.src_vae, self.tgt_vae, self.src_std, self.tgt_std, self.encoder, self.planner,
+                      self.cost_label, self.latent_cost)
+
+    def loss(self, batches: list[Any], generator: torch.Generator | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+        p = self.pairs(batches)
+        t, zt, u, noise, lam = sf2m_targets(p.z0, p.z1, self.sigma, generator)
+        v, s = self.nets(t, zt, p.cond)
+        loss, metrics = sf2m_loss(v, s, u, noise, lam)
+        metrics = {k: float(x) for k, x in metrics.items()}
+        metrics["ot_cost"] = p.ot_cost
+        return loss, metrics
+
+    def training_step(self, batch: Any, step: int) -> tuple[torch.Tensor, dict[str, float]]:
+        gen = torch.Generator(device=batch[0].object_points.device).manual_seed(self.seed * 1_000_003 + step)
+        return self.loss(batch, gen)
+
+    def val_batches(self) -> Iterable[Any]:
+        if self.val_dataset is None or not len(self.val_dataset):
+            return []
+        return [self._batches(self.val_dataset, 10_000_000 + k, 0, 1) for k in range(2)]
+
+    @torch.no_grad()
+    def validation_step(self, batch: Any, step: int) -> dict[str, float]:
+        gen = torch.Generator(device=batch[0].object_points.device).manual_seed(12345)
+        _, metrics = self.loss(batch, gen)
+        return metrics

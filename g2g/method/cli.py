@@ -1,0 +1,198 @@
+"""Command functions of ``g2g train`` and ``g2g translate`` (g2g/cli.py parses and calls these).
+
+Observation files (what ``g2g translate --obs`` reads; ``g2g data observe`` writes them from a dataset), npz:
+
+    hand_points    (B, Nh, 3) or (Nh, 3) float   source-hand points, object frame (metres)
+    object_points  (No, 3) or (B, No, 3) float   object points, same frame
+    source_hand    str                           the observed hand's registered name
+    object_id      str, optional                 id in the run's object set (needed for --physics)
+    source_g       (B, 9 + dof), optional        the source grasps, when known (for viewers and baselines)
+
+Nh and No must be the run's ``loader.observation.hand_points`` / ``object_points``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from g2g.atomic import atomic_path
+
+STAGES = ("vae", "objects", "bridge", "diffusion")
+
+
+class TranslateError(ValueError):
+    """Bad input to ``g2g translate``; one line naming the file, key or argument."""
+
+
+def train_command(cfg: Any, stage: str, role: str = "both") -> int:
+    """Train one stage (resuming a finished or interrupted one); print its summary."""
+    from g2g.method import runs
+
+    if stage == "vae":
+        roles = ["source", "target"] if role == "both" else [role]
+        for r in roles:
+            s = runs.train_vae(cfg, r)
+            val = s.get("val", {})
+            print(f"vae {s['hand']}: {s['train_grasps']} train grasps, {s['seconds']:.0f} s; held-out "
+                  + ", ".join(f"{k} {v:.4g}" for k, v in val.items()))
+        return 0
+    if stage == "objects":
+        s = runs.train_objects(cfg)
+        print(f"objects: {s['train_objects']} objects, {s['seconds']:.0f} s; held-out "
+              + ", ".join(f"{k} {v:.4g}" for k, v in s.get("val", {}).items()))
+        return 0
+    s = runs.train_latent_stage(cfg, stage)
+    print(f"{stage}: {s['train_objects']} train objects, {s['seconds']:.0f} s -> {runs.stage_dir(cfg, stage)}")
+    return 0
+
+
+def find_stage_dir(run: str | Path) -> Path:
+    """A bridge/diffusion folder from RUN (that folder itself, or an output_dir holding bridge/)."""
+    run = Path(run)
+    if (run / "stage.json").exists():
+        return run
+    for name in ("bridge", "diffusion"):
+        if (run / name / "stage.json").exists():
+            return run / name
+    raise TranslateError(f"--run {run}: no trained bridge or diffusion model there (expected {run}/bridge/stage.json)")
+
+
+def read_observation(path: str | Path, cfg: Any, source_hand: str) -> dict[str, Any]:
+    """Load and check an observation file against the run's expectations."""
+    path = Path(path)
+    if not path.exists():
+        raise TranslateError(f"--obs {path}: file not found")
+    try:
+        data = dict(np.load(path, allow_pickle=False))
+    except Exception as err:  # not an npz, or pickled content
+        raise TranslateError(f"--obs {path}: not a readable .npz observation file ({type(err).__name__})") from None
+    for key in ("hand_points", "object_points", "source_hand"):
+        if key not in data:
+            raise TranslateError(f"--obs {path}: missing key {key!r} (keys: hand_points, object_points, source_hand, object_id)")
+    hp = np.asarray(data["hand_points"], np.float32)
+    op = np.asarray(data["object_points"], np.float32)
+    hp = hp[None] if hp.ndim == 2 else hp
+    op = op[None] if op.ndim == 2 else op
+    want_h, want_o = cfg.loader.observation.hand_points, cfg.loader.observation.object_points
+    if hp.ndim != 3 or hp.shape[-1] != 3:
+        raise TranslateError(f"--obs {path}: hand_points must be (B, {want_h}, 3) or ({want_h}, 3), got {tuple(data['hand_points'].shape)}")
+    if op.ndim != 3 or op.shape[-1] != 3 or op.shape[0] not in (1, hp.shape[0]):
+        raise TranslateError(f"--obs {path}: object_points must be ({want_o}, 3) or (B, {want_o}, 3), got {tuple(data['object_points'].shape)}")
+    if hp.shape[1] != want_h:
+        raise TranslateError(f"--obs {path}: {hp.shape[1]} hand points per grasp, the run was trained on {want_h}")
+    if op.shape[1] != want_o:
+        raise TranslateError(f"--obs {path}: {op.shape[1]} object points, the run was trained on {want_o}")
+    if not (np.isfinite(hp).all() and np.isfinite(op).all()):
+        raise TranslateError(f"--obs {path}: hand_points or object_points contain NaN or infinite values")
+    hand = str(data["source_hand"])
+    from g2g import registry
+
+    if hand not in registry.names("hand"):
+        raise TranslateError(f"--obs {path}: unknown source_hand {hand!r}{registry.suggest(hand, registry.names('hand'))}")
+    if hand != source_hand:
+        raise TranslateError(f"--obs {path}: observes hand {hand!r}, but the run translates from {source_hand!r}")
+    out = {"hand_points": torch.as_tensor(hp), "object_points": torch.as_tensor(op), "source_hand": hand,
+           "object_id": str(data["object_id"]) if "object_id" in data else ""}
+    if "source_g" in data:
+        out["source_g"] = torch.as_tensor(np.asarray(data["source_g"], np.float32))
+    return out
+
+
+def translate_command(run: str | Path, obs_path: str | Path, out: str | Path, samples: int = 1, steps: int | None = None,
+                      physics: bool = False, device: str = "auto", seed: int = 0) -> int:
+    """Translate the grasps of an observation file; write (B, K, 9 + dof) target grasps and, optionally, physics."""
+    from g2g.data.observe import Observation, contact_anchors
+    from g2g.method.runs import read_run_config
+    from g2g.method.translators import load_translator
+    from g2g.runtime import resolve_device
+    from g2g.translator import TranslationQuery
+
+    if samples < 1:
+        raise TranslateError(f"--samples must be >= 1, got {samples}")
+    if steps is not None and steps < 1:
+        raise TranslateError(f"--steps must be >= 1, got {steps}")
+    stage = find_stage_dir(run)
+    cfg = read_run_config(stage)
+    src_name = Path(cfg.source_hand.spec_path).stem if getattr(cfg.source_hand, "spec_path", "") else cfg.source_hand.name
+    obs = read_observation(obs_path, cfg, src_name)
+    dev = resolve_device(device)
+    translator = load_translator(stage, dev, steps=steps)
+    B = obs["hand_points"].shape[0]
+    objp = obs["object_points"].expand(B, -1, -1) if obs["object_points"].shape[0] == 1 else obs["object_points"]
+    ocfg = cfg.loader.observation
+    anchors, counts = contact_anchors(objp, obs["hand_points"], ocfg.anchor_threshold, ocfg.num_anchors)
+    observation = Observation(obs["hand_points"], obs["object_points"], anchors, counts)
+    obj = None
+    if obs["object_id"]:
+        from g2g.objects import load_object_set
+
+        objects = load_object_set(cfg.objects)
+        if obs["object_id"] in objects.ids():
+            obj = objects.get(obs["object_id"])
+    if physics and obj is None:
+        raise TranslateError(f"--physics needs an object_id of the run's object set in {obs_path}")
+    query = TranslationQuery(obs["object_id"], obj, observation, obs.get("source_g"))
+    gen = torch.Generator(device=dev).manual_seed(seed)
+    result = translator.translate(query, num_samples=samples, generator=gen)
+    arrays = {"g": result.g.numpy().astype(np.float32), "hand": np.array(translator.target_hand.name),
+              "source_hand": np.array(obs["source_hand"]), "object_id": np.array(obs["object_id"]),
+              "seconds": np.array(result.seconds)}
+    out = Path(out)
+    with atomic_path(out) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+    print(f"{B * samples} {translator.target_hand.name} grasps -> {out} ({result.seconds_per_grasp * 1e3:.2f} ms per grasp on {dev})")
+    if physics:
+        from g2g.physics import run_physics_test
+
+        records = run_physics_test(translator.target_hand, obj, result.g.reshape(-1, result.g.shape[-1]), cfg.physics)
+        rec_path = out.with_suffix(".physics.jsonl")
+        from g2g.atomic import atomic_write_text
+
+        atomic_write_text(rec_path, "".join(json.dumps(r.to_dict()) + "\n" for r in records))
+        ok = sum(bool(r.success) for r in records)
+        print(f"physics: {ok}/{len(records)} passed the six-push test -> {rec_path}")
+    return 0
+
+
+def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: str = "", cfg: Any = None) -> int:
+    """Write an observation file of some stored grasps (``g2g data observe``)."""
+    from g2g.data.observe import observe
+    from g2g.data.storage import load_grasps
+    from g2g.hands import load_hand
+    from g2g.objects import load_object_set
+
+    rs = load_grasps(grasps)
+    hand = load_hand(hand_name)
+    if rs.hand and rs.hand != hand.name:
+        raise TranslateError(f"--grasps {grasps}: grasps of hand {rs.hand!r}, not {hand.name!r}")
+    idx = np.arange(len(rs))
+    if rows:
+        try:
+            a, _, b = rows.partition(":")
+            idx = idx[int(a or 0): int(b) if b else None] if _ else idx[[int(r) for r in rows.split(",")]]
+        except (ValueError, IndexError):
+            raise TranslateError(f"--rows {rows!r}: expected START:END or a comma list of row numbers") from None
+    if len(idx) == 0:
+        raise TranslateError(f"--rows {rows!r}: selects no grasp of {grasps} ({len(rs)} rows)")
+    objects = load_object_set(cfg.objects)
+    obj = objects.get(rs.object_id)
+    obs = observe(hand, obj, torch.as_tensor(rs.g[idx]), cfg.loader.observation, seed=cfg.seed)
+    with atomic_path(out) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, hand_points=obs.hand_points.numpy(), object_points=obs.object_points[0].numpy(),
+                     source_hand=np.array(hand.name), object_id=np.array(rs.object_id),
+                     source_g=np.asarray(rs.g[idx], np.float32))
+    print(f"{len(idx)} observed {hand.name} grasps of {rs.object_id} -> {out}")
+    return 0
+
+
+def main_error(err: Exception) -> int:
+    print(f"g2g: error: {err}", file=sys.stderr)
+    return 2

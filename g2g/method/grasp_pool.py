@@ -1,0 +1,68 @@
+"""Every usable grasp of one hand in a data root, indexed for VAE training and held-out evaluation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from g2g.data.config import ObservationConfig
+from g2g.data.observe import observe
+from g2g.data.storage import DatasetError, grasp_path, load_grasps, read_manifest
+
+
+class HandGraspPool:
+    """The (successful) grasps of ``hand`` on the objects of one split, flattened to (object, row) pairs."""
+
+    def __init__(self, root: str | Path, hand: Any, objects: Any, split: str | None = "train",
+                 successful_only: bool = True) -> None:
+        self.root = Path(root)
+        self.hand = hand
+        self.objects = objects
+        manifest = read_manifest(self.root)
+        if hand.name not in manifest["hands"]:
+            raise DatasetError(f"{self.root / 'manifest.json'}: no grasps of hand {hand.name!r}; "
+                               f"it has {sorted(manifest['hands'])}")
+        self.g: dict[str, np.ndarray] = {}
+        for oid, entry in sorted(manifest["hands"][hand.name].items()):
+            if split is not None and entry.get("split", "") not in (split, ""):
+                continue
+            rs = load_grasps(grasp_path(self.root, hand.name, oid))
+            keep = rs.success if successful_only else np.ones(len(rs), bool)
+            if keep.any():
+                self.g[oid] = np.asarray(rs.g[keep], np.float32)
+        if not self.g:
+            raise DatasetError(f"{self.root}: no usable {split or ''} grasps of hand {hand.name!r}")
+        self.object_ids = sorted(self.g)
+        self._pairs = np.array([(k, r) for k, oid in enumerate(self.object_ids) for r in range(len(self.g[oid]))],
+                               dtype=np.int64)
+
+    def __len__(self) -> int:
+        return int(len(self._pairs))
+
+    def all_g(self) -> np.ndarray:
+        """(N, 9 + dof) every grasp of the pool (for normalisation statistics)."""
+        return np.concatenate([self.g[o] for o in self.object_ids], 0)
+
+    def draw(self, n: int, rng: np.random.Generator, obs_cfg: ObservationConfig) -> tuple[torch.Tensor, torch.Tensor]:
+        """``n`` random grasps, observed: (points (n, Nh, 3), g (n, 9 + dof)), rows grouped by object."""
+        pick = self._pairs[rng.choice(len(self._pairs), size=n, replace=len(self._pairs) < n)]
+        return self._observe(pick, rng, obs_cfg)
+
+    def fixed(self, n: int, seed: int, obs_cfg: ObservationConfig) -> tuple[torch.Tensor, torch.Tensor]:
+        """The same ``n`` grasps every call (validation)."""
+        rng = np.random.default_rng(seed)
+        return self.draw(n, rng, obs_cfg)
+
+    def _observe(self, pick: np.ndarray, rng: np.random.Generator, obs_cfg: ObservationConfig) -> tuple[torch.Tensor, torch.Tensor]:
+        pick = pick[np.argsort(pick[:, 0], kind="stable")]
+        pts, gs = [], []
+        for k in np.unique(pick[:, 0]):
+            oid = self.object_ids[int(k)]
+            g = torch.as_tensor(self.g[oid][pick[pick[:, 0] == k, 1]])
+            obs = observe(self.hand, self.objects.get(oid), g, obs_cfg, seed=int(rng.integers(2**31)))
+            pts.append(obs.hand_points.float())
+            gs.append(g.float())
+        return torch.cat(pts, 0), torch.cat(gs, 0)

@@ -1,0 +1,343 @@
+"""Run folders of the method's stages: what each stage trains from, where it writes, and how to load it back.
+
+Layout under ``cfg.output_dir`` (every folder holds the resolved ``config.toml`` of the run that made it,
+``checkpoints/`` and ``metrics.jsonl`` from the trainer, and ``summary.json``)::
+
+    {output_dir}/vae-{hand}/      one VAE per hand
+    {output_dir}/objects/         the object encoder (autoencoder pretraining)
+    {output_dir}/bridge/          v_θ, s_θ and the latent standardisers
+    {output_dir}/diffusion/       the diffusion baseline
+
+A stage given explicit input folders (sweeps share stages between rows) uses those instead.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from g2g.atomic import atomic_write_text
+from g2g.config import ConfigError, load_config, save_config
+
+
+class RunError(ValueError):
+    """A run folder that cannot be used (missing, unfinished, for other hands); the message names it."""
+
+
+# ----------------------------------------------------------------------------- small helpers
+
+
+def build_hand(hand_cfg: Any, device: Any = "cpu") -> Any:
+    """HandModel from a [source_hand]/[target_hand] config (a registered name or its spec_path)."""
+    from g2g.hands import load_hand
+
+    return load_hand(getattr(hand_cfg, "spec_path", "") or hand_cfg.name, device=device, config=hand_cfg)
+
+
+def stage_dir(cfg: Any, stage: str, hand: str | None = None) -> Path:
+    """Default folder of a stage under ``cfg.output_dir``."""
+    return Path(cfg.output_dir) / (f"vae-{hand}" if stage == "vae" else stage)
+
+
+def read_run_config(run_dir: str | Path) -> Any:
+    """The ExperimentConfig a stage folder was made with."""
+    from g2g.experiment import ExperimentConfig
+
+    path = Path(run_dir) / "config.toml"
+    if not path.exists():
+        raise RunError(f"{run_dir}: not a g2g run folder (no config.toml); train it with `g2g train ...`")
+    return load_config(ExperimentConfig, path)
+
+
+def write_summary(run_dir: Path, summary: dict[str, Any]) -> None:
+    atomic_write_text(Path(run_dir) / "summary.json", json.dumps(summary, indent=1, default=float) + "\n")
+
+
+def read_summary(run_dir: str | Path) -> dict[str, Any]:
+    path = Path(run_dir) / "summary.json"
+    if not path.exists():
+        raise RunError(f"{run_dir}: training has not finished (no summary.json); rerun the same `g2g train` to resume")
+    return json.loads(path.read_text())
+
+
+def _trainer(train_cfg: Any, run_dir: Path) -> Any:
+    from g2g.train.trainer import Trainer
+
+    return Trainer(train_cfg, run_dir)
+
+
+def _device(train_cfg: Any) -> torch.device:
+    from g2g.runtime import resolve_device
+
+    return resolve_device(train_cfg.device)
+
+
+def _objects(cfg: Any) -> Any:
+    from g2g.objects import load_object_set
+
+    return load_object_set(cfg.objects)
+
+
+# ----------------------------------------------------------------------------- VAE
+
+
+def make_vae(cfg: Any, hand: Any) -> torch.nn.Module:
+    from g2g.models.vae import HandVAE
+
+    return HandVAE(cfg.vae, hand)
+
+
+def train_vae(cfg: Any, role: str, run_dir: str | Path | None = None) -> dict[str, Any]:
+    """Train the VAE of ``cfg.source_hand`` (role 'source') or ``cfg.target_hand`` ('target'); resumable."""
+    from g2g.method.grasp_pool import HandGraspPool
+    from g2g.method.vae_stage import VAEModule
+
+    hand_cfg = cfg.source_hand if role == "source" else cfg.target_hand
+    hand = build_hand(hand_cfg)
+    run_dir = Path(run_dir or stage_dir(cfg, "vae", hand.name))
+    save_config(cfg, run_dir / "config.toml")
+    atomic_write_text(run_dir / "stage.json", json.dumps({"stage": "vae", "role": role, "hand": hand.name}) + "\n")
+    objects = _objects(cfg)
+    train = HandGraspPool(cfg.data.root, hand, objects, "train")
+    try:
+        val = HandGraspPool(cfg.data.root, hand, objects, "test")
+    except Exception:
+        val = None
+    g_all = torch.as_tensor(train.all_g())
+    from g2g.models.vae import HandVAE
+
+    vae = HandVAE(cfg.vae, hand, g_mean=g_all.mean(0), g_std=g_all.std(0))
+    module = VAEModule(vae, train, val, cfg.loader.observation, cfg.train.vae_batch_size, seed=cfg.seed)
+    start = time.time()
+    result = _trainer(cfg.train.vae, run_dir).fit(module)
+    summary = {"stage": "vae", "hand": hand.name, "train_grasps": len(train), "val_grasps": len(val) if val else 0,
+               "seconds": time.time() - start, "trainer": result}
+    summary["val"] = _final_val(module, vae, run_dir)
+    write_summary(run_dir, summary)
+    return summary
+
+
+def _final_val(module: Any, model: torch.nn.Module, run_dir: Path) -> dict[str, float]:
+    """Validation metrics of the EMA weights (what inference uses)."""
+    from g2g.train.trainer import load_weights
+
+    model_state = copy.deepcopy(module.state_dict())
+    module.load_state_dict(load_weights(run_dir, ema=True))
+    module.eval()
+    out: dict[str, list[float]] = {}
+    for b in module.val_batches():
+        for k, v in module.validation_step(b, -1).items():
+            out.setdefault(k, []).append(float(v))
+    module.load_state_dict(model_state)
+    return {k: sum(v) / len(v) for k, v in out.items()}
+
+
+def load_vae(run_dir: str | Path, device: Any = "cpu") -> tuple[torch.nn.Module, Any]:
+    """(HandVAE with EMA weights in eval mode, its hand) from a VAE folder."""
+    from g2g.train.trainer import load_weights
+
+    cfg = read_run_config(run_dir)
+    meta = json.loads((Path(run_dir) / "stage.json").read_text())
+    read_summary(run_dir)
+    hand_cfg = cfg.source_hand if meta["role"] == "source" else cfg.target_hand
+    hand = build_hand(hand_cfg)
+    vae = make_vae(cfg, hand)
+    state = load_weights(run_dir, ema=True)
+    vae.load_state_dict({k.removeprefix("vae."): v for k, v in state.items() if k.startswith("vae.")})
+    return vae.to(device).eval(), hand
+
+
+# ----------------------------------------------------------------------------- object encoder
+
+
+def train_objects(cfg: Any, run_dir: str | Path | None = None) -> dict[str, Any]:
+    """Pretrain the object encoder by autoencoding the training objects; resumable."""
+    from g2g.method.objects_stage import ObjectAEModule, ObjectCloudPool
+    from g2g.models.object_encoder import ObjectAutoencoder
+
+    run_dir = Path(run_dir or stage_dir(cfg, "objects"))
+    save_config(cfg, run_dir / "config.toml")
+    objects = _objects(cfg)
+    n = cfg.loader.object_points
+    train = ObjectCloudPool(objects, objects.train_ids(), n)
+    val = ObjectCloudPool(objects, objects.test_ids(), n, variants=1) if objects.test_ids() else None
+    module = ObjectAEModule(ObjectAutoencoder(cfg.object_encoder), train, val, cfg.train.objects_batch_size, cfg.seed)
+    start = time.time()
+    result = _trainer(cfg.train.objects, run_dir).fit(module)
+    summary = {"stage": "objects", "train_objects": len(train.ids), "seconds": time.time() - start, "trainer": result}
+    summary["val"] = _final_val(module, module.autoencoder, run_dir)
+    write_summary(run_dir, summary)
+    return summary
+
+
+def load_object_encoder(run_dir: str | Path | None, cfg: Any, device: Any = "cpu") -> torch.nn.Module:
+    """The pretrained encoder from an objects folder (EMA weights), or a fresh one when ``run_dir`` is None."""
+    from g2g.models.object_encoder import ObjectAutoencoder
+
+    ae = ObjectAutoencoder(cfg.object_encoder)
+    if run_dir is not None:
+        from g2g.train.trainer import load_weights
+
+        read_summary(run_dir)
+        state = load_weights(run_dir, ema=True)
+        ae.load_state_dict({k.removeprefix("autoencoder."): v for k, v in state.items() if k.startswith("autoencoder.")})
+    return ae.encoder.to(device)
+
+
+# ----------------------------------------------------------------------------- bridge / diffusion
+
+
+def _stage_inputs(cfg: Any, vae_dirs: dict[str, Path] | None, objects_dir: Path | None) -> tuple[dict[str, Path], Path | None]:
+    src, tgt = cfg.source_hand.name, cfg.target_hand.name
+    vae_dirs = dict(vae_dirs or {})
+    vae_dirs.setdefault("source", stage_dir(cfg, "vae", Path(src).stem))
+    vae_dirs.setdefault("target", stage_dir(cfg, "vae", Path(tgt).stem))
+    if objects_dir is None and cfg.object_encoder.pretrain == "autoencode":
+        objects_dir = stage_dir(cfg, "objects")
+    return vae_dirs, objects_dir
+
+
+def _latent_module_parts(cfg: Any, vae_dirs: dict[str, Path], objects_dir: Path | None, device: Any) -> dict[str, Any]:
+    """What the bridge and the diffusion baseline both train from (frozen VAEs, encoder, datasets, planner)."""
+    from g2g.costs.euclidean import EuclideanCost
+    from g2g.data.loader import GraspDataset
+    from g2g.method.coupling import LatentStandardiser, encode_mean
+    from g2g.method.grasp_pool import HandGraspPool
+    from g2g.ot import OTPlanner
+    from g2g import registry
+
+    src_vae, src_hand = load_vae(vae_dirs["source"])
+    tgt_vae, tgt_hand = load_vae(vae_dirs["target"])
+    for role, hand, want in (("source", src_hand, cfg.source_hand.name), ("target", tgt_hand, cfg.target_hand.name)):
+        if hand.name != Path(want).stem and hand.name != want:
+            raise RunError(f"{vae_dirs[role]}: a VAE of hand {hand.name!r}, but [{role}_hand] is {want!r}")
+    encoder = load_object_encoder(objects_dir, cfg)
+    objects = _objects(cfg)
+    ot_cfg = cfg.bridge.ot
+    if cfg.bridge.ot_reg_from_sigma and ot_cfg.method == "sinkhorn":
+        from g2g.bridge.sf2m import entropic_reg_for_sigma
+
+        ot_cfg = dataclasses.replace(ot_cfg, reg=entropic_reg_for_sigma(cfg.bridge.sigma))
+    planner = OTPlanner.from_config(cfg.bridge.cost, ot_cfg,
+                                    generator=torch.Generator().manual_seed(cfg.seed))
+    latent_cost = isinstance(planner.cost, EuclideanCost) and planner.cost.cfg.features in ("auto", "latent")
+    label = registry.name_of(cfg.bridge.cost, "cost")
+    loader_cfg = dataclasses.replace(cfg.loader, descriptors=not latent_cost)
+    costs = {} if latent_cost else {label: planner.cost}
+    hands = {src_hand.name: src_hand, tgt_hand.name: tgt_hand}
+    data = GraspDataset(cfg.data.root, src_hand.name, tgt_hand.name, "train", loader_cfg, object_set=objects,
+                        hands=hands, costs=costs)
+    try:
+        val = GraspDataset(cfg.data.root, src_hand.name, tgt_hand.name, "test", loader_cfg, object_set=objects,
+                           hands=hands, costs=costs)
+    except Exception:
+        val = None
+    # latent statistics over every training grasp of each hand
+    stds = []
+    for hand, vae in ((src_hand, src_vae), (tgt_hand, tgt_vae)):
+        std = LatentStandardiser(cfg.vae.latent_dim)
+        if cfg.bridge.standardise_latents:
+            pool = HandGraspPool(cfg.data.root, hand, objects, "train")
+            pts, _ = pool.fixed(min(len(pool), 4096), cfg.seed, cfg.loader.observation)
+            std.fit(encode_mean(vae, pts))
+        stds.append(std)
+    with torch.no_grad():
+        probe = encoder(torch.as_tensor(objects.get(data.object_ids[0]).surface_samples(cfg.loader.object_points)[0])[None].float())
+    return dict(src_vae=src_vae, tgt_vae=tgt_vae, src_std=stds[0], tgt_std=stds[1], encoder=encoder, dataset=data,
+                val_dataset=val, planner=planner, cost_label=label, latent_cost=latent_cost,
+                object_global_dim=int(probe.global_.shape[-1]),
+                object_local_dim=int(probe.centres.shape[-1] + probe.local.shape[-1]), hands=(src_hand, tgt_hand))
+
+
+def make_bridge_nets(cfg: Any, object_global_dim: int, object_local_dim: int) -> torch.nn.Module:
+    from g2g.method.bridge_stage import BridgeNets
+
+    return BridgeNets(cfg.bridge.backbone, cfg.vae.latent_dim, object_global_dim, object_local_dim,
+                      cfg.loader.observation.num_anchors, cfg.bridge.shared_trunk)
+
+
+def make_eps_net(cfg: Any, object_global_dim: int, object_local_dim: int) -> torch.nn.Module:
+    from g2g.method.diffusion_stage import EpsNet
+
+    return EpsNet(cfg.diffusion.backbone, cfg.vae.latent_dim, object_global_dim, object_local_dim,
+                  cfg.loader.observation.num_anchors)
+
+
+def train_latent_stage(cfg: Any, stage: str, run_dir: str | Path | None = None,
+                       vae_dirs: dict[str, Path] | None = None, objects_dir: Path | None = None) -> dict[str, Any]:
+    """Train the bridge (``stage='bridge'``) or the diffusion baseline (``'diffusion'``); resumable."""
+    from g2g.method.bridge_stage import BridgeModule
+    from g2g.method.diffusion_stage import DiffusionModule
+
+    if stage not in ("bridge", "diffusion"):
+        raise ValueError(f"stage must be 'bridge' or 'diffusion', got {stage!r}")
+    vae_dirs, objects_dir = _stage_inputs(cfg, vae_dirs, objects_dir)
+    run_dir = Path(run_dir or stage_dir(cfg, stage))
+    parts = _latent_module_parts(cfg, vae_dirs, objects_dir, "cpu")
+    save_config(cfg, run_dir / "config.toml")
+    atomic_write_text(run_dir / "stage.json", json.dumps({
+        "stage": stage, "vae_dirs": {k: str(Path(v).resolve()) for k, v in vae_dirs.items()},
+        "objects_dir": str(Path(objects_dir).resolve()) if objects_dir else None,
+        "object_global_dim": parts["object_global_dim"], "object_local_dim": parts["object_local_dim"]}) + "\n")
+    common = dict(src_vae=parts["src_vae"], tgt_vae=parts["tgt_vae"], src_std=parts["src_std"], tgt_std=parts["tgt_std"],
+                  encoder=parts["encoder"], dataset=parts["dataset"], val_dataset=parts["val_dataset"],
+                  planner=parts["planner"], cost_label=parts["cost_label"], latent_cost=parts["latent_cost"],
+                  sigma=cfg.bridge.sigma, objects_per_step=cfg.train.objects_per_step, seed=cfg.seed,
+                  train_encoder=cfg.object_encoder.pretrain == "joint")
+    if stage == "bridge":
+        module = BridgeModule(nets=make_bridge_nets(cfg, parts["object_global_dim"], parts["object_local_dim"]), **common)
+        train_cfg = cfg.train.bridge
+    else:
+        from g2g.bridge.diffusion import GaussianDiffusion
+
+        module = DiffusionModule(eps_net=make_eps_net(cfg, parts["object_global_dim"], parts["object_local_dim"]),
+                                 diffusion=GaussianDiffusion(cfg.diffusion), **common)
+        train_cfg = cfg.train.diffusion
+    start = time.time()
+    result = _trainer(train_cfg, run_dir).fit(module)
+    summary = {"stage": stage, "train_objects": len(parts["dataset"]), "seconds": time.time() - start,
+               "trainer": result, "ot": parts["planner"].stats.as_dict()}
+    write_summary(run_dir, summary)
+    return summary
+
+
+def load_latent_stage(run_dir: str | Path, device: Any = "cpu") -> dict[str, Any]:
+    """Everything inference needs from a bridge or diffusion folder: nets (EMA), VAEs, standardisers, encoder, config."""
+    from g2g.method.coupling import LatentStandardiser
+    from g2g.train.trainer import load_weights
+
+    run_dir = Path(run_dir)
+    cfg = read_run_config(run_dir)
+    read_summary(run_dir)
+    meta = json.loads((run_dir / "stage.json").read_text())
+    stage = meta["stage"]
+    src_vae, src_hand = load_vae(meta["vae_dirs"]["source"], device)
+    tgt_vae, tgt_hand = load_vae(meta["vae_dirs"]["target"], device)
+    encoder = load_object_encoder(meta["objects_dir"], cfg, device)
+    nets = (make_bridge_nets if stage == "bridge" else make_eps_net)(cfg, meta["object_global_dim"], meta["object_local_dim"])
+    state = load_weights(run_dir, ema=True)
+    stds = {r: LatentStandardiser(cfg.vae.latent_dim) for r in ("src_std", "tgt_std")}
+    nets.load_state_dict({k.removeprefix("nets."): v for k, v in state.items() if k.startswith("nets.")})
+    for r, std in stds.items():
+        std.load_state_dict({k.removeprefix(r + "."): v for k, v in state.items() if k.startswith(r + ".")})
+    if cfg.object_encoder.pretrain == "joint":
+        encoder.load_state_dict({k.removeprefix("encoder."): v for k, v in state.items() if k.startswith("encoder.")})
+    return dict(stage=stage, cfg=cfg, nets=nets.to(device).eval(), src_vae=src_vae, tgt_vae=tgt_vae,
+                src_hand=src_hand, tgt_hand=tgt_hand, src_std=stds["src_std"].to(device),
+                tgt_std=stds["tgt_std"].to(device), encoder=encoder.to(device).eval())
+
+
+def check_config_loads(path: str | Path) -> None:
+    """Raise ConfigError early for a bad preset (used by the CLI before long work starts)."""
+    from g2g.experiment import ExperimentConfig
+
+    try:
+        load_config(ExperimentConfig, path)
+    except ConfigError:
+        raise

@@ -1,0 +1,124 @@
+"""Trained g2g models as :class:`g2g.translator.Translator` s: the latent bridge and the diffusion baseline."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from g2g.method.coupling import encode_mean, object_condition
+from g2g.translator import TranslationQuery, TranslationResult, Translator
+
+
+class _LatentTranslator(Translator):
+    """Shared parts: encode the observation, condition on object tokens and source anchors, decode the target."""
+
+    learns = True
+
+    def __init__(self, parts: dict[str, Any], sampler: Any = None, device: Any = "cpu") -> None:
+        super().__init__(parts["cfg"], parts["src_hand"], parts["tgt_hand"])
+        self.parts = parts
+        self.device = torch.device(device)
+        self.sampler = sampler
+
+    def _check(self, query: TranslationQuery) -> None:
+        obs = query.observation
+        if obs.hand_points.dim() != 3 or obs.hand_points.shape[-1] != 3:
+            raise ValueError(f"hand_points must be (B, N, 3), got {tuple(obs.hand_points.shape)}")
+        if not torch.isfinite(obs.hand_points).all() or not torch.isfinite(obs.object_points).all():
+            raise ValueError("observation has NaN or infinite points")
+
+    def _condition(self, query: TranslationQuery, k: int) -> tuple[torch.Tensor, Any]:
+        obs = query.observation
+        pts = obs.hand_points.float().to(self.device)
+        anchors = obs.anchors.float().to(self.device).repeat_interleave(k, 0)
+        objp = obs.object_points.float().to(self.device)
+        if objp.shape[0] == 1 or _same(objp):  # one cloud for every grasp (the surface kind): encode it once
+            cond = object_condition(self.parts["encoder"], objp[:1], anchors)
+        else:  # one cloud per observed grasp (depth views): repeat per sample
+            cond = object_condition(self.parts["encoder"], objp.repeat_interleave(k, 0), anchors)
+        return pts, cond
+
+    def _decode(self, z: torch.Tensor) -> torch.Tensor:
+        return self.parts["tgt_vae"].decode(self.parts["tgt_std"].inverse(z))
+
+
+def _same(x: torch.Tensor) -> bool:
+    return bool((x == x[:1]).all())
+
+
+class BridgeTranslator(_LatentTranslator):
+    """g2g: z0 = Enc_source(observation), integrate the learned SDE (or ODE) to z1, g = Dec_target(z1)."""
+
+    @torch.no_grad()
+    def translate(self, query: TranslationQuery, num_samples: int = 1, generator: torch.Generator | None = None,
+                  trajectory: bool = False) -> TranslationResult:
+        self._check(query)
+
+        def run() -> tuple[torch.Tensor, torch.Tensor | None]:
+            pts, cond = self._condition(query, num_samples)
+            z0 = self.parts["src_std"](encode_mean(self.parts["src_vae"], pts)).repeat_interleave(num_samples, 0)
+            nets = self.parts["nets"]
+            v_fn = lambda t, z: nets(t, z, cond)[0]  # noqa: E731
+            s_fn = lambda t, z: nets(t, z, cond)[1]  # noqa: E731
+            z1, traj = self.sampler.sample(v_fn, s_fn, z0, self.cfg.bridge.sigma, generator=generator, trajectory=trajectory)
+            g = self._decode(z1)
+            gt = None
+            if trajectory and traj is not None:
+                gt = torch.stack([self._decode(zs) for zs in traj], 1)  # (B*K, S+1, P)
+            return g, gt
+
+        (g, gt), seconds = self.timed(run)
+        B = len(query)
+        P = g.shape[-1]
+        return TranslationResult(g=g.reshape(B, num_samples, P).cpu(), seconds=seconds,
+                                 trajectory=None if gt is None else gt.reshape(B, num_samples, -1, P).cpu())
+
+
+class DiffusionTranslator(_LatentTranslator):
+    """The diffusion baseline: z1 from noise, conditioned on the object and the source contact anchors."""
+
+    @torch.no_grad()
+    def translate(self, query: TranslationQuery, num_samples: int = 1, generator: torch.Generator | None = None,
+                  trajectory: bool = False) -> TranslationResult:
+        self._check(query)
+        diffusion = self.parts["diffusion"]
+
+        def run() -> tuple[torch.Tensor, torch.Tensor | None]:
+            _, cond = self._condition(query, num_samples)
+            n = len(query) * num_samples
+            nets = self.parts["nets"]
+            out = diffusion.sample(lambda t, x: nets(t, x, cond), (n, self.cfg.vae.latent_dim), generator,
+                                   trajectory=trajectory)
+            z1, traj = out if isinstance(out, tuple) else (out, None)
+            g = self._decode(z1)
+            gt = torch.stack([self._decode(zs) for zs in traj], 1) if (trajectory and traj is not None) else None
+            return g, gt
+
+        (g, gt), seconds = self.timed(run)
+        B, P = len(query), g.shape[-1]
+        return TranslationResult(g=g.reshape(B, num_samples, P).cpu(), seconds=seconds,
+                                 trajectory=None if gt is None else gt.reshape(B, num_samples, -1, P).cpu())
+
+
+def load_translator(run_dir: str | Path, device: Any = "cpu", steps: int | None = None,
+                    sampler_cfg: Any = None) -> Translator:
+    """The translator of a trained bridge or diffusion folder (EMA weights); ``steps`` overrides the sampler's."""
+    import dataclasses
+
+    from g2g import registry
+    from g2g.method.runs import load_latent_stage
+
+    parts = load_latent_stage(run_dir, device)
+    cfg = parts["cfg"]
+    if parts["stage"] == "bridge":
+        scfg = sampler_cfg or cfg.bridge.sampler
+        if steps is not None:
+            scfg = dataclasses.replace(scfg, steps=int(steps))
+        return BridgeTranslator(parts, registry.build("sampler", scfg), device)
+    from g2g.bridge.diffusion import GaussianDiffusion
+
+    dcfg = cfg.diffusion if steps is None else dataclasses.replace(cfg.diffusion, steps=int(steps))
+    parts["diffusion"] = GaussianDiffusion(dcfg)
+    return DiffusionTranslator(parts, None, device)

@@ -1,0 +1,63 @@
+"""Stage 1: one VAE per hand, trained on that hand's observed dataset grasps (paper Alg. 1, left)."""
+
+from __future__ import annotations
+
+from typing import Any, Iterable
+
+import numpy as np
+import torch
+
+from g2g.data.config import ObservationConfig
+from g2g.method.grasp_pool import HandGraspPool
+from g2g.train.module import TrainModule
+
+
+def grasp_errors(g_hat: torch.Tensor, g: torch.Tensor) -> dict[str, float]:
+    """Reconstruction errors in the units users read: parameter L2 (the paper's VAE table), translation (m),
+    rotation (rad, geodesic) and joints (rad, mean absolute)."""
+    from g2g.geometry import rot6d_to_matrix
+
+    g_hat, g = g_hat.double(), g.double()
+    R1, R2 = rot6d_to_matrix(g_hat[:, 3:9]), rot6d_to_matrix(g[:, 3:9])
+    cos = ((R1.transpose(-1, -2) @ R2).diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2
+    return {
+        "param_l2": float((g_hat - g).norm(dim=-1).mean()),
+        "param_mse": float(((g_hat - g) ** 2).mean()),
+        "translation_m": float((g_hat[:, :3] - g[:, :3]).norm(dim=-1).mean()),
+        "rotation_rad": float(torch.arccos(cos.clamp(-1, 1)).mean()),
+        "joints_rad": float((g_hat[:, 9:] - g[:, 9:]).abs().mean()),
+    }
+
+
+class VAEModule(TrainModule):
+    """Trains a :class:`g2g.models.vae.HandVAE` on one hand's grasps; validates on held-out objects."""
+
+    def __init__(self, vae: torch.nn.Module, train_pool: HandGraspPool, val_pool: HandGraspPool | None,
+                 obs_cfg: ObservationConfig, batch_size: int, seed: int = 0, val_size: int = 256) -> None:
+        super().__init__()
+        self.vae = vae
+        self.train_pool, self.val_pool = train_pool, val_pool
+        self.obs_cfg, self.batch_size, self.seed, self.val_size = obs_cfg, batch_size, seed, val_size
+        self._val: list[tuple[torch.Tensor, torch.Tensor]] | None = None
+
+    def train_batch(self, step: int, rank: int, world_size: int, generator: Any = None) -> Any:
+        rng = np.random.default_rng([self.seed, step, rank])
+        return self.train_pool.draw(self.batch_size, rng, self.obs_cfg)
+
+    def training_step(self, batch: Any, step: int) -> tuple[torch.Tensor, dict[str, float]]:
+        points, g = batch
+        return self.vae.loss(points, g)
+
+    def val_batches(self) -> Iterable[Any]:
+        if self.val_pool is None:
+            return []
+        if self._val is None:
+            n = min(self.val_size, len(self.val_pool))
+            self._val = [self.val_pool.fixed(n, self.seed + 1, self.obs_cfg)]
+        return self._val
+
+    @torch.no_grad()
+    def validation_step(self, batch: Any, step: int) -> dict[str, float]:
+        points, g = batch
+        mu, _ = self.vae.encode(points)
+        return grasp_errors(self.vae.decode(mu), g)

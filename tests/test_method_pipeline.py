@@ -1,0 +1,162 @@
+"""The method end to end at tiny size: VAEs -> object encoder -> bridge -> `g2g translate`, on a small fake
+dataset (plausible palm-facing grasps marked successful; no physics: this tests the learning pipeline's
+plumbing, resume and errors, not grasp quality — that is issue 8's measured check in docs/METHOD.md)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from g2g.config import load_config
+from g2g.data.storage import GraspRecordSet, save_grasps, write_manifest
+
+HANDS = ("human", "allegro")
+
+
+def tiny_overrides(root: Path, out: Path) -> list[str]:
+    return [
+        f"data.root={json.dumps(str(root))}", f"output_dir={json.dumps(str(out))}",
+        "objects.count=12", "loader.batch_size=8", "loader.object_points=128",
+        "loader.observation.hand_points=128", "loader.observation.object_points=128",
+        "vae.encoder.name=pointnet", "vae.latent_dim=16", "vae.encoder_hidden=[64]", "vae.decoder_hidden=[64]",
+        "object_encoder.num_tokens=8", "object_encoder.neighbours=8",
+        "bridge.backbone.name=mlp", "bridge.sampler.steps=5", "diffusion.backbone.name=mlp", "diffusion.steps=5",
+        "train.vae_batch_size=16", "train.objects_batch_size=4", "train.objects_per_step=2",
+        *[f"train.{s}.{k}" for s in ("vae", "objects", "bridge", "diffusion")
+          for k in ("steps=6", "ckpt_every=3", "log_every=2", "progress=false", "ema_start=0", "device=\"cpu\"")],
+    ]
+
+
+def fake_dataset(root: Path) -> None:
+    """Four objects (3 train, 1 test) x 2 hands x 12 grasps: palm 6-9 cm from the centre facing it, mid joints."""
+    from g2g.geometry import matrix_to_rot6d
+    from g2g.hands import load_hand
+    from g2g.objects import load_object_set
+
+    objects = load_object_set("procedural", count=12)
+    ids = objects.train_ids()[:3] + objects.test_ids()[:1]
+    rng = np.random.default_rng(0)
+    for hname in HANDS:
+        hand = load_hand(hname)
+        lo, hi = hand.joint_limits[:, 0].numpy(), hand.joint_limits[:, 1].numpy()
+        for oid in ids:
+            n = 12
+            d = rng.normal(size=(n, 3))
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            t = d * rng.uniform(0.06, 0.09, size=(n, 1))
+            z = -d  # palm normal toward the object
+            a = np.cross(z, rng.normal(size=(n, 3)))
+            y = a / np.linalg.norm(a, axis=1, keepdims=True)
+            x = np.cross(y, z)
+            R = torch.as_tensor(np.stack([x, y, z], -1))
+            q = lo + (hi - lo) * rng.uniform(0.2, 0.6, size=(n, len(lo)))
+            g = np.concatenate([t, matrix_to_rot6d(R).numpy(), q], 1).astype(np.float32)
+            rs = GraspRecordSet(hand=hname, object_id=oid, g=g, success=np.ones(n, bool), object_set="procedural",
+                                split=objects.split(oid))
+            save_grasps(root / "grasps" / hname / f"{oid}.npz", rs)
+    write_manifest(root)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    from g2g.experiment import ExperimentConfig
+    from g2g.method import runs
+
+    tmp = tmp_path_factory.mktemp("method")
+    root, out = tmp / "data", tmp / "runs"
+    fake_dataset(root)
+    cfg = load_config(ExperimentConfig, None, tiny_overrides(root, out))
+    summaries = {"vae-source": runs.train_vae(cfg, "source"), "vae-target": runs.train_vae(cfg, "target"),
+                 "objects": runs.train_objects(cfg), "bridge": runs.train_latent_stage(cfg, "bridge")}
+    return cfg, root, out, summaries
+
+
+def test_stages_write_their_folders_and_summaries(trained):
+    cfg, root, out, summaries = trained
+    for name in ("vae-human", "vae-allegro", "objects", "bridge"):
+        folder = out / name
+        assert (folder / "config.toml").exists() and (folder / "summary.json").exists(), name
+        assert (folder / "checkpoints" / "last.pt").exists()
+    assert summaries["vae-source"]["hand"] == "human" and summaries["vae-target"]["hand"] == "allegro"
+    assert np.isfinite(summaries["vae-source"]["val"]["param_l2"])
+    assert summaries["bridge"]["trainer"]["step"] == 6
+
+
+def test_finished_stage_resumes_without_training(trained):
+    from g2g.method import runs
+
+    cfg, _, out, _ = trained
+    again = runs.train_vae(cfg, "source")
+    assert again["trainer"]["steps_run"] == 0
+
+
+def test_translator_outputs_valid_target_grasps(trained):
+    from g2g.data.observe import observe
+    from g2g.hands import load_hand
+    from g2g.method.translators import load_translator
+    from g2g.objects import load_object_set
+    from g2g.translator import TranslationQuery
+
+    cfg, root, out, _ = trained
+    tr = load_translator(out / "bridge", steps=3)
+    objects = load_object_set(cfg.objects)
+    oid = objects.test_ids()[0]
+    src = load_hand("human")
+    g = torch.as_tensor(np.load(root / "grasps" / "human" / f"{oid}.npz")["g"][:3])
+    obs = observe(src, objects.get(oid), g, cfg.loader.observation, seed=1)
+    res = tr.translate(TranslationQuery(oid, objects.get(oid), obs, g), num_samples=2,
+                       generator=torch.Generator().manual_seed(0), trajectory=True)
+    tgt = load_hand("allegro")
+    assert res.g.shape == (3, 2, 9 + tgt.dof) and torch.isfinite(res.g).all()
+    assert bool(tgt.joints_within_limits(res.g.reshape(-1, res.g.shape[-1]).double()).all())
+    assert res.trajectory.shape == (3, 2, 4, 9 + tgt.dof)
+    assert torch.allclose(res.trajectory[:, :, -1], res.g, atol=1e-5)
+    again = tr.translate(TranslationQuery(oid, objects.get(oid), obs, g), num_samples=2,
+                         generator=torch.Generator().manual_seed(0))
+    assert torch.equal(again.g, res.g)  # seeded
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "g2g", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_translate_cli_and_its_one_line_errors(trained, tmp_path):
+    cfg, root, out, _ = trained
+    from g2g.objects import load_object_set
+
+    oid = load_object_set(cfg.objects).test_ids()[0]
+    obs = tmp_path / "obs.npz"
+    over = sum((["--set", o] for o in tiny_overrides(root, out)), [])
+    r = _cli("data", "observe", "--hand", "human", "--grasps", str(root / "grasps" / "human" / f"{oid}.npz"),
+             "--rows", "0:4", "--out", str(obs), *over)
+    assert r.returncode == 0, r.stderr
+    res = tmp_path / "res.npz"
+    r = _cli("translate", "--run", str(out), "--obs", str(obs), "--out", str(res), "--samples", "3", "--steps", "4")
+    assert r.returncode == 0, r.stderr
+    assert np.load(res)["g"].shape == (4, 3, 25) and "ms per grasp" in r.stdout
+
+    data = dict(np.load(obs))
+    bad_cases = {
+        "points": {**data, "hand_points": data["hand_points"][:, :50]},
+        "nan": {**data, "hand_points": np.where(np.arange(3) == 0, np.nan, data["hand_points"])},
+        "hand": {**data, "source_hand": np.array("shadw")},
+        "other": {**data, "source_hand": np.array("allegro")},
+        "shape": {**data, "hand_points": data["hand_points"][..., :2]},
+    }
+    expect = {"points": "hand points per grasp", "nan": "NaN", "hand": "unknown source_hand", "other": "translates from",
+              "shape": "hand_points must be"}
+    for name, arrays in bad_cases.items():
+        path = tmp_path / f"bad_{name}.npz"
+        np.savez(path, **arrays)
+        r = _cli("translate", "--run", str(out), "--obs", str(path), "--out", str(tmp_path / "x.npz"))
+        assert r.returncode == 2, (name, r.stderr)
+        assert expect[name] in r.stderr and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    r = _cli("translate", "--run", str(tmp_path), "--obs", str(obs), "--out", str(tmp_path / "x.npz"))
+    assert r.returncode == 2 and "no trained bridge" in r.stderr
+    assert not (tmp_path / "x.npz").exists()

@@ -1,0 +1,80 @@
+"""Trainer settings: one plain dataclass, importable without torch (config loading stays light)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+
+@dataclass
+class TrainerConfig:
+    """How one training stage runs: steps, optimiser, schedule, EMA, precision, device, logging, checkpoints."""
+
+    steps: int = 1000
+    """Total optimiser steps of the run (a resumed run continues up to this count)."""
+
+    lr: float = 3e-4
+    """Peak learning rate of the default Adam optimiser, reached after the warm-up."""
+
+    betas: tuple[float, float] = (0.9, 0.999)
+    """Adam's (beta1, beta2) moment decay rates."""
+
+    weight_decay: float = 0.0
+    """Adam's L2 weight decay (coupled, as torch.optim.Adam applies it)."""
+
+    warmup_steps: int = 0
+    """Linear learning-rate warm-up: step s (0-based) uses lr * min(1, (s + 1) / warmup_steps); 0 = none."""
+
+    grad_clip: float = 1.0
+    """Clip the global gradient L2 norm to this value before each step; 0 = no clipping (the norm is still logged)."""
+
+    ema_decay: float = 0.999
+    """Decay of the exponential moving average of the weights; 0 = no EMA kept."""
+
+    ema_start: int = 10000
+    """Step from which the EMA averages; before it the EMA is a copy of the weights (paper: 0.999 from 10k)."""
+
+    precision: Literal["auto", "fp32", "bf16"] = "auto"
+    """Forward/backward precision: 'auto' = bf16 autocast on CUDA and fp32 on CPU; 'bf16' = autocast anywhere."""
+
+    device: str = "auto"
+    """Torch device: 'auto' (this rank's CUDA device if there is one, else CPU), 'cpu', 'cuda' or 'cuda:N'."""
+
+    log_every: int = 50
+    """Write one metrics.jsonl line (window means of loss and module metrics) every this many steps."""
+
+    val_every: int = 0
+    """Run the module's validation every this many steps (and at the end); 0 = never."""
+
+    ckpt_every: int = 1000
+    """Save run_dir/checkpoints/last.pt every this many steps (and at the end and on interruption)."""
+
+    keep_checkpoints: int = 0
+    """Also keep this many numbered copies (step_XXXXXXXX.pt) of the latest periodic checkpoints; 0 = last.pt only."""
+
+    seed: int = 0
+    """Seed of the run: global RNGs at a fresh start (plus the rank) and each step's batch generator."""
+
+    progress: bool = True
+    """Show a tqdm progress bar (rank 0 only)."""
+
+    def __post_init__(self) -> None:
+        positive = {"steps": self.steps, "log_every": self.log_every, "ckpt_every": self.ckpt_every}
+        for key, value in positive.items():
+            if value < 1:
+                raise ValueError(f"{key} must be >= 1, got {value}")
+        for key in ("warmup_steps", "val_every", "keep_checkpoints", "ema_start"):
+            if getattr(self, key) < 0:
+                raise ValueError(f"{key} must be >= 0, got {getattr(self, key)}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        if self.lr <= 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.grad_clip < 0:
+            raise ValueError(f"grad_clip must be >= 0 (0 = off), got {self.grad_clip}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
+        if len(self.betas) != 2 or not all(0.0 <= b < 1.0 for b in self.betas):
+            raise ValueError(f"betas must be two numbers in [0, 1), got {self.betas}")
+        if self.precision not in ("auto", "fp32", "bf16"):
+            raise ValueError(f"precision must be 'auto', 'fp32' or 'bf16', got {self.precision!r}")

@@ -112,7 +112,7 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # noqa: BLE001 - any unpickling failure means the same thing here
-        raise ValueError(f"cannot read checkpoint {path}: {err}") from None
+        raise ValueError(f"cannot read checkpoint {path}: {str(err).splitlines()[0][:200]}") from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not a g2g training checkpoint")
     return state

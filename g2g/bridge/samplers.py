@@ -1,0 +1,144 @@
+"""Integrators of the learned bridge from t = 0 (source latents) to t = 1 (target latents); registry kind ``sampler``.
+
+The networks enter as functions ``v_fn(t, z)`` and ``s_fn(t, z)`` with t of shape (B,) and z of shape (B, Z),
+returning (B, Z); conditioning (object tokens, contact anchors, the latent slice the bridge acts on) is closed
+over by the caller. ``s_fn`` is the *scaled* score network of :mod:`g2g.bridge.sf2m`, trained on
+(σ²/2) ∇ log p_t, so:
+
+* ``euler_maruyama`` integrates the SDE dz = (v + s) dt + σ dw (the authors' sampler; 200 steps there);
+* ``ode_euler`` / ``ode_heun`` integrate the probability-flow ODE dz = v dt (same marginals, no noise).
+
+All use the uniform grid t_k = k / steps, k = 0..steps. Euler-type steps evaluate the networks at t_0..t_{S-1}
+(never at t = 1); Heun's corrector also evaluates at t_{k+1}, so its last step calls v at t = 1.
+``sample`` runs under ``torch.no_grad()`` and is deterministic given ``generator`` (noise is drawn on the
+generator's device and moved to z's).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import torch
+from torch import Tensor
+
+from g2g.config import ComponentConfig
+from g2g.registry import register
+
+__all__ = ["SamplerConfig", "EulerMaruyamaConfig", "Sampler", "EulerMaruyama", "ODEEuler", "ODEHeun", "NetFn"]
+
+NetFn = Callable[[Tensor, Tensor], Tensor]
+"""A network as a function: (t (B,), z (B, Z)) -> (B, Z)."""
+
+
+@dataclass
+class SamplerConfig(ComponentConfig):
+    """How the bridge is integrated from t = 0 to t = 1."""
+
+    steps: int = 100
+    """Integration steps on the uniform grid t_k = k/steps (dt = 1/steps); paper Table 3 sweeps 10, 100, 200."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.steps, int) or self.steps < 1:
+            raise ValueError(f"steps must be an integer >= 1, got {self.steps!r}")
+
+
+@dataclass
+class EulerMaruyamaConfig(SamplerConfig):
+    """Euler–Maruyama for dz = (v + s) dt + σ dw."""
+
+    noise_last_step: bool = True
+    """Add σ√dt noise on the last step too (what torchsde's sdeint does); False ends on the drift step alone."""
+
+
+class Sampler:
+    """Common loop: ``sample`` steps ``step`` over the grid and keeps the trajectory on request."""
+
+    needs_score = False
+    """Whether ``s_fn`` is required."""
+
+    def __init__(self, cfg: SamplerConfig) -> None:
+        self.cfg = cfg
+
+    @staticmethod
+    def times(steps: int) -> list[float]:
+        """The steps + 1 grid times 0, 1/steps, ..., 1 (python floats: no device syncs in the loop)."""
+        return [k / steps for k in range(steps + 1)]
+
+    @torch.no_grad()
+    def sample(self, v_fn: NetFn, s_fn: Optional[NetFn], z0: Tensor, sigma: float,
+               generator: torch.Generator | None = None, trajectory: bool = False,
+               steps: int | None = None) -> tuple[Tensor, Tensor | None]:
+        """Integrate from z0 (B, Z) at t = 0 to t = 1; returns (z1, trajectory (steps+1, B, Z) or None).
+
+        ``steps`` overrides ``cfg.steps`` for one call (e.g. ``g2g translate --steps``). ``sigma`` is the
+        bridge's σ (the experiment's ``bridge.sigma``); the ODE samplers ignore it and ``s_fn``.
+        """
+        n = self.cfg.steps if steps is None else steps
+        if not isinstance(n, int) or n < 1:
+            raise ValueError(f"{type(self).__name__}.sample: steps must be an integer >= 1, got {n!r}")
+        if self.needs_score and s_fn is None:
+            raise ValueError(f"{type(self).__name__}.sample needs s_fn (the score network); got None")
+        if z0.dim() < 2:
+            raise ValueError(f"{type(self).__name__}.sample: z0 must be (B, Z), got shape {tuple(z0.shape)}")
+        ts = self.times(n)
+        z = z0
+        traj = [z0] if trajectory else None
+        for k in range(n):
+            z = self.step(v_fn, s_fn, z, ts[k], ts[k + 1], sigma, generator, last=k == n - 1)
+            if traj is not None:
+                traj.append(z)
+        return z, (torch.stack(traj) if traj is not None else None)
+
+    def step(self, v_fn: NetFn, s_fn: Optional[NetFn], z: Tensor, t0: float, t1: float, sigma: float,
+             generator: torch.Generator | None, last: bool) -> Tensor:
+        """One step from t0 to t1."""
+        raise NotImplementedError
+
+
+def _call(fn: NetFn, t: float, z: Tensor, what: str) -> Tensor:
+    """fn at time t given as a (B,) tensor like z, with a shape check that names the network."""
+    out = fn(torch.full((z.shape[0],), t, device=z.device, dtype=z.dtype), z)
+    if out.shape != z.shape:
+        raise ValueError(f"{what}(t, z) returned shape {tuple(out.shape)}, expected z's shape {tuple(z.shape)}")
+    return out
+
+
+@register("sampler", "euler_maruyama", config=EulerMaruyamaConfig)
+class EulerMaruyama(Sampler):
+    """Euler–Maruyama on the learned SDE dz = (v + s) dt + σ dw (the paper's sampler)."""
+
+    needs_score = True
+
+    def step(self, v_fn: NetFn, s_fn: Optional[NetFn], z: Tensor, t0: float, t1: float, sigma: float,
+             generator: torch.Generator | None, last: bool) -> Tensor:
+        dt = t1 - t0
+        assert s_fn is not None
+        z_next = z + (_call(v_fn, t0, z, "v_fn") + _call(s_fn, t0, z, "s_fn")) * dt
+        if last and not getattr(self.cfg, "noise_last_step", True):
+            return z_next
+        dev = generator.device if generator is not None else z.device
+        noise = torch.randn(z.shape, generator=generator, device=dev, dtype=z.dtype).to(z.device)
+        return z_next + sigma * math.sqrt(dt) * noise
+
+
+@register("sampler", "ode_euler", config=SamplerConfig)
+class ODEEuler(Sampler):
+    """Explicit Euler on the probability-flow ODE dz = v dt."""
+
+    def step(self, v_fn: NetFn, s_fn: Optional[NetFn], z: Tensor, t0: float, t1: float, sigma: float,
+             generator: torch.Generator | None, last: bool) -> Tensor:
+        return z + _call(v_fn, t0, z, "v_fn") * (t1 - t0)
+
+
+@register("sampler", "ode_heun", config=SamplerConfig)
+class ODEHeun(Sampler):
+    """Heun (explicit trapezoid, 2 network calls a step) on the probability-flow ODE dz = v dt."""
+
+    def step(self, v_fn: NetFn, s_fn: Optional[NetFn], z: Tensor, t0: float, t1: float, sigma: float,
+             generator: torch.Generator | None, last: bool) -> Tensor:
+        dt = t1 - t0
+        d0 = _call(v_fn, t0, z, "v_fn")
+        d1 = _call(v_fn, t1, z + d0 * dt, "v_fn")
+        return z + 0.5 * (d0 + d1) * dt

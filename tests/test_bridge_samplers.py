@@ -12,6 +12,15 @@ from g2g.bridge.samplers import EulerMaruyamaConfig, SamplerConfig
 from g2g.config import make_component_config
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """Tiny tensors: more intra-op threads only spin against other processes on a loaded 2-core machine."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 def _sampler(name: str, **fields):
     cfg = make_component_config("sampler", name)
     for k, v in fields.items():

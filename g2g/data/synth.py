@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import weakref
 import zlib
 from pathlib import Path
 from typing import Any, Callable
@@ -186,6 +187,10 @@ def physics_test(hand: Any, obj: Any, g: torch.Tensor, pcfg: Any) -> list[Any]:
 
 # ----------------------------------------------------------------------------- one (hand, object)
 
+_DEVICE_COPIES: "weakref.WeakKeyDictionary[Any, Any]" = weakref.WeakKeyDictionary()
+"""hand -> its copy on the synthesis device (kept here: nothing is set on a HandModel from outside)."""
+
+
 
 def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", object_set: str = "",
                     physics: Callable[..., list[Any]] | None = None,
@@ -204,10 +209,10 @@ def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", obje
     if device.type != "cpu":  # HandModel.to moves in place: the optimiser gets its own copy
         import copy
 
-        hand_d = getattr(hand, "_g2g_device_copy", None)
+        hand_d = _DEVICE_COPIES.get(hand)
         if hand_d is None or getattr(hand_d, "device", None) != device:
             hand_d = copy.deepcopy(hand).to(device)
-            hand._g2g_device_copy = hand_d
+            _DEVICE_COPIES[hand] = hand_d
         if getattr(fast, "grid", None) is not None:
             fast.grid.to(device)
     pcfg = physics_config(cfg) if physics is None else None

@@ -10,10 +10,19 @@ Forward kinematics is pytorch-kinematics' (``build_chain_from_urdf``); the root
 link's pose comes from the palm frame: ``root_pose(g) = pose_from_g(g) @
 inv(T_root_palm)``, where ``T_root_palm`` is the (joint-independent) canonical palm
 frame in the root link's frame.
+
+``HandModel`` is a ``torch.nn.Module`` without parameters: its fixed tensors (local
+surface samples, mesh vertices, joint limits, ...) are non-persistent buffers, so a
+network that holds a hand as a submodule (the VAE's FK layer) moves it with
+``.to()``/``.cuda()``/DDP, and the pytorch-kinematics chain is moved along
+(:meth:`HandModel._apply`). Nothing of the hand is saved in a state dict: it is
+rebuilt from its spec. Code that needs a CPU hand next to a device one (physics
+workers, CPU SDF code) takes :meth:`HandModel.cpu_copy`.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import os
 import warnings
@@ -133,8 +142,12 @@ def _refine_precision(chain, urdf_path: Path) -> None:
     chain.axes = axes.to(chain.axes.device)
 
 
-class HandModel:
-    """An articulated hand: FK, surface points, keypoints, contacts and fingertips of grasps g."""
+class HandModel(torch.nn.Module):
+    """An articulated hand: FK, surface points, keypoints, contacts and fingertips of grasps g.
+
+    An ``nn.Module`` whose tensors are buffers (see the module docstring); ``to`` moves it
+    in place and returns it, like ``nn.Module.to``.
+    """
 
     def __init__(
         self,
@@ -144,6 +157,7 @@ class HandModel:
         device: str | torch.device = "cpu",
         dtype: torch.dtype = torch.float32,
     ) -> None:
+        super().__init__()
         config = config if config is not None else HandConfig()
         if spec is None:
             if config.spec_path:
@@ -254,6 +268,10 @@ class HandModel:
         else:
             self._from_dataset = self._to_dataset = torch.arange(self.dof)
 
+        # every fixed tensor becomes a (non-persistent) buffer, so that it moves with the module
+        for name in (*self._TENSORS, *self._INDEX_TENSORS):
+            tensor = self.__dict__.pop(name)
+            self.register_buffer(name, tensor, persistent=False)
         self.to(device, dtype)
 
     # ------------------------------------------------------------------ basics
@@ -267,19 +285,28 @@ class HandModel:
         "contact_candidate_link", "_from_dataset", "_to_dataset",
     )
 
-    def to(self, device: str | torch.device | None = None, dtype: torch.dtype | None = None) -> "HandModel":
-        """Move the model (in place, like nn.Module.to) and return it."""
-        device = torch.device(device) if device is not None else self.device
-        dtype = dtype if dtype is not None else self.dtype
-        if not dtype.is_floating_point:
+    def to(self, *args: Any, **kwargs: Any) -> "HandModel":
+        """Move the model in place (nn.Module.to semantics: ``to(device)``, ``to(dtype=...)``, ``to(device, dtype)``); returns it."""
+        _, dtype, _, _ = torch._C._nn._parse_to(*args, **kwargs)
+        if dtype is not None and not dtype.is_floating_point:
             raise TypeError(f"HandModel dtype must be floating point, got {dtype}")
-        for name in self._TENSORS:
-            setattr(self, name, getattr(self, name).to(device=device, dtype=dtype))
-        for name in self._INDEX_TENSORS:
-            setattr(self, name, getattr(self, name).to(device=device))
+        return super().to(*args, **kwargs)
+
+    def _apply(self, fn: Any, recurse: bool = True) -> "HandModel":
+        """nn.Module's hook behind to/cuda/cpu/double (also when a parent module moves): move the chain too."""
+        super()._apply(fn, recurse)
+        device, dtype = self.joint_limits.device, self.joint_limits.dtype
         self.chain = self.chain.to(dtype=dtype, device=device)
         self.device, self.dtype = device, dtype
         return self
+
+    def cpu_copy(self, dtype: torch.dtype | None = None) -> "HandModel":
+        """An independent copy on the CPU (dtype: this model's unless given); this model is not touched.
+
+        The one way to hand a model to CPU-side code (physics workers, SDF grids) while the original
+        stays where a network put it.
+        """
+        return copy.deepcopy(self).to("cpu", dtype if dtype is not None else self.dtype)
 
     @property
     def num_surface_points(self) -> int:

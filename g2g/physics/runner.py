@@ -144,9 +144,13 @@ def _prepare(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig, chunk: in
 
     dev = getattr(hand, "device", None)
     if dev is not None and str(dev) != "cpu" and hasattr(hand, "to"):
-        import copy  # the SDFs and the simulator side are CPU; HandModel.to moves in place, so copy
+        # the SDFs and the simulator side are CPU; HandModel.to moves in place, so copy
+        if hasattr(hand, "cpu_copy"):
+            hand = hand.cpu_copy(torch.float32)
+        else:
+            import copy
 
-        hand = copy.deepcopy(hand).to("cpu", torch.float32)
+            hand = copy.deepcopy(hand).to("cpu", torch.float32)
     g = _as_tensor(grasps)
     dof = len(hand.joint_names)
     pdim = 9 + dof

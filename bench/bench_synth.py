@@ -27,36 +27,37 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--workers", type=int, default=None, help="physics worker processes (default: config)")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], help="SynthConfig override KEY=VALUE")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], help="experiment override KEY=VALUE (data.*, objects.*, physics.*)")
     ap.add_argument("--pairs-total", type=int, default=144, help="pairs of the full dataset, for the projection")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
 
     from g2g.config import load_config
-    from g2g.data.config import SynthConfig
+    from g2g.experiment import ExperimentConfig
     from g2g.data.stats import pair_stats
     from g2g.data.synth import synthesize_pair
     from g2g.hands import load_hand
     from g2g.objects import load_object_set
 
-    over = list(args.overrides) + [f"rounds={args.rounds}"]
+    over = [f"data.rounds={args.rounds}"]
     if args.candidates:
-        over.append(f"candidates={args.candidates}")
+        over.append(f"data.candidates={args.candidates}")
     if args.iterations is not None:
-        over.append(f"iterations={args.iterations}")
-    cfg = load_config(SynthConfig, None, over)
+        over.append(f"data.iterations={args.iterations}")
     if args.workers is not None:
-        cfg.physics = {**cfg.physics, "workers": args.workers}
+        over.append(f"physics.workers={args.workers}")
+    exp = load_config(ExperimentConfig, None, over + list(args.overrides))
+    cfg = exp.data
     if args.threads:
         torch.set_num_threads(args.threads)
-    objset = load_object_set(cfg.object_set)
+    objset = load_object_set(exp.objects)
     ids = args.object_ids or objset.ids()[: args.objects]
     rows = []
     for h in args.hands:
         hand = load_hand(h)
         for o in ids:
             obj = objset.get(o)
-            rs = synthesize_pair(hand, obj, cfg, split=objset.split(o))
+            rs = synthesize_pair(hand, obj, cfg, split=objset.split(o), physics_config=exp.physics)
             st = pair_stats(rs)
             m = rs.meta
             row = {"hand": h, "object": o, "n": len(rs), "pass": st["num_success"], "optimise_s": m["optimise_s"],

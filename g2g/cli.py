@@ -152,9 +152,13 @@ def cmd_data_synth(args: argparse.Namespace) -> int:
     cfg = _experiment_config(args)
     if _maybe_print_config(args, cfg):
         return 0
-    code = synth_command(cfg.data, out_dir=args.out, hands=args.hands, resume=not args.no_resume)
+    if args.out is not None:
+        cfg.data.root = str(args.out)
+    if args.hands is not None:
+        cfg.data.hands = list(args.hands)
+    code = synth_command(cfg.data, resume=not args.no_resume, objects=cfg.objects, physics_config=cfg.physics)
     if code in (0, 1):  # the data root now holds what this config made
-        save_config(cfg, Path(args.out) / "config.toml")
+        save_config(cfg, Path(cfg.data.root) / "config.toml")
     return code
 
 
@@ -226,8 +230,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     data = sub.add_parser("data", help="grasp datasets").add_subparsers(dest="data_command", metavar="ACTION", required=True)
     p = data.add_parser("synth", help="synthesise a physics-checked grasp dataset")
-    p.add_argument("--out", type=Path, default=Path("data/g2g-default"), help="dataset folder")
-    p.add_argument("--hands", nargs="+", default=["human", "allegro", "shadow"], help="hand names (default: human allegro shadow)")
+    p.add_argument("--out", type=Path, default=None, help="dataset folder (overrides data.root, default data/g2g-default)")
+    p.add_argument("--hands", nargs="+", default=None,
+                   help="hand names or spec paths (overrides data.hands, default: human allegro shadow)")
     p.add_argument("--no-resume", action="store_true", help="redo (hand, object) pairs that are already done")
     _add_config_args(p)
     p.set_defaults(func=cmd_data_synth)

@@ -239,6 +239,13 @@ def _component_from_dict(kind: str, fld: dataclasses.Field, value: Any, source: 
     return cfg
 
 
+def from_dict_component(kind: str, table: dict[str, Any], source: str = "<dict>", section: str = "") -> Any:
+    """The Config of a registered ``kind`` component from a table holding its ``name`` and options."""
+    if not isinstance(table, dict) or not isinstance(table.get("name"), str) or not table["name"]:
+        raise ConfigError(f"missing 'name' in {_where(source, section)}: which {kind} is this?")
+    return _component_from_dict(kind, dataclasses.field(), table, source, section)
+
+
 # ----------------------------------------------------------------------------- dataclass -> dict / TOML
 
 

@@ -70,3 +70,35 @@ def dist_info() -> DistInfo:
             return default
 
     return DistInfo(rank=read("RANK", 0), local_rank=read("LOCAL_RANK", 0), world_size=read("WORLD_SIZE", 1))
+
+
+def die_with_parent() -> None:
+    """Make this (worker) process exit when its parent dies, even by SIGKILL.
+
+    Linux: prctl(PR_SET_PDEATHSIG, SIGTERM). Elsewhere (or if prctl is unavailable) a daemon thread
+    polls the parent's pid and exits the process once it has changed.
+    """
+    import signal
+    import threading
+
+    parent = os.getppid()
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        if libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0:
+            if os.getppid() != parent:  # the parent died before prctl took effect
+                os._exit(1)
+            return
+    except (OSError, AttributeError):
+        pass
+
+    def watch() -> None:
+        import time
+
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="g2g-parent-watch", daemon=True).start()

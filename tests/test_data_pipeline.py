@@ -8,15 +8,16 @@ import torch
 
 from g2g.data.config import LoaderConfig, ObservationConfig, SynthConfig
 from g2g.data.storage import DatasetError, grasp_path, load_grasps, read_manifest
+from g2g.physics.config import PhysicsTestConfig
 
 HAND = "allegro"
 OBJECTS = ["box_000", "sphere_000"]
-TINY_PHYSICS = {"workers": 1, "settle_steps": 30, "settle_min_steps": 10, "push_steps": 10}
+TINY_PHYSICS = PhysicsTestConfig(workers=1, settle_steps=30, settle_min_steps=10, push_steps=10)
 
 
 def tiny_cfg(**kw) -> SynthConfig:
     base = dict(objects=OBJECTS, candidates=8, iterations=8, rounds=1, num_valid=1, object_points=64,
-                hand_points=128, physics=TINY_PHYSICS, seed=3, jobs=2)
+                hand_points=128, seed=3, jobs=2)
     base.update(kw)
     return SynthConfig(**base)
 
@@ -26,7 +27,7 @@ def root(tmp_path_factory):
     from g2g.data.synth import synthesize
 
     out = tmp_path_factory.mktemp("data")
-    summary = synthesize(tiny_cfg(), out, [HAND], show_progress=False)
+    summary = synthesize(tiny_cfg(), out, [HAND], show_progress=False, physics_config=TINY_PHYSICS)
     assert summary["pairs"] == 2 and len(summary["made"]) == 2
     return out
 
@@ -43,16 +44,20 @@ def test_files_hold_every_candidate_with_records(root):
         assert rs.split in ("train", "test") and rs.meta["physics_config"]["push_steps"] == 10
     m = read_manifest(root)
     assert sorted(m["hands"][HAND]) == sorted(OBJECTS)
+    assert m["objects"]["name"] == "procedural" and m["objects"]["count"] == 48  # the whole set config
 
 
 def test_resume_skips_done_pairs_and_is_seeded(root):
     from g2g.data.synth import synthesize
 
     before = load_grasps(grasp_path(root, HAND, OBJECTS[0])).g
-    summary = synthesize(tiny_cfg(), root, [HAND], show_progress=False)
+    summary = synthesize(tiny_cfg(), root, [HAND], show_progress=False, physics_config=TINY_PHYSICS)
     assert summary["skipped"] == 2 and summary["made"] == []
     with pytest.raises(DatasetError, match="iterations"):
-        synthesize(tiny_cfg(iterations=9), root, [HAND], show_progress=False)
+        synthesize(tiny_cfg(iterations=9), root, [HAND], show_progress=False, physics_config=TINY_PHYSICS)
+    with pytest.raises(DatasetError, match="physics.push_steps"):  # the experiment's [physics] is part of the data
+        synthesize(tiny_cfg(), root, [HAND], show_progress=False,
+                   physics_config=PhysicsTestConfig(workers=1, settle_steps=30, settle_min_steps=10, push_steps=11))
     # same seed, same candidates (optimiser only; the physics test is not re-run here)
     from g2g.data.synth import initial_grasps, optimise, pair_seed
     from g2g.hands import load_hand

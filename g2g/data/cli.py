@@ -1,9 +1,10 @@
 """Command functions of `g2g data ...` (the lead's g2g/cli.py parses arguments and calls these).
 
-``g2g data synth``: ``synth_command(cfg, out_dir, hands, resume=True)``
-    cfg      SynthConfig (from --config/--set; see `g2g.data.config.SynthConfig` field docs)
-    out_dir  data root (default ./data/g2g-default); made if missing
-    hands    hand names, e.g. ["human", "allegro", "shadow"]
+``g2g data synth``: ``synth_command(cfg, out_dir, hands, resume=True, objects=..., physics_config=...)``
+    cfg      SynthConfig (the experiment's [data]; see `g2g.data.config.SynthConfig` field docs)
+    out_dir  data root (default cfg.root); made if missing
+    hands    hand names or spec paths (default cfg.hands)
+    objects  the experiment's [objects] Config; physics_config its [physics] (PhysicsTestConfig)
     resume   skip (hand, object) pairs whose file exists (--no-resume redoes all)
     Exit 0 when done (pairs below cfg.num_valid valid grasps are listed as warnings), 1 when some
     pairs failed (listed; re-running retries them), 2 on a dataset/config error (one line naming file
@@ -20,6 +21,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,20 +32,23 @@ DEFAULT_ROOT = Path("data/g2g-default")
 DEFAULT_HANDS = ["human", "allegro", "shadow"]
 
 
-def synth_command(cfg: SynthConfig, out_dir: Path = DEFAULT_ROOT, hands: list[str] | None = None, resume: bool = True) -> int:
+def synth_command(cfg: SynthConfig, out_dir: Path | None = None, hands: list[str] | None = None, resume: bool = True,
+                  objects: Any = None, physics_config: Any = None) -> int:
     """Make or finish a synthesised dataset; print the per-hand table."""
     from g2g.data.stats import dataset_stats, format_stats
     from g2g.data.synth import synthesize
+    from g2g.hands import HandSpecError
+    from g2g.objects import ObjectSetError
 
-    hands = list(hands or DEFAULT_HANDS)
+    out_dir = Path(out_dir if out_dir is not None else cfg.root)
     try:
-        summary = synthesize(cfg, Path(out_dir), hands, resume=resume)
+        summary = synthesize(cfg, out_dir, hands, resume=resume, objects=objects, physics_config=physics_config)
         stats = dataset_stats(out_dir, cfg.num_valid)
-    except DatasetError as err:
+    except (DatasetError, ObjectSetError, HandSpecError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(f"{summary['pairs']} pairs ({summary['skipped']} already done, {len(summary['made'])} made in {summary['time_s']:.0f} s) -> {out_dir}")
-    print(format_stats({h: stats[h] for h in hands if h in stats}))
+    print(format_stats({h: stats[h] for h in summary["hands"] if h in stats}))
     low = [f"{m['hand']}/{m['object']} ({m['success']})" for m in summary["made"] if m["success"] < cfg.num_valid]
     if low:
         print(f"warning: {len(low)} pair(s) below num_valid={cfg.num_valid}: {', '.join(low[:20])}", file=sys.stderr)
@@ -83,37 +88,3 @@ def data_show_command(path: str | Path, hand: str | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     return 0
-
-
-def add_data_parsers(subparsers, add_config_args=None) -> None:
-    """Optional helper for g2g/cli.py: add `synth` and `show` to the `g2g data` subparsers.
-
-    Each sets ``func(args) -> int``. ``add_config_args(parser)`` (the CLI's --config/--set adder) is
-    called on `synth`; its --config/--set then build the SynthConfig.
-    """
-    p = subparsers.add_parser("synth", help="synthesise a grasp dataset (DexGraspNet energy + physics test)")
-    p.add_argument("--out", type=Path, default=DEFAULT_ROOT, help=f"data root (default {DEFAULT_ROOT})")
-    p.add_argument("--hands", nargs="+", default=DEFAULT_HANDS, help="hand names (default: human allegro shadow)")
-    p.add_argument("--no-resume", dest="resume", action="store_false", help="redo every pair")
-    if add_config_args is not None:
-        add_config_args(p)
-    else:
-        p.add_argument("--config", "-c", type=Path, default=None, help="TOML file of SynthConfig fields")
-        p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                       help="SynthConfig override, repeatable: --set candidates=64")
-
-    def run_synth(args) -> int:
-        from g2g.config import ConfigError, load_config
-
-        try:
-            cfg = load_config(SynthConfig, getattr(args, "config", None), list(getattr(args, "overrides", [])))
-        except ConfigError as err:
-            print(f"error: {err}", file=sys.stderr)
-            return 2
-        return synth_command(cfg, args.out, args.hands, resume=args.resume)
-
-    p.set_defaults(func=run_synth)
-    s = subparsers.add_parser("show", help="summarise a data root, a grasp .npz or a MultiGripperGrasp .json")
-    s.add_argument("path", type=Path)
-    s.add_argument("--hand", default=None, help="hand of a MultiGripperGrasp file (default: from its name)")
-    s.set_defaults(func=lambda args: data_show_command(args.path, hand=args.hand))

@@ -10,14 +10,20 @@ from typing import Any, Literal
 from g2g.config import to_dict, to_toml
 
 
+#: SynthConfig fields that change where or how fast a dataset is made, not what it holds.
+NOT_DIGESTED = ("device", "threads", "objects", "jobs", "root", "hands")
+
+
 @dataclass
 class SynthConfig:
     """DexGraspNet-style grasp synthesis (annealed MALA on a grasp energy), then the physics test."""
 
-    object_set: str = "procedural"
-    """Registered object set whose objects are grasped (registry kind 'object_set')."""
+    root: str = "data/g2g-default"
+    """Data root the dataset is written to (`g2g data synth --out` overrides it)."""
+    hands: list[str] = field(default_factory=lambda: ["human", "allegro", "shadow"])
+    """Hands to synthesise for: registered names or hand spec TOML paths (`--hands` overrides it)."""
     objects: list[str] = field(default_factory=list)
-    """Object ids to synthesise for; empty = every object of the set."""
+    """Object ids of the experiment's [objects] set to synthesise for; empty = every object of the set."""
     candidates: int = 96
     """Grasp candidates optimised in parallel per (hand, object) in the first round (the most in any round)."""
     iterations: int = 100
@@ -81,8 +87,6 @@ class SynthConfig:
     in-process (0 = one per CPU core; 1 = in this process, physics with its own worker pool)."""
     threads: int = 0
     """torch intra-op threads with jobs = 1 (0 = leave torch's default)."""
-    physics: dict[str, Any] = field(default_factory=dict)
-    """Overrides of the physics test's PhysicsTestConfig fields (e.g. {num_workers = 2})."""
 
     def toml(self) -> str:
         """The resolved config as TOML (stored in every grasp file)."""
@@ -91,7 +95,7 @@ class SynthConfig:
     def digest(self) -> str:
         """Short hash of the fields that change what is generated (not device/threads/objects)."""
         data = to_dict(self)
-        for key in ("device", "threads", "objects", "jobs"):
+        for key in NOT_DIGESTED:
             data.pop(key, None)
         return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
 

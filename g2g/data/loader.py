@@ -152,9 +152,11 @@ class GraspDataset:
         for h in (source_hand, target_hand):
             if h not in hands_m:
                 raise DatasetError(f"{self.root / 'manifest.json'}: no grasps of hand {h!r}; it has {sorted(hands_m)}")
-        self.objects_set = object_set if object_set is not None else load_object_set(manifest.get("object_set") or "procedural")
+        self.objects_set = object_set if object_set is not None else load_object_set(manifest_objects(self.root, manifest))
         hands = hands or {}
-        self.hands = {h: hands.get(h) or load_hand(h) for h in {source_hand, target_hand}}
+        specs = manifest.get("hand_specs", {})
+        self.hands = {h: hands.get(h) or load_hand(h if h not in specs or _registered(h) else specs[h])
+                      for h in {source_hand, target_hand}}
         self.records: dict[tuple[str, str], GraspRecordSet] = {}
         self.usable: dict[tuple[str, str], np.ndarray] = {}
         ids = []
@@ -226,6 +228,30 @@ class GraspDataset:
         for oid in self.object_ids:
             for h in {self.source_hand, self.target_hand}:
                 self.descriptors(h, oid)
+
+
+def manifest_objects(root: Path, manifest: dict[str, Any]) -> Any:
+    """The object-set Config a data root was made with: its manifest's whole [objects] table
+    (older roots: the set's name, at its defaults)."""
+    from g2g.config import ConfigError, make_component_config
+    from g2g.objects import object_set_from_table
+
+    try:
+        if isinstance(manifest.get("objects"), dict):
+            return object_set_from_table(manifest["objects"], f"{root / 'manifest.json'} [objects]")
+        return make_component_config("object_set", manifest.get("object_set") or "procedural")
+    except ConfigError as err:
+        raise DatasetError(str(err)) from None
+
+
+def _registered(hand: str) -> bool:
+    from g2g import registry
+
+    try:
+        registry.get("hand", hand)
+    except registry.RegistryError:
+        return False
+    return True
 
 
 def _obs_to(obs: Observation, device: torch.device) -> Observation:

@@ -18,6 +18,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
+from g2g.data.config import NOT_DIGESTED as NOT_DIGESTED_DATA
 from g2g.data.config import SynthConfig
 from g2g.data.energy import TERMS, EnergyContext, grasp_energy, make_context
 from g2g.data.storage import (
@@ -165,16 +166,38 @@ def optimise(hand: Any, obj: Any, g0: torch.Tensor, cfg: SynthConfig, gen: torch
 # ----------------------------------------------------------------------------- physics
 
 
-def physics_config(cfg: SynthConfig) -> Any:
-    """The physics test config with the synth config's overrides applied."""
-    from g2g.physics.config import PhysicsTestConfig
+def default_objects() -> Any:
+    """The object-set Config synthesis uses when none is given (the procedural set's defaults)."""
+    from g2g.config import make_component_config
 
-    base = PhysicsTestConfig()
-    names = {f.name for f in dataclasses.fields(base)}
-    bad = sorted(set(cfg.physics) - names)
-    if bad:
-        raise DatasetError(f"unknown physics override(s) {bad} in synth config [physics]; allowed: {', '.join(sorted(names))}")
-    return dataclasses.replace(base, **cfg.physics)
+    return make_component_config("object_set", "procedural")
+
+
+def dataset_tables(cfg: SynthConfig, objects: Any, pcfg: Any) -> dict[str, Any]:
+    """Everything that decides a dataset, as TOML tables: [data], [objects] (whole set config), [physics]."""
+    from g2g.config import to_dict
+    from g2g.objects import object_set_table
+
+    return {"data": to_dict(cfg), "objects": object_set_table(objects), "physics": to_dict(pcfg)}
+
+
+#: Physics-test fields that change how fast the test runs, not its outcome (each grasp has its own scene).
+PHYSICS_NOT_DIGESTED = ("workers", "batch_size")
+
+
+def dataset_digest(cfg: SynthConfig, objects: Any, pcfg: Any) -> str:
+    """Short hash of what a data root holds: the synth fields that matter, the object set, the physics test."""
+    import hashlib
+    import json
+
+    from g2g.data.config import NOT_DIGESTED
+
+    tables = dataset_tables(cfg, objects, pcfg)
+    for key in NOT_DIGESTED:
+        tables["data"].pop(key, None)
+    for key in PHYSICS_NOT_DIGESTED:
+        tables["physics"].pop(key, None)
+    return hashlib.sha1(json.dumps(tables, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
 
 def physics_test(hand: Any, obj: Any, g: torch.Tensor, pcfg: Any) -> list[Any]:
@@ -189,10 +212,14 @@ def physics_test(hand: Any, obj: Any, g: torch.Tensor, pcfg: Any) -> list[Any]:
 
 def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", object_set: str = "",
                     physics: Callable[..., list[Any]] | None = None,
-                    progress: Callable[[str], None] | None = None, fast_obj: Any = None) -> GraspRecordSet:
+                    progress: Callable[[str], None] | None = None, fast_obj: Any = None,
+                    physics_config: Any = None, config_text: str = "") -> GraspRecordSet:
     """All rounds for one (hand, object): optimised candidates, each with its physics record.
 
     ``fast_obj``: the object with its grid SDF (``FastSDFObject``), to share between hands.
+    ``physics_config``: the PhysicsTestConfig of the test (default: its defaults); ``physics``: a
+    replacement test ``f(hand, obj, g) -> records`` (tests). ``config_text``: the TOML stored in the
+    file (default: the synth config alone).
     """
     from g2g.data.sdfgrid import FastSDFObject
 
@@ -210,7 +237,11 @@ def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", obje
             hand._g2g_device_copy = hand_d
         if getattr(fast, "grid", None) is not None:
             fast.grid.to(device)
-    pcfg = physics_config(cfg) if physics is None else None
+    if physics is None and physics_config is None:
+        from g2g.physics.config import PhysicsTestConfig
+
+        physics_config = PhysicsTestConfig()
+    pcfg = physics_config if physics is None else None
     run_physics = physics or (lambda h, o, g: physics_test(h, o, g, pcfg))
     gs, succ, rounds, recs, energies = [], [], [], [], {k: [] for k in (*TERMS, "total")}
     timings = {"optimise_s": 0.0, "physics_s": 0.0}
@@ -265,68 +296,115 @@ def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", obje
     return GraspRecordSet(
         hand=hand.name, object_id=obj.id, g=np.concatenate(gs), success=success, records=records,
         energy={k: np.concatenate(v) for k, v in energies.items()}, round=np.concatenate(rounds),
-        object_set=object_set, split=split, config=cfg.toml(), meta=meta,
+        object_set=object_set, split=split, config=config_text or cfg.toml(), meta=meta,
     )
 
 
 # ----------------------------------------------------------------------------- the whole dataset
 
 
-def _check_root_config(out_dir: Path, cfg: SynthConfig, resume: bool) -> None:
-    from g2g.config import ConfigError, from_dict, read_toml, save_config, to_dict
+def _read_root_tables(path: Path) -> tuple[SynthConfig, Any, Any]:
+    """The (synth, object-set, physics) configs a data root was made with, from its synth.toml.
+
+    Roots made before the [data]/[objects]/[physics] layout hold the SynthConfig fields at the top level
+    with ``object_set`` (a set name at its defaults) and ``physics`` (overrides); they are read as such.
+    """
+    from g2g.config import from_dict, make_component_config, read_toml
+    from g2g.objects import object_set_from_table
+    from g2g.physics.config import PhysicsTestConfig
+
+    raw = read_toml(path)
+    if "data" not in raw:  # the old layout
+        raw = dict(raw)
+        name = raw.pop("object_set", "procedural")
+        phys = raw.pop("physics", {})
+        return (from_dict(SynthConfig, raw, str(path)), make_component_config("object_set", name),
+                from_dict(PhysicsTestConfig, phys, str(path), "physics"))
+    return (from_dict(SynthConfig, raw.get("data", {}), str(path), "data"),
+            object_set_from_table(raw.get("objects", {}), f"{path} [objects]"),
+            from_dict(PhysicsTestConfig, raw.get("physics", {}), str(path), "physics"))
+
+
+def _check_root_config(out_dir: Path, cfg: SynthConfig, objects: Any, pcfg: Any, resume: bool) -> None:
+    """Refuse to mix datasets in one root: its synth.toml must decide the same data (then rewrite it)."""
+    from g2g.config import ConfigError, dumps_toml
 
     path = out_dir / "synth.toml"
     if resume and path.exists():
         try:
-            old = from_dict(SynthConfig, read_toml(path), str(path))
+            old = _read_root_tables(path)
         except ConfigError as err:
             raise DatasetError(f"{path}: cannot read the config this data root was made with ({err})") from None
-        if old.digest() != cfg.digest():
-            a, b = to_dict(old), to_dict(cfg)
-            diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k) and k not in ("device", "threads", "objects", "jobs"))
+        if dataset_digest(*old) != dataset_digest(cfg, objects, pcfg):
+            a, b = dataset_tables(*old), dataset_tables(cfg, objects, pcfg)
+            skip = {("data", k) for k in NOT_DIGESTED_DATA} | {("physics", k) for k in PHYSICS_NOT_DIGESTED}
+            diff = sorted(f"{t}.{k}" for t in a for k in set(a[t]) | set(b[t])
+                          if (t, k) not in skip and a[t].get(k) != b[t].get(k))
             raise DatasetError(
                 f"{out_dir} was made with a different synth config (differs in: {', '.join(diff)}); "
                 "use another data root, or resume=False (--no-resume) to redo every pair"
             )
-    save_config(cfg, path)
+    from g2g.atomic import atomic_write_text
+
+    atomic_write_text(path, dumps_toml(dataset_tables(cfg, objects, pcfg)))
 
 
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_init(cfg_toml: str) -> None:
+def _worker_setup(tables_toml: str) -> None:
+    """Read the dataset tables (TOML of :func:`dataset_tables`) into this process's worker state."""
     import tomllib
 
     from g2g.config import from_dict
+    from g2g.objects import object_set_from_table
+    from g2g.physics.config import PhysicsTestConfig
 
-    torch.set_num_threads(1)
-    _WORKER["cfg"] = from_dict(SynthConfig, tomllib.loads(cfg_toml), "synth worker")
+    raw = tomllib.loads(tables_toml)
+    _WORKER.clear()
+    _WORKER["cfg"] = from_dict(SynthConfig, raw["data"], "synth worker", "data")
+    _WORKER["objects_cfg"] = object_set_from_table(raw["objects"], "synth worker [objects]")
+    _WORKER["pcfg"] = from_dict(PhysicsTestConfig, raw["physics"], "synth worker", "physics")
+    _WORKER["config_text"] = tables_toml
     _WORKER["hands"], _WORKER["fast"] = {}, {}
 
 
+def _worker_init(tables_toml: str) -> None:
+    from g2g.runtime import die_with_parent
+
+    die_with_parent()
+    torch.set_num_threads(1)
+    _worker_setup(tables_toml)
+
+
 def _make_pair(out_dir: str, h: str, o: str, physics: Callable[..., list[Any]] | None = None,
-               cfg: SynthConfig | None = None, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Synthesise and save one pair (in a worker process or in-process); returns its summary."""
+               progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Synthesise and save one pair (in a worker process or in-process); returns its summary.
+
+    ``h`` is a registered hand name or a spec path; files are named by the hand's own name.
+    """
     from g2g.data.sdfgrid import FastSDFObject
     from g2g.hands import load_hand
-    from g2g.objects import load_object_set
+    from g2g.objects import load_object_set, object_set_table
 
-    cfg = cfg or _WORKER["cfg"]
+    cfg = _WORKER["cfg"]
     hands = _WORKER.setdefault("hands", {})
     fast = _WORKER.setdefault("fast", {})
     if "objset" not in _WORKER:
-        _WORKER["objset"] = load_object_set(cfg.object_set)
+        _WORKER["objset"] = load_object_set(_WORKER["objects_cfg"])
     objset = _WORKER["objset"]
     hand = hands.get(h) or hands.setdefault(h, load_hand(h))
     obj = objset.get(o)
     if o not in fast:
         fast.clear()
         fast[o] = FastSDFObject(obj, cfg.sdf_grid)
-    rs = synthesize_pair(hand, obj, cfg, split=objset.split(o), object_set=cfg.object_set, physics=physics,
-                         progress=progress, fast_obj=fast[o])
-    path = grasp_path(Path(out_dir), h, o)
+    set_name = object_set_table(_WORKER["objects_cfg"])["name"]
+    rs = synthesize_pair(hand, obj, cfg, split=objset.split(o), object_set=set_name, physics=physics,
+                         progress=progress, fast_obj=fast[o], physics_config=_WORKER["pcfg"],
+                         config_text=_WORKER["config_text"])
+    path = grasp_path(Path(out_dir), hand.name, o)
     save_grasps(path, rs)
-    return {"hand": h, "object": o, "num": len(rs), "success": int(rs.success.sum()), "time_s": rs.meta["time_s"],
+    return {"hand": hand.name, "object": o, "num": len(rs), "success": int(rs.success.sum()), "time_s": rs.meta["time_s"],
             "cpu_s": rs.meta["cpu_s"], "path": str(path)}
 
 
@@ -340,33 +418,47 @@ def _make_pair_safe(out_dir: str, h: str, o: str) -> dict[str, Any]:
         return {"hand": h, "object": o, "error": f"{type(err).__name__}: {err}", "traceback": traceback.format_exc()}
 
 
-
-def synthesize(cfg: SynthConfig, out_dir: str | Path, hands: list[str], resume: bool = True,
-               show_progress: bool = True, physics: Callable[..., list[Any]] | None = None) -> dict[str, Any]:
+def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[str] | None = None,
+               resume: bool = True, show_progress: bool = True, physics: Callable[..., list[Any]] | None = None,
+               *, objects: Any = None, physics_config: Any = None) -> dict[str, Any]:
     """Make (or finish) a dataset: every (hand, object) pair not yet on disk. Returns a summary.
 
+    ``objects``: the object-set Config (the experiment's [objects]; default: the procedural set);
+    ``physics_config``: the PhysicsTestConfig (the experiment's [physics]; default: its defaults);
+    ``out_dir``/``hands`` default to ``cfg.root``/``cfg.hands``; a hand is a name or a spec path.
     Pairs run in ``cfg.jobs`` worker processes (0 = one per core); each finished pair is written
-    atomically and the manifest rewritten, so an interrupted run resumes where it stopped.
+    atomically and the manifest rewritten, so an interrupted run resumes where it stopped. Everything
+    is checked (object set, ids, hands) before anything is written.
     """
     from tqdm import tqdm
 
-    from g2g.objects import load_object_set
+    from g2g.hands import load_hand
+    from g2g.objects import load_object_set, object_set_table
+    from g2g.physics.config import PhysicsTestConfig
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    _check_root_config(out_dir, cfg, resume)
-    objset = load_object_set(cfg.object_set)
+    objects = objects if objects is not None else default_objects()
+    pcfg = physics_config if physics_config is not None else PhysicsTestConfig()
+    out_dir = Path(out_dir if out_dir is not None else cfg.root)
+    hand_args = list(hands if hands is not None else cfg.hands)
+    if not hand_args:
+        raise DatasetError("no hands to synthesise for; expected names or spec paths in data.hands or --hands")
+    objset = load_object_set(objects)
+    set_name = object_set_table(objects)["name"]
     ids = list(cfg.objects) or list(objset.ids())
     unknown = sorted(set(ids) - set(objset.ids()))
     if unknown:
-        raise DatasetError(f"unknown object id(s) {unknown} in synth config 'objects' for object set {cfg.object_set!r}")
-    from g2g.hands import load_hand
-
-    for h in hands:
-        load_hand(h)  # unknown hand names fail here, before any work
-    pairs = [(h, o) for o in ids for h in hands]  # objects outer: one SDF grid per object
-    todo = [(h, o) for h, o in pairs if not (resume and is_complete(out_dir, h, o))]
-    write_manifest(out_dir, {"object_set": cfg.object_set, "synth_digest": cfg.digest()})
+        raise DatasetError(f"unknown object id(s) {unknown} in synth config 'objects' for object set {set_name!r}")
+    names = {}
+    for h in hand_args:  # unknown hands and bad spec files fail here, before any work
+        names[h] = load_hand(h).name
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _check_root_config(out_dir, cfg, objects, pcfg, resume)
+    pairs = [(h, o) for o in ids for h in hand_args]  # objects outer: one SDF grid per object
+    todo = [(h, o) for h, o in pairs if not (resume and is_complete(out_dir, names[h], o))]
+    specs = {names[h]: str(Path(h).resolve()) for h in hand_args if names[h] != h}
+    write_manifest(out_dir, {"object_set": set_name, "objects": object_set_table(objects),
+                             "synth_digest": dataset_digest(cfg, objects, pcfg),
+                             **({"hand_specs": specs} if specs else {})})
     done_now: list[dict[str, Any]] = []
     bar = tqdm(total=len(pairs), initial=len(pairs) - len(todo), desc="synth", unit="pair", disable=not show_progress)
     t0 = time.perf_counter()
@@ -376,6 +468,7 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path, hands: list[str], resume: 
     errors: list[dict[str, Any]] = []
 
     def finished(summary: dict[str, Any]) -> None:
+        summary["hand"] = names.get(summary["hand"], summary["hand"])
         if "error" in summary:
             errors.append(summary)
             bar.write(f"error: {summary['hand']}/{summary['object']} failed ({summary['error']}); re-run to retry it")
@@ -385,22 +478,23 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path, hands: list[str], resume: 
         bar.set_postfix_str(f"{summary['hand']}/{summary['object']} {summary['success']}/{summary['num']} pass")
         bar.update(1)
 
+    tables = dataset_tables(cfg, objects, pcfg)
     try:
         if jobs <= 1 or physics is not None:
             if cfg.threads > 0:
                 torch.set_num_threads(cfg.threads)
-            _WORKER.clear()
+            _worker_setup(dumps_tables(tables))
             for h, o in todo:
-                bar.set_postfix_str(f"{h}/{o}")
-                finished(_make_pair(str(out_dir), h, o, physics=physics, cfg=cfg,
-                                    progress=lambda msg, h=h, o=o: bar.set_postfix_str(f"{h}/{o} {msg}")))
+                bar.set_postfix_str(f"{names[h]}/{o}")
+                finished(_make_pair(str(out_dir), h, o, physics=physics,
+                                    progress=lambda msg, h=names[h], o=o: bar.set_postfix_str(f"{h}/{o} {msg}")))
         else:
             import multiprocessing as mp
             from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-            wcfg = dataclasses.replace(cfg, physics={**cfg.physics, "workers": 1})
+            tables["physics"]["workers"] = 1
             with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                                     initargs=(wcfg.toml(),)) as pool:
+                                     initargs=(dumps_tables(tables),)) as pool:
                 queue = list(todo)
                 running = set()
                 while queue or running:
@@ -414,4 +508,11 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path, hands: list[str], resume: 
         bar.close()
         write_manifest(out_dir)
     return {"pairs": len(pairs), "skipped": len(pairs) - len(todo), "made": done_now, "errors": errors,
-            "time_s": time.perf_counter() - t0}
+            "time_s": time.perf_counter() - t0, "hands": [names[h] for h in hand_args]}
+
+
+def dumps_tables(tables: dict[str, Any]) -> str:
+    """TOML text of dataset tables."""
+    from g2g.config import dumps_toml
+
+    return dumps_toml(tables)

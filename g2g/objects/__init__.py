@@ -29,6 +29,8 @@ __all__ = [
     "cache_dir",
     "convex_decomposition",
     "load_object_set",
+    "object_set_from_table",
+    "object_set_table",
     "prepare_mesh",
 ]
 
@@ -57,3 +59,20 @@ def load_object_set(cfg_or_name: Any = "procedural", **overrides: Any) -> Object
             )
         cfg = dataclasses.replace(cfg, **overrides)
     return registry.build("object_set", cfg)
+
+
+def object_set_table(cfg: Any) -> dict[str, Any]:
+    """The whole Config of an object set as a plain table with its ``name`` (stored in dataset manifests)."""
+    from g2g import registry
+    from g2g.config import to_dict
+
+    return {**to_dict(cfg), "name": registry.name_of(cfg, "object_set")}
+
+
+def object_set_from_table(table: dict[str, Any], source: str = "<table>") -> Any:
+    """The object-set Config that :func:`object_set_table` wrote (ConfigError naming ``source`` if unusable)."""
+    from g2g.config import ConfigError, from_dict_component
+
+    if not isinstance(table, dict) or not table.get("name"):
+        raise ConfigError(f"{source}: expected an object-set table with a 'name', got {table!r}")
+    return from_dict_component("object_set", table, source)

@@ -248,18 +248,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+EXIT_INTERRUPTED = 130
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """Errors that mean bad input (a file, key or argument): one line, exit 2."""
+    from g2g.data.storage import DatasetError
+    from g2g.hands.spec import HandSpecError
+    from g2g.objects.base import ObjectSetError
+
+    return (ConfigError, registry.RegistryError, CLIError, FileNotFoundError, DatasetError, ObjectSetError, HandSpecError)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra and args.command not in _NOT_YET:  # placeholders accept any arguments until they land
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     if not getattr(args, "func", None):
         parser.print_help()
         return EXIT_USAGE
     try:
         return int(args.func(args) or 0)
-    except (ConfigError, registry.RegistryError, CLIError) as err:
-        print(f"g2g: error: {err}", file=sys.stderr)
-        return EXIT_USAGE
-    except FileNotFoundError as err:
+    except KeyboardInterrupt:
+        print(f"g2g {args.command}: interrupted; every finished file was kept (re-run the same command to resume)",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except _user_errors() as err:
         print(f"g2g: error: {err}", file=sys.stderr)
         return EXIT_USAGE
 

@@ -66,6 +66,41 @@ def make_component_config(kind: str, name: str, where: str = "") -> Any:
     return cfg
 
 
+def check_ranges(cfg: Any, **rules: str) -> None:
+    """Raise ValueError naming the first field of ``cfg`` outside its range (call from ``__post_init__``).
+
+    A rule is ``">0"``, ``">=0"``, ``"<=1"`` ... or an interval ``"[0,1]"``, ``"(0,1]"``, ``"[0,180)"``;
+    on a tuple field it applies to every item. Every float field must also be finite (no nan/inf).
+    """
+    import math
+    import operator
+    import re
+
+    ops = {">": operator.gt, ">=": operator.ge, "<": operator.lt, "<=": operator.le}
+    for fld in dataclasses.fields(cfg):
+        value = getattr(cfg, fld.name)
+        items = list(value) if isinstance(value, (tuple, list)) else [value]
+        nums = [v for v in items if isinstance(v, (int, float)) and not isinstance(v, bool)]
+        for v in nums:
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"{fld.name!r} must be a finite number, got {value!r}")
+        rule = rules.get(fld.name)
+        if rule is None:
+            continue
+        m = re.fullmatch(r"([\[(])\s*([-\d.e]+)\s*,\s*([-\d.e]+)\s*([\])])", rule)
+        for v in nums:
+            if m:
+                lo, hi = float(m[2]), float(m[3])
+                ok = (v >= lo if m[1] == "[" else v > lo) and (v <= hi if m[4] == "]" else v < hi)
+                want = f"in {rule}"
+            else:
+                op, bound = re.fullmatch(r"(>=|<=|>|<)\s*([-\d.e]+)", rule).groups()  # type: ignore[union-attr]
+                ok = ops[op](v, float(bound))
+                want = f"{op} {bound}"
+            if not ok:
+                raise ValueError(f"{fld.name!r} must be {want}, got {value!r}")
+
+
 # ----------------------------------------------------------------------------- field docs
 
 

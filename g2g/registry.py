@@ -122,7 +122,13 @@ def discover(kind: str | None = None) -> None:
     if not _plugins_loaded:
         _plugins_loaded = True
         for ep in entry_points(group=PLUGIN_GROUP):
-            ep.load()
+            try:
+                ep.load()
+            except Exception as err:  # noqa: BLE001 - one broken plugin must not break every command
+                import sys
+
+                print(f"g2g: warning: plugin {ep.name!r} ({ep.value}) failed to load and was skipped: "
+                      f"{type(err).__name__}: {err}", file=sys.stderr)
 
 
 def get(kind: str, name: str, where: str = "") -> Entry:

@@ -59,6 +59,22 @@ def synth_command(cfg: SynthConfig, out_dir: Path | None = None, hands: list[str
     return 0
 
 
+def _json(info: dict[str, Any]) -> str:
+    """Strict JSON: NaN and infinities (no value) become null."""
+    import math
+
+    def clean(v: Any) -> Any:
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [clean(x) for x in v]
+        return v
+
+    return json.dumps(clean(info), indent=1, default=str, allow_nan=False)
+
+
 def data_show_command(path: str | Path, hand: str | None = None) -> int:
     """Summarise a data root, a grasp file, or a MultiGripperGrasp JSON file."""
     from g2g.data.stats import dataset_stats, format_stats, pair_stats
@@ -73,7 +89,10 @@ def data_show_command(path: str | Path, hand: str | None = None) -> int:
 
             gripper = hand or path.stem.split("-", 1)[0]
             rs = read_mgg_file(path, load_hand(gripper))
-            print(json.dumps({"hand": rs.hand, "object": rs.object_id, **pair_stats(rs)}, indent=1, default=str))
+            info = {"hand": rs.hand, "object": rs.object_id, **pair_stats(rs)}
+            if not rs.meta.get("label_version", 1):  # no labels: nothing is known about success
+                info.update(untested=True, num_success=None, success_rate=None)
+            print(_json(info))
         else:
             rs = load_grasps(path)
             info = {
@@ -83,7 +102,7 @@ def data_show_command(path: str | Path, hand: str | None = None) -> int:
                 "energy_mean": {k: float(np.mean(v)) for k, v in rs.energy.items()},
                 **pair_stats(rs),
             }
-            print(json.dumps(info, indent=1, default=str))
+            print(_json(info))
     except DatasetError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

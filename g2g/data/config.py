@@ -7,7 +7,7 @@ import json
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from g2g.config import to_dict, to_toml
+from g2g.config import check_ranges, to_dict, to_toml
 
 
 #: SynthConfig fields that change where or how fast a dataset is made, not what it holds.
@@ -88,6 +88,18 @@ class SynthConfig:
     threads: int = 0
     """torch intra-op threads with jobs = 1 (0 = leave torch's default)."""
 
+    def __post_init__(self) -> None:
+        check_ranges(
+            self, candidates=">0", iterations=">=0", rounds=">=1", num_valid=">=0", step_size=">0",
+            joint_step_scale=">=0", step_size_period=">=1", mu="(0,1]", starting_temperature=">0",
+            temperature_decay="(0,1]", annealing_period=">=1", switch_possibility="[0,1]", num_contacts=">=1",
+            w_fc=">=0", w_dis=">=0", w_pen=">=0", w_spen=">=0", w_joints=">=0", spen_threshold=">=0",
+            object_points=">=1", hand_points=">=0", sdf_grid=">=0", init_distance=">=0", init_jitter_angle="[0,180]",
+            init_close="[0,1]", init_joint_noise=">=0", jobs=">=0", threads=">=0",
+        )
+        if self.init_distance[0] > self.init_distance[1] or self.init_close[0] > self.init_close[1]:
+            raise ValueError(f"ranges are (low, high): got init_distance={self.init_distance}, init_close={self.init_close}")
+
     def toml(self) -> str:
         """The resolved config as TOML (stored in every grasp file)."""
         return to_toml(self)
@@ -127,6 +139,10 @@ class ObservationConfig:
     num_anchors: int = 5
     """Contact anchors kept by farthest-point sampling (paper: 5)."""
 
+    def __post_init__(self) -> None:
+        check_ranges(self, hand_points=">=1", object_points=">=1", noise=">=0", image_size=">=1", fov="[0,180)",
+                     view_scale=">0", camera_distance=">0", anchor_threshold=">=0", num_anchors=">=1")
+
 
 @dataclass
 class LoaderConfig:
@@ -148,3 +164,6 @@ class LoaderConfig:
     """Random seed of the batch sampler."""
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     """How each grasp is observed."""
+
+    def __post_init__(self) -> None:
+        check_ranges(self, batch_size=">=1", min_grasps=">=0", object_points=">=1")

@@ -96,7 +96,7 @@ def read_mgg_file(path: str | Path, hand: Any, min_fall_time: float = 0.0) -> Gr
     """One MultiGripperGrasp JSON -> GraspRecordSet in g2g's layout for ``hand``.
 
     ``success``: v2 ``result == 1``; v1 ``fall_time > min_fall_time`` (failed grasps are negative);
-    all True for an untested file. Label arrays go to ``records``; scalar labels to ``meta``.
+    all False for an untested file (``meta["label_version"] == 0``), so untested grasps never count as successes. Label arrays go to ``records``; scalar labels to ``meta``.
     """
     path = Path(path)
     try:
@@ -109,6 +109,9 @@ def read_mgg_file(path: str | Path, hand: Any, min_fall_time: float = 0.0) -> Gr
         raise DatasetError(f"{path}: expected a JSON object with 'gripper', 'object_id', 'pose', 'dofs'")
     if "gripper" not in data:
         raise DatasetError(f"{path}: missing field 'gripper'")
+    if str(data["gripper"]).lower() != str(hand.name).lower():
+        raise DatasetError(f"{path}: field 'gripper' is {data['gripper']!r}, but the hand given is {hand.name!r}; "
+                           f"expected grasps of {hand.name!r} (pass the matching hand, e.g. --hand {data['gripper']})")
     obj_key = "object_id" if "object_id" in data else "object_ID" if "object_ID" in data else None
     if obj_key is None:
         raise DatasetError(f"{path}: missing field 'object_id'")
@@ -142,8 +145,8 @@ def read_mgg_file(path: str | Path, hand: Any, min_fall_time: float = 0.0) -> Gr
         success = fall > min_fall_time
         records["fall_time"] = fall.astype(np.float32)
         version = 1
-    else:
-        success = np.ones(n, bool)
+    else:  # untested: no grasp is known to succeed (meta label_version = 0 says so)
+        success = np.zeros(n, bool)
         version = 0
     for key in ("result_time", "slip_time"):
         if key in data:

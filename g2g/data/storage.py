@@ -177,6 +177,11 @@ _REQUIRED = ("format_version", "hand", "object_id", "g", "success")
 def load_grasps(path: str | os.PathLike) -> GraspRecordSet:
     """Read one (hand, object) file; a corrupt file or a missing field raises DatasetError naming it."""
     path = Path(path)
+    if path.is_dir():
+        raise DatasetError(f"{path}: is a folder; expected a grasp .npz file")
+    if path.exists() and not zipfile.is_zipfile(path):
+        raise DatasetError(f"{path}: not a grasp file; expected an .npz archive (np.savez) with fields "
+                           f"{', '.join(_REQUIRED)}")
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}

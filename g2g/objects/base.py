@@ -69,6 +69,8 @@ def prepare_mesh(mesh: trimesh.Trimesh, where: str, repair: bool = True) -> trim
     mesh.update_faces(mesh.nondegenerate_faces())
     mesh.update_faces(mesh.unique_faces())
     mesh.remove_unreferenced_vertices()
+    if len(mesh.faces) == 0 or not mesh.area > 0:
+        raise ObjectSetError(f"{where}: every triangle has zero area (a degenerate mesh); expected a closed triangle mesh")
     if not mesh.is_watertight and repair:
         trimesh.repair.fill_holes(mesh)
         mesh.merge_vertices()

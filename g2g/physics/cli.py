@@ -35,6 +35,10 @@ def read_grasps_file(path: Path, param_dim: int | None = None) -> dict[str, tupl
     path = Path(path)
     if not path.exists():
         raise GraspFileError(f"grasps file not found: {path}")
+    import zipfile
+
+    if path.is_dir() or not zipfile.is_zipfile(path):
+        raise GraspFileError(f"{path}: not an .npz archive; expected np.savez keys 'g' + 'object_id' or 'g/<object_id>'")
     try:
         data = np.load(path, allow_pickle=False)
     except Exception as err:  # noqa: BLE001
@@ -62,14 +66,22 @@ def read_grasps_file(path: Path, param_dim: int | None = None) -> dict[str, tupl
         for oid in dict.fromkeys(ids.tolist()):
             rows = np.nonzero(ids == oid)[0]
             out[oid] = (g[rows], rows)
-        return out
+        return _nonempty(path, out)
     per = [k for k in keys if k.startswith("g/")]
     if not per:
         raise GraspFileError(f"{path}: no grasps: expected keys 'g' + 'object_id', or 'g/<object_id>' (keys: {keys})")
     for k in per:
         g = check(k, data[k])
         out[k[2:]] = (g, np.arange(g.shape[0]))
-    return out
+    return _nonempty(path, out)
+
+
+def _nonempty(path: Path, groups: dict[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The groups with rows; none at all is an error (a rate over no grasps means nothing)."""
+    groups = {k: v for k, v in groups.items() if len(v[0])}
+    if not groups:
+        raise GraspFileError(f"{path}: holds no grasps (0 rows); expected at least one (N, param_dim) row")
+    return groups
 
 
 def _atomic_write_lines(path: Path, lines: list[str]) -> None:

@@ -113,3 +113,15 @@ class PhysicsTestConfig:
 
     workers: int = 0
     """Worker processes; 0 = one per CPU core, 1 = run in this process."""
+
+    def __post_init__(self) -> None:
+        from g2g.config import check_ranges
+
+        check_ranges(
+            self, timestep=">0", substeps=">=1", settle_steps=">=0", settle_min_steps=">=0", settle_tol=">0",
+            push_accel=">=0", push_steps=">=1", threshold=">0", stiffness=">=0", damping=">=0",
+            max_joint_velocity=">0", hand_density=">=0", armature=">=0", force_limit=">0", squeeze_distance=">=0",
+            friction=">=0", density=">0", object_linear_damping=">=0", object_angular_damping=">=0",
+            position_iterations=">=1", velocity_iterations=">=0", contact_offset=">=0",
+            max_depenetration_velocity=">0", bounce_threshold=">=0", flung_distance=">0", batch_size=">=1", workers=">=0",
+        )

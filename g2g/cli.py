@@ -150,9 +150,13 @@ def cmd_data_synth(args: argparse.Namespace) -> int:
     cfg = _experiment_config(args)
     if _maybe_print_config(args, cfg):
         return 0
-    code = synth_command(cfg.data, out_dir=args.out, hands=args.hands, resume=not args.no_resume)
+    if args.out is not None:
+        cfg.data.root = str(args.out)
+    if args.hands is not None:
+        cfg.data.hands = list(args.hands)
+    code = synth_command(cfg.data, resume=not args.no_resume, objects=cfg.objects, physics_config=cfg.physics)
     if code in (0, 1):  # the data root now holds what this config made
-        save_config(cfg, Path(args.out) / "config.toml")
+        save_config(cfg, Path(cfg.data.root) / "config.toml")
     return code
 
 
@@ -262,8 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     data = sub.add_parser("data", help="grasp datasets").add_subparsers(dest="data_command", metavar="ACTION", required=True)
     p = data.add_parser("synth", help="synthesise a physics-checked grasp dataset")
-    p.add_argument("--out", type=Path, default=Path("data/g2g-default"), help="dataset folder")
-    p.add_argument("--hands", nargs="+", default=["human", "allegro", "shadow"], help="hand names (default: human allegro shadow)")
+    p.add_argument("--out", type=Path, default=None, help="dataset folder (overrides data.root, default data/g2g-default)")
+    p.add_argument("--hands", nargs="+", default=None,
+                   help="hand names or spec paths (overrides data.hands, default: human allegro shadow)")
     p.add_argument("--no-resume", action="store_true", help="redo (hand, object) pairs that are already done")
     _add_config_args(p)
     p.set_defaults(func=cmd_data_synth)
@@ -304,18 +309,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+EXIT_INTERRUPTED = 130
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """Errors that mean bad input (a file, key or argument): one line, exit 2."""
+    from g2g.data.storage import DatasetError
+    from g2g.hands.spec import HandSpecError
+    from g2g.objects.base import ObjectSetError
+
+    return (ConfigError, registry.RegistryError, CLIError, FileNotFoundError, DatasetError, ObjectSetError, HandSpecError)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra and args.command not in _NOT_YET:  # placeholders accept any arguments until they land
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     if not getattr(args, "func", None):
         parser.print_help()
         return EXIT_USAGE
     try:
         return int(args.func(args) or 0)
-    except (ConfigError, registry.RegistryError, CLIError) as err:
-        print(f"g2g: error: {err}", file=sys.stderr)
-        return EXIT_USAGE
-    except FileNotFoundError as err:
+    except KeyboardInterrupt:
+        print(f"g2g {args.command}: interrupted; every finished file was kept (re-run the same command to resume)",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except _user_errors() as err:
         print(f"g2g: error: {err}", file=sys.stderr)
         return EXIT_USAGE
 

@@ -7,17 +7,23 @@ import json
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from g2g.config import to_dict, to_toml
+from g2g.config import check_ranges, to_dict, to_toml
+
+
+#: SynthConfig fields that change where or how fast a dataset is made, not what it holds.
+NOT_DIGESTED = ("device", "threads", "objects", "jobs", "root", "hands")
 
 
 @dataclass
 class SynthConfig:
     """DexGraspNet-style grasp synthesis (annealed MALA on a grasp energy), then the physics test."""
 
-    object_set: str = "procedural"
-    """Registered object set whose objects are grasped (registry kind 'object_set')."""
+    root: str = "data/g2g-default"
+    """Data root the dataset is written to (`g2g data synth --out` overrides it)."""
+    hands: list[str] = field(default_factory=lambda: ["human", "allegro", "shadow"])
+    """Hands to synthesise for: registered names or hand spec TOML paths (`--hands` overrides it)."""
     objects: list[str] = field(default_factory=list)
-    """Object ids to synthesise for; empty = every object of the set."""
+    """Object ids of the experiment's [objects] set to synthesise for; empty = every object of the set."""
     candidates: int = 96
     """Grasp candidates optimised in parallel per (hand, object) in the first round (the most in any round)."""
     iterations: int = 100
@@ -81,8 +87,18 @@ class SynthConfig:
     in-process (0 = one per CPU core; 1 = in this process, physics with its own worker pool)."""
     threads: int = 0
     """torch intra-op threads with jobs = 1 (0 = leave torch's default)."""
-    physics: dict[str, Any] = field(default_factory=dict)
-    """Overrides of the physics test's PhysicsTestConfig fields (e.g. {num_workers = 2})."""
+
+    def __post_init__(self) -> None:
+        check_ranges(
+            self, candidates=">0", iterations=">=0", rounds=">=1", num_valid=">=0", step_size=">0",
+            joint_step_scale=">=0", step_size_period=">=1", mu="(0,1]", starting_temperature=">0",
+            temperature_decay="(0,1]", annealing_period=">=1", switch_possibility="[0,1]", num_contacts=">=1",
+            w_fc=">=0", w_dis=">=0", w_pen=">=0", w_spen=">=0", w_joints=">=0", spen_threshold=">=0",
+            object_points=">=1", hand_points=">=0", sdf_grid=">=0", init_distance=">=0", init_jitter_angle="[0,180]",
+            init_close="[0,1]", init_joint_noise=">=0", jobs=">=0", threads=">=0",
+        )
+        if self.init_distance[0] > self.init_distance[1] or self.init_close[0] > self.init_close[1]:
+            raise ValueError(f"ranges are (low, high): got init_distance={self.init_distance}, init_close={self.init_close}")
 
     def toml(self) -> str:
         """The resolved config as TOML (stored in every grasp file)."""
@@ -91,7 +107,7 @@ class SynthConfig:
     def digest(self) -> str:
         """Short hash of the fields that change what is generated (not device/threads/objects)."""
         data = to_dict(self)
-        for key in ("device", "threads", "objects", "jobs"):
+        for key in NOT_DIGESTED:
             data.pop(key, None)
         return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
 
@@ -123,6 +139,10 @@ class ObservationConfig:
     num_anchors: int = 5
     """Contact anchors kept by farthest-point sampling (paper: 5)."""
 
+    def __post_init__(self) -> None:
+        check_ranges(self, hand_points=">=1", object_points=">=1", noise=">=0", image_size=">=1", fov="[0,180)",
+                     view_scale=">0", camera_distance=">0", anchor_threshold=">=0", num_anchors=">=1")
+
 
 @dataclass
 class LoaderConfig:
@@ -144,3 +164,6 @@ class LoaderConfig:
     """Random seed of the batch sampler."""
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     """How each grasp is observed."""
+
+    def __post_init__(self) -> None:
+        check_ranges(self, batch_size=">=1", min_grasps=">=0", object_points=">=1")

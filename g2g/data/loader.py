@@ -139,7 +139,9 @@ class GraspDataset:
 
     def __init__(self, root: str | Path, source_hand: str, target_hand: str, split: str | None = "train",
                  cfg: LoaderConfig | None = None, device: str | torch.device = "cpu", object_set: Any = None,
-                 hands: dict[str, Any] | None = None):
+                 hands: dict[str, Any] | None = None, costs: dict[str, Any] | None = None):
+        """``costs`` (label -> OTCost) gives the descriptors to attach, e.g. the experiment's ``[bridge.cost]``;
+        without it, ``cfg.costs`` names registered costs at their defaults."""
         from g2g.hands import load_hand
         from g2g.objects import load_object_set
 
@@ -174,7 +176,10 @@ class GraspDataset:
             if ok:
                 ids.append(oid)
         self.object_ids = ids
-        self.costs = default_costs(self.cfg.costs) if self.cfg.descriptors else {}
+        if costs is not None:
+            self.costs = dict(costs) if self.cfg.descriptors else {}
+        else:
+            self.costs = default_costs(self.cfg.costs) if self.cfg.descriptors else {}
         self.cache = DescriptorCache(self.root)
         self._rng = np.random.default_rng(self.cfg.seed)
         self._surface: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}

@@ -89,9 +89,8 @@ class DiffusionTranslator(_LatentTranslator):
             _, cond = self._condition(query, num_samples)
             n = len(query) * num_samples
             nets = self.parts["nets"]
-            out = diffusion.sample(lambda t, x: nets(t, x, cond), (n, self.cfg.vae.latent_dim), generator,
-                                   trajectory=trajectory)
-            z1, traj = out if isinstance(out, tuple) else (out, None)
+            z1, traj = diffusion.sample(lambda t, x: nets(t, x, cond), (n, self.cfg.vae.latent_dim), generator,
+                                        trajectory=trajectory, device=self.device)
             g = self._decode(z1)
             gt = torch.stack([self._decode(zs) for zs in traj], 1) if (trajectory and traj is not None) else None
             return g, gt

@@ -1,40 +1,94 @@
 """The experiment config: every component's Config composed into one tree.
 
 Presets in ``conf/*.toml`` override these defaults; ``--set a.b=v`` overrides
-those. Every run saves the fully resolved tree beside its outputs.
+those. Every run saves the fully resolved tree beside its outputs. Each stage takes the typed config
+of the component it uses from here (one fact, one place): synthesis ``objects``/``physics``/``data``,
+the VAEs ``vae`` and ``train.vae``, the bridge ``bridge`` and ``train.bridge``, and so on.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
+from g2g.bridge.diffusion import DiffusionConfig
 from g2g.config import component
 from g2g.data.config import LoaderConfig, SynthConfig
+from g2g.models.object_encoder import ObjectEncoderConfig
+from g2g.models.vae import VAEConfig
 from g2g.ot import OTConfig
 from g2g.physics.config import PhysicsTestConfig
+from g2g.train.config import TrainerConfig
 
 
 @dataclass
 class BridgeConfig:
-    """The Schrödinger bridge between source and target latents, and its coupling."""
+    """The Schrödinger bridge between source and target latents, its networks, coupling and sampler."""
 
     sigma: float = 0.1
-    """Brownian-bridge noise scale of [SF]²M (the authors' model_config uses 0.1)."""
+    """Brownian-bridge noise scale of [SF]²M (the authors' model_config uses 0.1), in standardised latent units."""
     cost: Any = component("cost", "pose")
     """OT ground cost that couples source and target grasps (registry kind 'cost')."""
     ot: OTConfig = field(default_factory=OTConfig)
     """Minibatch OT solver and pair sampling."""
+    ot_reg_from_sigma: bool = False
+    """With ot.method = 'sinkhorn': use the entropic regulariser that [SF]²M's bridge implies, 2σ² (torchcfm's
+    choice), instead of ot.reg. The exact solver ignores it."""
+    backbone: Any = component("backbone", "uvit")
+    """Network of v_θ and s_θ (registry kind 'backbone': 'uvit' as in the paper, 'mlp' for fast CPU presets)."""
+    shared_trunk: bool = False
+    """One backbone with two heads for v_θ and s_θ instead of two networks (the paper: two)."""
+    sampler: Any = component("sampler", "euler_maruyama")
+    """Integrator used at inference (registry kind 'sampler'), with its step count."""
+    standardise_latents: bool = True
+    """Work in per-dimension standardised VAE latents (σ then means the same for every VAE); false: raw latents."""
+
+    def __post_init__(self) -> None:
+        if not self.sigma > 0:
+            raise ValueError(f"sigma must be > 0, got {self.sigma}")
+
+
+@dataclass
+class DiffusionBaselineConfig(DiffusionConfig):
+    """The diffusion baseline: schedule and sampler (below) and its network."""
+
+    backbone: Any = component("backbone", "uvit")
+    """Network of ε_θ (same family as the bridge's)."""
+
+
+@dataclass
+class TrainConfig:
+    """Training of each stage: one trainer config per stage, and the batch shapes."""
+
+    vae: TrainerConfig = field(default_factory=lambda: TrainerConfig(steps=20000, lr=3e-4, ema_start=0))
+    """The per-hand VAEs (paper: 18 epochs, batch 256, lr 3e-4)."""
+    objects: TrainerConfig = field(default_factory=lambda: TrainerConfig(steps=5000, lr=3e-4, ema_start=0))
+    """Object-encoder pretraining by autoencoding."""
+    bridge: TrainerConfig = field(default_factory=lambda: TrainerConfig(steps=20000, lr=2e-4, warmup_steps=256))
+    """The bridge nets (paper Table 10: 20k steps, lr 2e-4, warmup 256, clip 1, EMA 0.999 from step 10k)."""
+    diffusion: TrainerConfig = field(default_factory=lambda: TrainerConfig(steps=20000, lr=2e-4, warmup_steps=256))
+    """The diffusion baseline (trained like the bridge)."""
+    vae_batch_size: int = 256
+    """Grasps per VAE step (paper: 256)."""
+    objects_batch_size: int = 32
+    """Object clouds per object-encoder step."""
+    objects_per_step: int = 2
+    """Objects per bridge/diffusion step; each brings loader.batch_size source and target grasps (the OT minibatch)."""
+
+    def __post_init__(self) -> None:
+        for name in ("vae_batch_size", "objects_batch_size", "objects_per_step"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
 
 
 @dataclass
 class ExperimentConfig:
-    """One g2g experiment: hands, objects, physics, data, bridge."""
+    """One g2g experiment: hands, objects, physics, data, models, training, method."""
 
     seed: int = 0
     """Global random seed."""
     output_dir: str = "runs/default"
-    """Where the run writes its outputs (and its resolved config.toml)."""
+    """Where the run writes its outputs: one folder per stage (vae-HAND, objects, bridge, diffusion, eval)."""
     source_hand: Any = component("hand", "human")
     """Hand whose observed grasps are translated (registry kind 'hand')."""
     target_hand: Any = component("hand", "allegro")
@@ -44,8 +98,20 @@ class ExperimentConfig:
     physics: PhysicsTestConfig = field(default_factory=PhysicsTestConfig)
     """The six-push physics success test."""
     data: SynthConfig = field(default_factory=SynthConfig)
-    """Grasp-dataset synthesis (g2g data synth)."""
+    """Grasp-dataset synthesis (g2g data synth) and where the dataset lives."""
     loader: LoaderConfig = field(default_factory=LoaderConfig)
-    """Per-object training minibatches."""
+    """Per-object training minibatches and how grasps are observed."""
+    vae: VAEConfig = field(default_factory=VAEConfig)
+    """Per-hand VAE: hand point-cloud encoder, latent MLPs, loss weights."""
+    object_encoder: ObjectEncoderConfig = field(default_factory=ObjectEncoderConfig)
+    """Object tokens (one global, M local) that condition the bridge."""
     bridge: BridgeConfig = field(default_factory=BridgeConfig)
-    """Bridge model and its OT coupling."""
+    """Bridge model, its OT coupling and its sampler."""
+    diffusion: DiffusionBaselineConfig = field(default_factory=DiffusionBaselineConfig)
+    """The diffusion baseline over target latents."""
+    train: TrainConfig = field(default_factory=TrainConfig)
+    """Training of every stage."""
+    method: Literal["bridge", "diffusion", "baseline"] = "bridge"
+    """Which translator a run evaluates: g2g's bridge, the diffusion baseline, or the [baseline] below."""
+    baseline: Any = component("baseline", "naive")
+    """The baseline translator used when method = 'baseline' (registry kind 'baseline')."""

@@ -54,6 +54,7 @@ class BridgeModule(TrainModule):
         self.dataset, self.val_dataset, self.planner = dataset, val_dataset, planner
         self.cost_label, self.latent_cost = cost_label, latent_cost
         self.sigma, self.objects_per_step, self.seed = float(sigma), int(objects_per_step), int(seed)
+        self._tokens: dict[str, Any] | None = None if train_encoder else {}  # frozen encoder: tokens once per object
 
     def train(self, mode: bool = True) -> "BridgeModule":
         super().train(mode)
@@ -70,8 +71,13 @@ class BridgeModule(TrainModule):
         return self._batches(self.dataset, step, rank, world_size)
 
     def pairs(self, batches: list[Any]) -> Any:
+        cache = self._tokens
+        if cache is not None and cache:
+            dev = next(iter(cache.values())).global_.device
+            if dev != batches[0].object_points.device:  # moved to another device: encode again there
+                cache.clear()
         return couple(batches, self.src_vae, self.tgt_vae, self.src_std, self.tgt_std, self.encoder, self.planner,
-                      self.cost_label, self.latent_cost)
+                      self.cost_label, self.latent_cost, cache)
 
     def loss(self, batches: list[Any], generator: torch.Generator | None = None) -> tuple[torch.Tensor, dict[str, float]]:
         p = self.pairs(batches)

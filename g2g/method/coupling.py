@@ -57,11 +57,17 @@ def encode_mean(vae: torch.nn.Module, points: torch.Tensor, chunk: int = 512) ->
         return torch.cat([vae.encode(points[s:s + chunk])[0] for s in range(0, points.shape[0], chunk)], 0)
 
 
-def object_condition(encoder: torch.nn.Module, object_points: torch.Tensor, anchors: torch.Tensor) -> Any:
+def object_condition(encoder: torch.nn.Module, object_points: torch.Tensor, anchors: torch.Tensor,
+                     token_cache: dict[str, Any] | None = None, key: str = "") -> Any:
     """BridgeCondition from (O, P, 3) object clouds (one per row, or one for all) and (N, k, 3) anchors."""
     from g2g.models.condition import BridgeCondition
 
-    tokens = encoder(object_points)
+    if token_cache is not None and key in token_cache:
+        tokens = token_cache[key]
+    else:
+        tokens = encoder(object_points)
+        if token_cache is not None and key:
+            token_cache[key] = tokens
     n = anchors.shape[0]
     glob, cent, loc = tokens.global_, tokens.centres, tokens.local
     if glob.shape[0] == 1 and n > 1:
@@ -71,8 +77,10 @@ def object_condition(encoder: torch.nn.Module, object_points: torch.Tensor, anch
 
 def couple(batches: list[Any], src_vae: torch.nn.Module, tgt_vae: torch.nn.Module, src_std: LatentStandardiser,
            tgt_std: LatentStandardiser, encoder: torch.nn.Module, planner: Any, cost_label: str,
-           latent_cost: bool) -> LatentPairs:
-    """Encode, OT-couple and condition the per-object batches of one training step."""
+           latent_cost: bool, token_cache: dict[str, Any] | None = None) -> LatentPairs:
+    """Encode, OT-couple and condition the per-object batches of one training step.
+
+    ``token_cache`` (object id -> tokens) skips re-encoding objects when the encoder is frozen."""
     z0s, z1s, conds, costs = [], [], [], []
     for b in batches:
         z0 = src_std(encode_mean(src_vae, b.source.observation.hand_points))
@@ -86,10 +94,10 @@ def couple(batches: list[Any], src_vae: torch.nn.Module, tgt_vae: torch.nn.Modul
         costs.append(float(info["cost_matrix"][i.cpu(), j.cpu()].float().mean()) / max(float(info["scale"]), 1e-12))
         z0s.append(z0[i])
         z1s.append(z1[j])
-        conds.append((b.object_points[None], b.source.observation.anchors[i]))
+        conds.append((b.object_id, b.object_points[None], b.source.observation.anchors[i]))
     from g2g.models.condition import BridgeCondition
 
-    parts = [object_condition(encoder, pts, anc) for pts, anc in conds]
+    parts = [object_condition(encoder, pts, anc, token_cache, oid) for oid, pts, anc in conds]
     cond = BridgeCondition(object_global=torch.cat([c.object_global for c in parts]),
                            object_local=torch.cat([c.object_local for c in parts]),
                            anchors=torch.cat([c.anchors for c in parts]))

@@ -19,6 +19,7 @@ six, which dex-retargeting uses without declaring it).
 from __future__ import annotations
 
 import hashlib
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -176,10 +177,12 @@ class DexRetargetingTranslator(Translator):
         """Retarget one grasp: (root pose (4, 4), joints (dof,) in target joint order)."""
         seq = self.retargeting
         seq.reset()
-        if warm_root is not None:
-            R = torch.as_tensor(warm_root[:3, :3])
-            seq.warm_start(warm_root[:3, 3], matrix_to_quat_wxyz(R).numpy())
-        qpos = seq.retarget(ref)
+        with warnings.catch_warnings():  # pinocchio 3+ deprecates Frame.previousFrame, read by the package
+            warnings.simplefilter("ignore", DeprecationWarning)
+            if warm_root is not None:
+                R = torch.as_tensor(warm_root[:3, :3])
+                seq.warm_start(warm_root[:3, 3], matrix_to_quat_wxyz(R).numpy())
+            qpos = seq.retarget(ref)
         self.robot.compute_forward_kinematics(qpos)
         T_root = np.asarray(self.robot.get_link_pose(self._root_frame), dtype=np.float64)
         return T_root, np.asarray(qpos, dtype=np.float64)[self._joint_index]

@@ -22,7 +22,7 @@ HANDS = ("human", "allegro")
 def tiny_overrides(root: Path, out: Path) -> list[str]:
     return [
         f"data.root={json.dumps(str(root))}", f"output_dir={json.dumps(str(out))}",
-        "objects.count=12", "loader.batch_size=8", "loader.object_points=128",
+        "objects.count=16", "loader.batch_size=8", "loader.object_points=128",
         "loader.observation.hand_points=128", "loader.observation.object_points=128",
         "vae.encoder.name=pointnet", "vae.latent_dim=16", "vae.encoder_hidden=[64]", "vae.decoder_hidden=[64]",
         "object_encoder.num_tokens=8", "object_encoder.neighbours=8",
@@ -39,7 +39,7 @@ def fake_dataset(root: Path) -> None:
     from g2g.hands import load_hand
     from g2g.objects import load_object_set
 
-    objects = load_object_set("procedural", count=12)
+    objects = load_object_set("procedural", count=16)
     ids = objects.train_ids()[:3] + objects.test_ids()[:1]
     rng = np.random.default_rng(0)
     for hname in HANDS:

@@ -31,6 +31,8 @@ def paper_nets(device: torch.device, local_dim: int = 4):
 
     cfg = make_component_config("backbone", "uvit")  # defaults are the paper's sizes
     nets = BridgeNets(cfg, latent_dim=768, object_global_dim=128, object_local_dim=3 + local_dim, num_anchors=5)
+    for net in (nets.v, nets.s):  # the heads start at zero; a trained net's are not (outputs must differ by precision)
+        torch.nn.init.normal_(net.head.weight, std=0.02)
     return nets.to(device), cfg
 
 

@@ -13,6 +13,18 @@ from g2g.data.observe import observe
 from g2g.data.storage import DatasetError, grasp_path, load_grasps, read_manifest
 
 
+def surface_observation(hand: Any, g: torch.Tensor, n: int, rng: np.random.Generator) -> torch.Tensor:
+    """(B, n, 3) random subsets of the posed hand's surface points: ``observe``'s surface kind, hand side only."""
+    with torch.no_grad():
+        surf = hand.surface_points(g.to(hand.joint_limits.dtype)).float()
+    B, N = surf.shape[:2]
+    if N >= n:
+        idx = np.argsort(rng.random((B, N)), axis=1)[:, :n]
+    else:
+        idx = rng.integers(0, N, size=(B, n))
+    return torch.gather(surf, 1, torch.as_tensor(idx)[..., None].expand(-1, -1, 3))
+
+
 class HandGraspPool:
     """The (successful) grasps of ``hand`` on the objects of one split, flattened to (object, row) pairs."""
 
@@ -58,6 +70,9 @@ class HandGraspPool:
 
     def _observe(self, pick: np.ndarray, rng: np.random.Generator, obs_cfg: ObservationConfig) -> tuple[torch.Tensor, torch.Tensor]:
         pick = pick[np.argsort(pick[:, 0], kind="stable")]
+        if obs_cfg.kind == "surface":  # the hand's points do not depend on the object: one batched FK
+            g = torch.as_tensor(np.stack([self.g[self.object_ids[int(k)]][int(r)] for k, r in pick]))
+            return surface_observation(self.hand, g, obs_cfg.hand_points, rng), g.float()
         pts, gs = [], []
         for k in np.unique(pick[:, 0]):
             oid = self.object_ids[int(k)]

@@ -23,7 +23,7 @@ def _one_thread():
 def test_config_documented_and_validated() -> None:
     docs = field_docs(DiffusionConfig)
     assert all(docs.get(f) for f in DiffusionConfig.__dataclass_fields__)
-    for bad in ({"schedule": "quad"}, {"sampler": "euler"}, {"steps": 0}, {"steps": 2000}, {"eta": -1.0}):
+    for bad in ({"schedule": "quad"}, {"sampler": "euler"}, {"spacing": "even"}, {"steps": 0}, {"steps": 2000}, {"eta": -1.0}):
         with pytest.raises(ValueError):
             DiffusionConfig(**bad)
 
@@ -37,10 +37,13 @@ def test_schedules() -> None:
     i, s = 499, 0.008
     ref = math.cos(((i + 1) / 1000 + s) / (1 + s) * math.pi / 2) ** 2 / math.cos(s / (1 + s) * math.pi / 2) ** 2
     assert float(cos[i]) == pytest.approx(ref, rel=1e-9)
-    d = GaussianDiffusion(DiffusionConfig(steps=10))
-    taus = d.timesteps(10)
-    assert taus[0] == 999 and taus[-1] == 0 and bool((taus[1:] < taus[:-1]).all())
-    assert d.timesteps(1000).tolist() == list(range(999, -1, -1))
+    every = list(range(999, -1, -1))
+    for spacing, ten in (("leading", list(range(900, -1, -100))), ("linspace", [999, 888, 777, 666, 555, 444, 333, 222, 111, 0]),
+                         ("trailing", list(range(999, 0, -100)))):
+        d = GaussianDiffusion(DiffusionConfig(spacing=spacing))
+        assert d.timesteps(10).tolist() == ten, spacing
+        assert d.timesteps(1000).tolist() == every, spacing
+        assert len(d.timesteps(7)) == 7 and len(set(d.timesteps(333).tolist())) == 333, spacing
 
 
 def _gaussian_eps(d: GaussianDiffusion, m: float, s: float):
@@ -105,7 +108,7 @@ def test_ddpm_equals_ddim_with_eta_one_and_index_time() -> None:
     xa, _ = a.sample(eps_fn, (32, 3), torch.Generator().manual_seed(3), dtype=torch.float64)
     xb, _ = b.sample(_gaussian_eps(b, 1.0, 0.3), (32, 3), torch.Generator().manual_seed(3), dtype=torch.float64)
     torch.testing.assert_close(xa, xb)
-    assert float(seen[0][0]) == 999.0 and float(seen[-1][0]) == 0.0
+    assert float(seen[0][0]) == float(a.timesteps(25)[0]) == 960.0 and float(seen[-1][0]) == 0.0
     c = GaussianDiffusion(DiffusionConfig(sampler="ddim", eta=0.0, steps=25, time_input="index"))
     xc, _ = c.sample(_gaussian_eps(c, 1.0, 0.3), (32, 3), torch.Generator().manual_seed(3), dtype=torch.float64)
     assert not torch.allclose(xa, xc)

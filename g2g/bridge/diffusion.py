@@ -7,7 +7,7 @@ What ``t`` holds is :attr:`DiffusionConfig.time_input`: the continuous time (i +
 the bridge's U-ViT, which scales time by 1000, sees ≈ the step index) or the float index i in [0, T − 1].
 
 Forward process over integer steps i = 0..T−1: x_i = √ᾱ_i x_0 + √(1 − ᾱ_i) ε. Sampling walks a strided
-subsequence τ_1 > ... > τ_S of the T training steps (evenly spaced, always including T−1 and 0) and finishes at
+subsequence τ_1 > ... > τ_S of the T training steps (``DiffusionConfig.spacing``) and finishes at
 ᾱ = 1, so the last update returns the predicted x_0 without noise. ``ddpm`` is the ancestral sampler of the
 strided chain (posterior variance β̃); ``ddim`` is Song et al.'s sampler with noise η·β̃ (η = 0 deterministic,
 η = 1 equals ``ddpm``).
@@ -50,6 +50,9 @@ class DiffusionConfig:
     """Reverse process: 'ddim' (noise scaled by eta) or 'ddpm' (ancestral, posterior variance)."""
     steps: int = 100
     """Sampling steps, a strided subset of the train_timesteps (paper Table 3: 10, 100, 200)."""
+    spacing: Literal["leading", "linspace", "trailing"] = "leading"
+    """Which steps: 'leading' 0, c, .., (S-1)c with c = T//S (DDIM paper); 'linspace' T-1 .. 0 evenly;
+    'trailing' T-1, T-1-T/S, ... (starts at the noisiest step; see GaussianDiffusion.timesteps)."""
     eta: float = 0.0
     """DDIM noise scale: 0 deterministic, 1 equals DDPM's posterior variance (unused by 'ddpm')."""
     clip: float = 0.0
@@ -62,6 +65,8 @@ class DiffusionConfig:
             raise ValueError(f"prediction must be 'eps', got {self.prediction!r}")
         if self.time_input not in ("continuous", "index"):
             raise ValueError(f"time_input must be 'continuous' or 'index', got {self.time_input!r}")
+        if self.spacing not in ("leading", "linspace", "trailing"):
+            raise ValueError(f"spacing must be 'leading', 'linspace' or 'trailing', got {self.spacing!r}")
         if self.sampler not in ("ddim", "ddpm"):
             raise ValueError(f"sampler must be 'ddim' or 'ddpm', got {self.sampler!r}")
         if not isinstance(self.train_timesteps, int) or self.train_timesteps < 2:
@@ -136,12 +141,24 @@ class GaussianDiffusion:
         return loss, {"loss": loss.detach()}
 
     def timesteps(self, steps: int) -> Tensor:
-        """The strided steps τ_1 > ... > τ_S (long), evenly spaced from T−1 down to 0."""
+        """The strided steps τ_1 > ... > τ_S (long) of ``cfg.spacing``; sampling starts at τ_1 from N(0, I).
+
+        'linspace' and 'trailing' start at T−1, where the cosine schedule's clipped last beta leaves
+        ᾱ ≈ 2e-9: an ε̂ error δ there moves x by about δ·√(ᾱ_next/ᾱ_{T−1}) (≈ 300 δ for 100 steps), so a
+        network that is not exact at t = 1 derails deterministic DDIM. 'leading' (the DDIM paper's
+        0, c, ..., (S−1)c) starts at ᾱ ≈ 2e-4 for 100 steps and avoids that; with few steps it starts at a
+        less noisy step (ᾱ ≈ 0.02 at i = 900 for 10 steps), a small mismatch with x_T ~ N(0, I).
+        """
         if not isinstance(steps, int) or not 1 <= steps <= self.T:
             raise ValueError(f"diffusion steps must be an integer in [1, {self.T}], got {steps!r}")
+        T = self.T
+        if self.cfg.spacing == "leading":
+            return (torch.arange(steps - 1, -1, -1) * (T // steps)).long()
+        if self.cfg.spacing == "trailing":
+            return (torch.arange(T, 0, -T / steps, dtype=torch.float64).round().long() - 1)[:steps]
         if steps == 1:
-            return torch.tensor([self.T - 1])
-        return torch.linspace(self.T - 1, 0, steps, dtype=torch.float64).round().long()
+            return torch.tensor([T - 1])
+        return torch.linspace(T - 1, 0, steps, dtype=torch.float64).round().long()
 
     @torch.no_grad()
     def sample(self, eps_fn: EpsFn, shape: tuple[int, ...], generator: torch.Generator | None = None,

@@ -1,0 +1,294 @@
+"""Run a sweep: resolve every run, share equal stages, skip finished ones, write each run's folder.
+
+Layout under the output root (default ``runs``)::
+
+    stages/<kind>-<hash>/            one folder per distinct stage (shared by every run and sweep using it)
+        done.json                    written atomically once the stage function returned: its result dict
+        log.txt                      what the stage printed
+    <sweep>/<run>/                   one folder per run (row, or row.column)
+        config.toml                  the fully resolved config
+        stages.json                  role -> stage id and folder
+        metrics.json                 the terminal stage's metrics plus table bookkeeping (see g2g.eval.evaluate)
+
+A stage whose ``done.json`` exists is never run again; one without is called again and resumes from its
+own checkpoints. With ``workers > 1`` independent stages run in forked worker processes that die with the
+runner (PR_SET_PDEATHSIG), so killing the sweep kills its workers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import sys
+import time
+import traceback
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from g2g.atomic import atomic_write_text
+from g2g.config import save_config, to_dict
+from g2g.experiments.stages import STAGES, StageFn, StageNode, run_graph
+from g2g.experiments.sweep import Run, Sweep, SweepError, resolve_run
+
+__all__ = ["PlannedRun", "plan_sweep", "run_sweep", "format_plan", "DONE", "sweep_dir"]
+
+DONE = "done.json"
+
+
+@dataclass
+class PlannedRun:
+    """A run with its resolved config and stage nodes."""
+
+    run: Run
+    cfg: Any
+    nodes: list[StageNode]
+    folder: Path
+
+    @property
+    def roles(self) -> dict[str, StageNode]:
+        return {n.label: n for n in self.nodes}
+
+
+def sweep_dir(sweep: Sweep, root: Path) -> Path:
+    """The sweep's folder of run folders: root/<out or file stem>[-smoke]."""
+    name = sweep.out or sweep.path.stem
+    return Path(root) / (f"{name}-smoke" if sweep.smoke else name)
+
+
+def plan_sweep(sweep: Sweep, runs: list[Run], root: Path) -> list[PlannedRun]:
+    """Resolve each run's config (output_dir = its run folder) and build its stage nodes."""
+    out = []
+    base = sweep_dir(sweep, root)
+    for run in runs:
+        folder = base / run.name
+        run2 = Run(**{**run.__dict__, "overrides": run.overrides + [f'output_dir="{folder.as_posix()}"']})
+        cfg = resolve_run(run2, sweep.path)
+        out.append(PlannedRun(run, cfg, run_graph(cfg, sweep.target), folder))
+    return out
+
+
+def _flat(tree: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(tree, dict):
+        return {prefix: tree}
+    out: dict[str, Any] = {}
+    for k, v in tree.items():
+        key = f"{prefix}.{k}" if prefix else k
+        out.update(_flat(v, key) if isinstance(v, dict) else {key: v})
+    return out
+
+
+def format_plan(sweep: Sweep, planned: list[PlannedRun], root: Path, stages: dict[str, StageFn] | None = None) -> str:
+    """The --dry-run text: per run, what differs from the first run and which stages it shares or reuses."""
+    stages = STAGES if stages is None else stages
+    store = Path(root) / "stages"
+    lines = [f"sweep {sweep.path} ({sweep.title}): {len(planned)} runs{' [smoke]' if sweep.smoke else ''}"]
+    if not planned:
+        return lines[0]
+    ref = _flat(to_dict(planned[0].cfg))
+    ref.pop("output_dir", None)
+    users: dict[str, list[str]] = {}
+    for p in planned:
+        for n in p.nodes:
+            users.setdefault(n.id, []).append(p.run.name)
+    for p in planned:
+        flat = _flat(to_dict(p.cfg))
+        flat.pop("output_dir", None)
+        diff = [f"{k}={json.dumps(flat.get(k))}" for k in sorted(set(flat) | set(ref)) if flat.get(k) != ref.get(k)]
+        lines.append(f"\n{p.run.name}  ({p.run.row_label}{' / ' + p.run.column_label if p.run.column else ''})")
+        lines.append(f"  differs from {planned[0].run.name}: " + (", ".join(diff) if diff else "(nothing: the reference)"))
+        for n in p.nodes:
+            done = (store / n.id / DONE).exists()
+            others = [u for u in users[n.id] if u != p.run.name]
+            state = "done" if done else ("missing function" if n.kind not in stages else "to run")
+            share = f"shared with {', '.join(others)}" if others else "own"
+            lines.append(f"  {n.label:<15} {n.id:<32} {state:<16} {share}")
+    uniq = {n.id: n for p in planned for n in p.nodes}
+    by_kind: dict[str, int] = {}
+    for n in uniq.values():
+        by_kind[n.kind] = by_kind.get(n.kind, 0) + 1
+    todo = sum(1 for i in uniq if not (store / i / DONE).exists())
+    lines.append(f"\n{len(uniq)} distinct stages ({', '.join(f'{k} {v}' for k, v in by_kind.items())}); "
+                 f"{todo} to run, {len(uniq) - todo} done, under {store}")
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- execution
+
+
+def _die_with_parent() -> None:
+    """Worker initializer: the kernel kills this process when the runner dies."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except Exception:  # noqa: BLE001 - not Linux: workers are still shut down on normal exit
+        pass
+
+
+def _read_done(stage_dir: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads((stage_dir / DONE).read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def _execute(kind: str, fn: StageFn, cfg: Any, stage_dir: str, inputs: dict[str, dict[str, Any]],
+             node_hash: str, view: dict[str, Any]) -> dict[str, Any]:
+    """Run one stage function, capture its prints in log.txt, write done.json atomically."""
+    sdir = Path(stage_dir)
+    sdir.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    with open(sdir / "log.txt", "a") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        print(f"--- {kind} {node_hash} started {time.strftime('%Y-%m-%d %H:%M:%S')}", flush=True)
+        result = fn(cfg, sdir, inputs)
+        if not isinstance(result, dict):
+            raise TypeError(f"stage function for {kind!r} returned {type(result).__name__}, expected a dict")
+        print(f"--- finished in {time.time() - t0:.1f} s", flush=True)
+    record = {"kind": kind, "hash": node_hash, "view": view, "result": result,
+              "seconds": time.time() - t0, "finished": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    atomic_write_text(sdir / DONE, json.dumps(record, indent=2, default=str))
+    return result
+
+
+@dataclass
+class SweepOutcome:
+    """What a sweep did."""
+
+    ran: list[str] = field(default_factory=list)
+    """Stage ids run now."""
+    reused: list[str] = field(default_factory=list)
+    """Stage ids found done."""
+    failed: dict[str, str] = field(default_factory=dict)
+    """Stage id -> one-line error."""
+    runs_done: list[str] = field(default_factory=list)
+    """Runs whose metrics.json was written."""
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+
+def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers: int = 1,
+              stages: dict[str, StageFn] | None = None, log: Callable[[str], None] | None = None) -> SweepOutcome:
+    """Run every stage the runs need (each distinct one once), then write each run's folder."""
+    stages = STAGES if stages is None else stages
+    log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+    root = Path(root)
+    store = root / "stages"
+    planned = plan_sweep(sweep, runs, root)
+    nodes: dict[str, StageNode] = {}
+    cfg_of: dict[str, Any] = {}
+    for p in planned:
+        for n in p.nodes:
+            if n.id not in nodes:
+                nodes[n.id] = n
+                cfg_of[n.id] = p.cfg
+    missing = sorted({n.kind for n in nodes.values() if n.kind not in stages and not (store / n.id / DONE).exists()})
+    if missing:
+        raise SweepError(f"{sweep.path}: no stage function for {', '.join(map(repr, missing))} "
+                         "(register it in g2g.experiments.stages.STAGES)")
+    outcome = SweepOutcome()
+    results: dict[str, dict[str, Any]] = {}
+    for i, n in nodes.items():
+        rec = _read_done(store / i)
+        if rec is not None:
+            results[i] = rec["result"]
+            outcome.reused.append(i)
+    pending = [i for i in nodes if i not in results]
+    log(f"g2g sweep {sweep.path.name}: {len(planned)} runs, {len(nodes)} distinct stages, "
+        f"{len(outcome.reused)} done, {len(pending)} to run")
+
+    def inputs_of(i: str) -> dict[str, dict[str, Any]]:
+        return {role: {**results[c.id], "dir": str(store / c.id)} for role, c in nodes[i].inputs.items()}
+
+    def ready(i: str) -> bool:
+        return all(c.id in results for c in nodes[i].inputs.values())
+
+    def blocked(i: str) -> bool:
+        return any(c.id in outcome.failed or blocked(c.id) for c in nodes[i].inputs.values())
+
+    def finish(i: str, err: BaseException | None, result: dict[str, Any] | None) -> None:
+        if err is None:
+            results[i] = result or {}
+            outcome.ran.append(i)
+            log(f"  done  {i}")
+        else:
+            outcome.failed[i] = f"{type(err).__name__}: {err}"
+            log(f"  FAIL  {i}: {outcome.failed[i]} (log: {store / i / 'log.txt'})")
+
+    def args_of(i: str) -> tuple:
+        n = nodes[i]
+        return (n.kind, stages[n.kind], cfg_of[i], str(store / i), inputs_of(i), n.hash, n.view)
+
+    if workers <= 1:
+        for i in pending:
+            if blocked(i):
+                continue
+            log(f"  start {i}")
+            try:
+                finish(i, None, _execute(*args_of(i)))
+            except Exception as err:  # noqa: BLE001 - recorded, the other runs go on
+                with open(store / i / "log.txt", "a") as fh:
+                    fh.write(traceback.format_exc())
+                finish(i, err, None)
+    else:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("fork")
+        todo = list(pending)
+        running: dict[Any, str] = {}
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent) as pool:
+            while todo or running:
+                for i in [i for i in todo if ready(i) and len(running) < workers]:
+                    if len(running) >= workers:
+                        break
+                    todo.remove(i)
+                    log(f"  start {i}")
+                    running[pool.submit(_execute, *args_of(i))] = i
+                for i in [i for i in todo if blocked(i)]:
+                    todo.remove(i)
+                if not running:
+                    break
+                done, _ = wait(list(running), return_when=FIRST_COMPLETED)
+                for fut in done:
+                    i = running.pop(fut)
+                    err = fut.exception()
+                    finish(i, err, None if err else fut.result())
+
+    for p in planned:
+        _write_run(sweep, p, results, store, outcome)
+    return outcome
+
+
+def _metrics_of(result: dict[str, Any]) -> dict[str, Any]:
+    if "metrics_file" in result:
+        return json.loads(Path(result["metrics_file"]).read_text())
+    return {"metrics": result.get("metrics", {})}
+
+
+def _write_run(sweep: Sweep, p: PlannedRun, results: dict[str, dict[str, Any]], store: Path, outcome: SweepOutcome) -> None:
+    """Write the run folder: config, stage ids, and (when its stages are done) metrics.json."""
+    p.folder.mkdir(parents=True, exist_ok=True)
+    save_config(p.cfg, p.folder / "config.toml")
+    roles = {n.label: {"id": n.id, "dir": str(store / n.id), "done": n.id in results} for n in p.nodes}
+    atomic_write_text(p.folder / "stages.json", json.dumps(roles, indent=2))
+    terminal = p.nodes[-1] if p.nodes[-1].kind != "oracle" else next(n for n in p.nodes if n.kind == "eval")
+    if terminal.id not in results:
+        return
+    out = _metrics_of(results[terminal.id])
+    oracle = next((n for n in p.nodes if n.kind == "oracle"), None)
+    if oracle is not None and oracle.id in results:
+        out["oracle"] = _metrics_of(results[oracle.id]).get("metrics", {})
+    out.update({"table": sweep.paper or sweep.path.stem, "run": p.run.name, "row": p.run.row,
+                "row_label": p.run.row_label, "column": p.run.column, "column_label": p.run.column_label})
+    atomic_write_text(p.folder / "metrics.json", json.dumps(out, indent=2, default=str))
+    outcome.runs_done.append(p.run.name)
+
+
+def default_root() -> Path:
+    """Where sweeps write: $G2G_RUNS or ./runs."""
+    return Path(os.environ.get("G2G_RUNS") or "runs")

@@ -17,10 +17,6 @@ from g2g.config import ConfigError, field_docs, load_config, save_config, to_tom
 _NOT_YET: dict[str, str] = {
     "train": "VAE and bridge training",
     "translate": "grasp translation with a trained model",
-    "eval": "evaluation runs over a test split",
-    "sweep": "ablation sweeps from sweeps/*.toml",
-    "report": "paper tables from finished runs",
-    "view": "Rerun viewer logging of bridge trajectories",
     "bench": "the benchmark suite (run the scripts in bench/ meanwhile)",
 }
 
@@ -79,8 +75,9 @@ def config_help(cls: type, prefix: str = "", instance: Any = None) -> list[str]:
 def cmd_list(args: argparse.Namespace) -> int:
     kinds = [args.kind] if args.kind else list(registry.KINDS)
     rows = [e for k in kinds for e in registry.entries(k)]
-    if args.json:
-        print(json.dumps([{"kind": e.kind, "name": e.name, "description": e.description} for e in rows], indent=2))
+    if args.json:  # every kind, also those with nothing registered yet
+        print(json.dumps({k: [{"name": e.name, "description": e.description} for e in rows if e.kind == k]
+                          for k in kinds}, indent=2))
         return 0
     for kind in kinds:
         group = [e for e in rows if e.kind == kind]
@@ -175,6 +172,50 @@ def cmd_config(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from g2g.experiments.runner import default_root, format_plan, plan_sweep, run_sweep
+    from g2g.experiments.sweep import parse_sweep
+
+    sweep = parse_sweep(args.file, smoke=args.smoke)
+    runs = sweep.only(args.only)
+    root = args.out or default_root()
+    if args.dry_run:
+        print(format_plan(sweep, plan_sweep(sweep, runs, root), root))
+        return 0
+    outcome = run_sweep(sweep, runs, root, workers=args.workers)
+    print(f"{len(outcome.runs_done)}/{len(runs)} runs finished ({len(outcome.ran)} stages run, "
+          f"{len(outcome.reused)} reused) -> {root}")
+    for sid, err in outcome.failed.items():
+        print(f"failed: {sid}: {err}", file=sys.stderr)
+    return 0 if outcome.ok else 1
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from g2g.eval.cli import eval_command
+
+    extra = []
+    if args.run and args.config is None and (Path(args.run) / "config.toml").exists():
+        args.config = Path(args.run) / "config.toml"
+    cfg = _experiment_config(args, extra)
+    if _maybe_print_config(args, cfg):
+        return 0
+    return eval_command(cfg, run=args.run, grasps=args.grasps, source_grasps=args.source_grasps,
+                        source_hand=args.source_hand, target_hand=args.target_hand, out=args.out,
+                        oracle=args.oracle, json_out=args.json)
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from g2g.experiments.report import report_command
+
+    return report_command(args.source, out=args.out, smoke=args.smoke, root=args.root)
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from g2g.viz.rerun_log import view_command
+
+    return view_command(args.target, out=args.out, serve=args.serve, spawn=args.spawn, port=args.port)
+
+
 def _not_yet(name: str) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
         print(f"g2g {name}: not implemented yet ({_NOT_YET[name]} lands in a later milestone)", file=sys.stderr)
@@ -236,6 +277,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hand", default=None, help="hand of a MultiGripperGrasp file (default: from its name)")
     p.set_defaults(func=cmd_data_show)
 
+    p = sub.add_parser("sweep", help="run a sweep file (sweeps/*.toml): shared stages once, resumable")
+    p.add_argument("file", type=Path, help="sweep file, e.g. sweeps/table2.toml")
+    p.add_argument("--dry-run", action="store_true", help="print each run's differences and shared stages; run nothing")
+    p.add_argument("--only", nargs="+", default=[], metavar="NAME", help="only these runs, rows or columns")
+    p.add_argument("--workers", type=int, default=1, help="stages run in parallel worker processes (default 1)")
+    p.add_argument("--smoke", action="store_true", help="the file's small [smoke] variant (what CI runs)")
+    p.add_argument("--out", type=Path, default=None, help="output root (default $G2G_RUNS or ./runs)")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("eval", help="score translated grasps with every metric (and the oracle)")
+    p.add_argument("--run", type=Path, default=None, help="run folder: reads RUN/translations/*.npz")
+    p.add_argument("--grasps", type=Path, default=None, help="translated grasps (physics-test npz layout)")
+    p.add_argument("--source-grasps", type=Path, default=None, help="their source grasps (same layout; K = rows ratio)")
+    p.add_argument("--source-hand", default=None, help="source hand (default: the config's)")
+    p.add_argument("--target-hand", default=None, help="target hand (default: the config's)")
+    p.add_argument("--out", type=Path, default=None, help="folder for metrics.json and records.jsonl")
+    p.add_argument("--oracle", action=argparse.BooleanOptionalAction, default=None,
+                   help="also score the oracle (default: eval.oracle; needs the data root)")
+    p.add_argument("--json", action="store_true", help="print the metrics JSON")
+    _add_config_args(p)
+    p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("report", help="paper tables (markdown, CSV, PNG) from a sweep file or a folder of metrics JSON")
+    p.add_argument("source", type=Path, help="sweep file or folder of metrics JSON")
+    p.add_argument("--out", type=Path, default=None, help="report folder (default: beside the runs)")
+    p.add_argument("--smoke", action="store_true", help="the sweep's smoke variant")
+    p.add_argument("--root", type=Path, default=None, help="runs root of the sweep (default $G2G_RUNS or ./runs)")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("view", help="open a run's Rerun recording (.rrd), or log a translations file into one")
+    p.add_argument("target", type=Path, help="run folder, .rrd file, or translations .npz / folder")
+    p.add_argument("--out", type=Path, default=None, help=".rrd to write when logging (default RUN/translations.rrd)")
+    p.add_argument("--serve", action="store_true", help="serve the web viewer on loopback instead of spawning")
+    p.add_argument("--spawn", action="store_true", help="spawn the native viewer")
+    p.add_argument("--port", type=int, default=9090, help="web viewer port with --serve")
+    p.set_defaults(func=cmd_view)
+
     for name, what in _NOT_YET.items():
         p = sub.add_parser(name, help=f"{what} (not implemented yet)")
         p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
@@ -243,8 +321,32 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _relax_required(parser: argparse.ArgumentParser) -> None:
+    """--print-config needs none of a subcommand's other arguments: make them all optional."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                _relax_required(sub)
+        elif action.required or (not action.option_strings and action.nargs is None):
+            action.required = False
+            if not action.option_strings:
+                action.nargs = "?"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except BrokenPipeError:  # output piped into `head`: end quietly
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    if "--print-config" in (sys.argv[1:] if argv is None else argv):
+        _relax_required(parser)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

@@ -11,6 +11,7 @@ from typing import Any
 
 from g2g.config import component
 from g2g.data.config import LoaderConfig, SynthConfig
+from g2g.eval.config import EvalConfig
 from g2g.ot import OTConfig
 from g2g.physics.config import PhysicsTestConfig
 
@@ -49,3 +50,5 @@ class ExperimentConfig:
     """Per-object training minibatches."""
     bridge: BridgeConfig = field(default_factory=BridgeConfig)
     """Bridge model and its OT coupling."""
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    """Evaluation: test split, source grasps and samples per object, metrics, the oracle."""

@@ -193,8 +193,8 @@ def _stable(text: str) -> int:
     return zlib.crc32(text.encode())
 
 
-def oracle_translations(cfg: EvalConfig, root: str | Path, source_hand: str, target_hand: str,
-                        object_ids: list[str]) -> list[ObjectTranslations]:
+def oracle_translations(cfg: EvalConfig, source_root: str | Path, target_root: str | Path, source_hand: str,
+                        target_hand: str, object_ids: list[str]) -> list[ObjectTranslations]:
     """The oracle: for every selected source grasp, K of the target hand's own dataset grasps on that object.
 
     Drawn (with replacement only when the file has fewer than S*K successful grasps) among the target
@@ -204,8 +204,8 @@ def oracle_translations(cfg: EvalConfig, root: str | Path, source_hand: str, tar
 
     out = []
     for oid in object_ids:
-        src, rows = select_source_grasps(cfg, root, source_hand, oid)
-        rs = load_grasps(grasp_path(Path(root), target_hand, oid))
+        src, rows = select_source_grasps(cfg, source_root, source_hand, oid)
+        rs = load_grasps(grasp_path(Path(target_root), target_hand, oid))
         ok = np.nonzero(rs.success)[0]
         pool = ok if len(ok) else np.arange(len(rs))
         need = len(src) * cfg.samples_per_grasp

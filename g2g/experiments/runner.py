@@ -30,7 +30,7 @@ from typing import Any, Callable
 
 from g2g.atomic import atomic_write_text
 from g2g.config import save_config, to_dict
-from g2g.experiments.stages import STAGES, StageFn, StageNode, run_graph
+from g2g.experiments.stages import STAGES, StageFn, StageNode, load_stage_modules, run_graph
 from g2g.experiments.sweep import Run, Sweep, SweepError, resolve_run
 
 __all__ = ["PlannedRun", "plan_sweep", "run_sweep", "format_plan", "DONE", "sweep_dir"]
@@ -81,13 +81,15 @@ def _flat(tree: Any, prefix: str = "") -> dict[str, Any]:
 
 
 def format_plan(sweep: Sweep, planned: list[PlannedRun], root: Path, stages: dict[str, StageFn] | None = None) -> str:
-    """The --dry-run text: per run, what differs from the first run and which stages it shares or reuses."""
-    stages = STAGES if stages is None else stages
+    """The --dry-run text: per run, what differs from the base config and which stages it shares or reuses."""
+    if stages is None:
+        load_stage_modules()
+        stages = STAGES
     store = Path(root) / "stages"
     lines = [f"sweep {sweep.path} ({sweep.title}): {len(planned)} runs{' [smoke]' if sweep.smoke else ''}"]
     if not planned:
         return lines[0]
-    ref = _flat(to_dict(planned[0].cfg))
+    ref = _flat(to_dict(resolve_run(sweep.base_run(), sweep.path)))
     ref.pop("output_dir", None)
     users: dict[str, list[str]] = {}
     for p in planned:
@@ -96,9 +98,12 @@ def format_plan(sweep: Sweep, planned: list[PlannedRun], root: Path, stages: dic
     for p in planned:
         flat = _flat(to_dict(p.cfg))
         flat.pop("output_dir", None)
-        diff = [f"{k}={json.dumps(flat.get(k))}" for k in sorted(set(flat) | set(ref)) if flat.get(k) != ref.get(k)]
+        keys = [k for k in sorted(set(flat) | set(ref)) if flat.get(k) != ref.get(k)]
+        switched = [k[:-5] for k in keys if k.endswith(".name")]  # a component switch: show only its name
+        keys = [k for k in keys if k.endswith(".name") or not any(k.startswith(c + ".") for c in switched)]
+        diff = [f"{k}={json.dumps(flat.get(k))}" for k in keys]
         lines.append(f"\n{p.run.name}  ({p.run.row_label}{' / ' + p.run.column_label if p.run.column else ''})")
-        lines.append(f"  differs from {planned[0].run.name}: " + (", ".join(diff) if diff else "(nothing: the reference)"))
+        lines.append("  vs base: " + (", ".join(diff) if diff else "(nothing)"))
         for n in p.nodes:
             done = (store / n.id / DONE).exists()
             others = [u for u in users[n.id] if u != p.run.name]
@@ -129,6 +134,14 @@ def _die_with_parent() -> None:
         pass
 
 
+_ACTIVE: dict[str, StageFn] = {}
+"""The stage table of the running sweep; forked workers inherit it, so stage functions need not pickle."""
+
+
+def _execute_in_worker(kind: str, *args: Any) -> dict[str, Any]:
+    return _execute(kind, _ACTIVE[kind], *args)
+
+
 def _read_done(stage_dir: Path) -> dict[str, Any] | None:
     try:
         return json.loads((stage_dir / DONE).read_text())
@@ -144,7 +157,11 @@ def _execute(kind: str, fn: StageFn, cfg: Any, stage_dir: str, inputs: dict[str,
     t0 = time.time()
     with open(sdir / "log.txt", "a") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
         print(f"--- {kind} {node_hash} started {time.strftime('%Y-%m-%d %H:%M:%S')}", flush=True)
-        result = fn(cfg, sdir, inputs)
+        try:
+            result = fn(cfg, sdir, inputs)
+        except BaseException:
+            traceback.print_exc(file=log)
+            raise
         if not isinstance(result, dict):
             raise TypeError(f"stage function for {kind!r} returned {type(result).__name__}, expected a dict")
         print(f"--- finished in {time.time() - t0:.1f} s", flush=True)
@@ -175,7 +192,9 @@ class SweepOutcome:
 def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers: int = 1,
               stages: dict[str, StageFn] | None = None, log: Callable[[str], None] | None = None) -> SweepOutcome:
     """Run every stage the runs need (each distinct one once), then write each run's folder."""
-    stages = STAGES if stages is None else stages
+    if stages is None:
+        load_stage_modules()
+        stages = STAGES
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     root = Path(root)
     store = root / "stages"
@@ -203,7 +222,10 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
         f"{len(outcome.reused)} done, {len(pending)} to run")
 
     def inputs_of(i: str) -> dict[str, dict[str, Any]]:
-        return {role: {**results[c.id], "dir": str(store / c.id)} for role, c in nodes[i].inputs.items()}
+        n = nodes[i]
+        out = {role: {**results[c.id], "dir": str(store / c.id)} for role, c in n.inputs.items()}
+        out["stage"] = {"kind": n.kind, "role": n.label, "hash": n.hash, "hand": n.view.get("hand")}
+        return out
 
     def ready(i: str) -> bool:
         return all(c.id in results for c in nodes[i].inputs.values())
@@ -231,14 +253,14 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
             log(f"  start {i}")
             try:
                 finish(i, None, _execute(*args_of(i)))
-            except Exception as err:  # noqa: BLE001 - recorded, the other runs go on
-                with open(store / i / "log.txt", "a") as fh:
-                    fh.write(traceback.format_exc())
+            except Exception as err:  # noqa: BLE001 - recorded (traceback in its log.txt), the other runs go on
                 finish(i, err, None)
     else:
         import multiprocessing as mp
 
         ctx = mp.get_context("fork")
+        _ACTIVE.clear()
+        _ACTIVE.update(stages)
         todo = list(pending)
         running: dict[Any, str] = {}
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent) as pool:
@@ -248,7 +270,8 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
                         break
                     todo.remove(i)
                     log(f"  start {i}")
-                    running[pool.submit(_execute, *args_of(i))] = i
+                    kind, _, *rest = args_of(i)
+                    running[pool.submit(_execute_in_worker, kind, *rest)] = i
                 for i in [i for i in todo if blocked(i)]:
                     todo.remove(i)
                 if not running:

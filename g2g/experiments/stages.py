@@ -11,7 +11,9 @@ The lead plugs the method in through :data:`STAGES`::
     STAGES["fit_bridge"] = my_fit   # (cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict]) -> dict
 
 ``inputs`` maps each input's role (``"data_source"``, ``"vae_target"``, ``"fit"``, ...; see
-:func:`run_graph`) to the dict that stage returned, plus ``"dir"`` (its stage folder). The returned dict
+:func:`run_graph`) to the dict that stage returned, plus ``"dir"`` (its stage folder); ``inputs["stage"]``
+describes the stage itself: ``{"kind", "role", "hash", "hand"}`` (``hand``: the hand config dict of a
+per-hand stage — data, vae, vae_eval — else None). The returned dict
 must be JSON-able (paths as strings); it is stored in the stage's ``done.json``. A stage function is
 called again after a crash or kill (no ``done.json``): it should resume from its own checkpoints in
 ``stage_dir``.
@@ -27,7 +29,7 @@ from typing import Any, Callable
 
 from g2g.config import to_dict
 
-__all__ = ["StageSpec", "StageNode", "SPECS", "STAGES", "StageFn", "run_graph", "config_view", "stage_hash",
+__all__ = ["StageSpec", "StageNode", "SPECS", "STAGES", "STAGE_MODULES", "load_stage_modules", "StageFn", "run_graph", "config_view", "stage_hash",
            "get_path", "method_of"]
 
 StageFn = Callable[[Any, Path, dict[str, dict[str, Any]]], dict[str, Any]]
@@ -45,7 +47,8 @@ class StageSpec:
 
 #: Stage kind -> what determines it. Keys that do not exist yet in ExperimentConfig hash as null.
 SPECS: dict[str, StageSpec] = {
-    "data": StageSpec(("data", "objects", "physics", "hand")),
+    "data": StageSpec(("data", "objects", "physics", "hand"),
+                      exclude=("data.hands", "data.jobs", "data.threads", "data.device", "physics.workers")),
     "vae": StageSpec(("vae", "train.vae", "seed", "hand", "data", "objects", "loader")),
     "vae_eval": StageSpec(("vae", "eval.split", "hand")),
     "object_encoder": StageSpec(("object_encoder", "train.objects", "seed", "objects")),
@@ -56,13 +59,31 @@ SPECS: dict[str, StageSpec] = {
     "fit_baseline": StageSpec(("method", "baseline", "seed", "source_hand", "target_hand")),
     "translate": StageSpec(("method", "bridge.sampler", "diffusion.sampler", "diffusion.steps", "eval.split",
                             "eval.source_grasps", "eval.samples_per_grasp", "eval.seed", "seed")),
-    "eval": StageSpec(("eval", "physics", "target_hand", "source_hand", "objects"), exclude=("eval.oracle",)),
-    "oracle": StageSpec(("eval", "physics", "target_hand", "source_hand", "objects"), exclude=("eval.oracle",)),
+    "eval": StageSpec(("eval", "physics", "target_hand", "source_hand", "objects"),
+                      exclude=("eval.oracle", "eval.physics_workers", "physics.workers")),
+    "oracle": StageSpec(("eval", "physics", "target_hand", "source_hand", "objects"),
+                        exclude=("eval.oracle", "eval.physics_workers", "physics.workers")),
 }
 
 #: Stage kind -> function. Real ones: data (g2g.data synthesis), eval and oracle (g2g.eval.evaluate).
 #: The method stages (vae, vae_eval, object_encoder, fit_*, translate) are filled in by the method.
 STAGES: dict[str, StageFn] = {}
+
+#: Modules imported before a sweep runs, so their ``STAGES[kind] = fn`` lines take effect.
+#: The method adds its own (e.g. "g2g.train.stages"); a missing module is skipped.
+STAGE_MODULES: list[str] = ["g2g.experiments.builtin"]
+
+
+def load_stage_modules() -> None:
+    """Import every module of STAGE_MODULES (each registers its stage functions)."""
+    import importlib
+
+    for name in STAGE_MODULES:
+        try:
+            importlib.import_module(name)
+        except ModuleNotFoundError as err:
+            if err.name != name:
+                raise
 
 
 def get_path(tree: dict[str, Any], dotted: str) -> Any:

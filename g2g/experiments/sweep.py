@@ -89,6 +89,14 @@ class Sweep:
     columns: list[tuple[str, str]] = field(default_factory=list)
     """(name, label) of every column, in order."""
     smoke: bool = False
+    base_overrides: list[str] = field(default_factory=list)
+    """The base (and smoke) overrides alone: the reference the --dry-run differences are taken from."""
+    preset: Path | None = None
+    """The preset every run starts from."""
+
+    def base_run(self) -> Run:
+        """A run with only the base overrides (the reference config)."""
+        return Run("base", "base", "base", "", "", list(self.base_overrides), self.preset)
 
     def only(self, names: list[str]) -> list[Run]:
         """Runs whose name, row or column is in ``names`` (all when empty); unknown names are an error."""
@@ -160,9 +168,9 @@ def _expand_row(row: Any, where: str) -> list[tuple[str, str, list[str]]]:
     """One [[rows]] entry -> [(name, label, overrides)] (several with a grid)."""
     if not isinstance(row, dict):
         raise SweepError(f"{where}: expected a table, got {row!r}")
-    _check_keys(row, {"name", "label", "set", "grid"}, where)
     name = _check_name(row.get("name"), where)
     where = f"{where} ({name})"
+    _check_keys(row, {"name", "label", "set", "grid"}, where)
     label = row.get("label", name)
     if not isinstance(label, str):
         raise SweepError(f"{where}: key 'label' must be a string, got {label!r}")
@@ -291,7 +299,8 @@ def parse_sweep(path: str | Path, smoke: bool = False) -> Sweep:
 
     sweep = Sweep(path=path, title=title, paper=paper, metrics=list(metrics), target=target,
                   mean_column=mean_column, out=out, smoke=smoke,
-                  rows=[(n, lab) for n, lab, _ in rows], columns=[(n, lab) for n, lab, _ in columns])
+                  rows=[(n, lab) for n, lab, _ in rows], columns=[(n, lab) for n, lab, _ in columns],
+                  base_overrides=base_sets + smoke_sets, preset=preset)
     for cname, clabel, csets in columns or [("", "", [])]:
         for rname, rlabel, rsets in rows:
             sweep.runs.append(Run(

@@ -1,0 +1,91 @@
+"""`g2g eval --run RUN | --grasps FILE --source-grasps FILE`: score translations, print and write the metrics.
+
+Writes ``metrics.json`` and ``records.jsonl`` (formats in :mod:`g2g.eval.evaluate`) to ``--out``
+(default: the run folder, or beside the grasps file), plus ``oracle.json`` / ``oracle.records.jsonl``
+when the oracle is scored. Exit 0 done, 2 bad input (one line naming the file and key).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from g2g.eval.evaluate import EvalError, EvalResult
+
+__all__ = ["eval_command", "format_metrics"]
+
+
+def _hand_name(hand: Any) -> str:
+    return str(getattr(hand, "name", hand))
+
+
+def format_metrics(result: EvalResult, oracle: EvalResult | None = None) -> str:
+    """A small text table: metric, value ± stderr, unit, count (and the oracle's value)."""
+    lines = [f"{'metric':<22}{'value':>12}{'± stderr':>12}  {'unit':<6}{'n':>7}" + (f"{'oracle':>12}" if oracle else "")]
+    for name, m in result.metrics.items():
+        se = f"{m.stderr:.3g}" if math.isfinite(m.stderr) else "-"
+        row = f"{name:<22}{m.value:>12.4g}{se:>12}  {m.unit:<6}{m.count:>7}"
+        if oracle is not None:
+            o = oracle.metrics.get(name)
+            row += f"{o.value:>12.4g}" if o is not None else f"{'-':>12}"
+        lines.append(row)
+    return "\n".join(lines)
+
+
+def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, source_grasps: Path | None = None,
+                 source_hand: str | None = None, target_hand: str | None = None, out: Path | None = None,
+                 oracle: bool | None = None, json_out: bool = False) -> int:
+    """Score a run's translations (or a grasps file against its source grasps) with every metric."""
+    from g2g.eval.evaluate import (evaluate, evaluation_objects, oracle_translations, pair_grasps_files,
+                                   read_translations, write_outputs)
+    from g2g.objects import load_object_set
+    from g2g.physics.cli import GraspFileError
+
+    ecfg = cfg.eval
+    try:
+        if run is not None:
+            folder = Path(run) / "translations"
+            if not folder.exists():
+                raise EvalError(f"{run}: no translations folder (expected {folder}/<object_id>.npz)")
+            items, src, tgt = read_translations(folder)
+            out = Path(out or run)
+        elif grasps is not None and source_grasps is not None:
+            items = pair_grasps_files(Path(grasps), Path(source_grasps))
+            src = source_hand or _hand_name(cfg.source_hand)
+            tgt = target_hand or _hand_name(cfg.target_hand)
+            out = Path(out or Path(grasps).with_name(Path(grasps).stem + ".eval"))
+        else:
+            raise EvalError("g2g eval: give --run RUN, or --grasps FILE together with --source-grasps FILE")
+        objects = load_object_set(cfg.objects)
+        unknown = [it.object_id for it in items if it.object_id not in objects]
+        if unknown:
+            raise EvalError(f"object id {unknown[0]!r} (key 'object_id') is not in object set {objects.name!r}")
+    except (EvalError, GraspFileError) as err:
+        print(f"g2g: error: {err}", file=sys.stderr)
+        return 2
+    result = evaluate(ecfg, cfg.physics, src, tgt, objects, items, progress=lambda s: print(s, file=sys.stderr))
+    paths = write_outputs(result, out, records=ecfg.records)
+    oracle_result = None
+    if ecfg.oracle if oracle is None else oracle:
+        root = Path(getattr(cfg.data, "root", "data/g2g-default"))
+        ids = [it.object_id for it in items] or evaluation_objects(objects, ecfg)
+        try:
+            o_items = oracle_translations(ecfg, root, root, src, tgt, ids)
+        except Exception as err:  # noqa: BLE001 - the oracle needs the dataset; say why it is missing
+            print(f"warning: no oracle ({err})", file=sys.stderr)
+        else:
+            oracle_result = evaluate(ecfg, cfg.physics, src, tgt, objects, o_items)
+            paths.update({f"oracle_{k}": v for k, v in write_outputs(oracle_result, out, ecfg.records, "oracle").items()})
+    if json_out:
+        data = result.to_json()
+        if oracle_result is not None:
+            data["oracle"] = oracle_result.to_json()["metrics"]
+        print(json.dumps(data, indent=2))
+    else:
+        print(f"{src} -> {tgt}: {result.info['num_grasps']} grasps on {len(items)} objects")
+        print(format_metrics(result, oracle_result))
+        print(f"-> {paths['metrics_file']}")
+    return 0

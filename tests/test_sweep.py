@@ -1,0 +1,256 @@
+"""Sweep files, the stage graph and the runner, with fake stage functions that count their calls."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from g2g.experiments import runner as runner_mod
+from g2g.experiments.runner import format_plan, plan_sweep, run_sweep
+from g2g.experiments.stages import SPECS, run_graph
+from g2g.experiments.sweep import SweepError, parse_sweep, validate_sweep
+from g2g.experiment import ExperimentConfig
+
+ROOT = Path(__file__).resolve().parent.parent
+
+SWEEP = """
+title = "fake"
+metrics = ["success_rate"]
+
+[base]
+set = { bridge.cost.name = "contact", eval.source_grasps = 3 }
+
+[columns.HA]
+label = "H→A"
+set = { source_hand.name = "human", target_hand.name = "allegro" }
+
+[columns.HS]
+label = "H→S"
+set = { source_hand.name = "human", target_hand.name = "shadow" }
+
+[[rows]]
+name = "sigma"
+label = "σ={bridge.sigma}"
+grid = { bridge.sigma = [0.01, 0.1] }
+
+[[rows]]
+name = "k8"
+label = "K=8"
+set = { eval.samples_per_grasp = 8 }   # only translate/eval change: the fit is reused
+
+[smoke]
+rows = ["k8"]
+columns = ["HA"]
+set = ["eval.max_objects=1"]
+"""
+
+
+def write(tmp: Path, text: str, name: str = "s.toml") -> Path:
+    p = tmp / name
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+def fake_stages(log: Path, sleep_kind: str = "", sleep: float = 0.0) -> dict:
+    """A stage table whose functions append 'kind hash' to ``log`` (works across forked workers)."""
+    def make(kind: str):
+        def fn(cfg, stage_dir, inputs):
+            if kind == sleep_kind:
+                (stage_dir / "pid").write_text(str(os.getpid()))
+                time.sleep(sleep)
+            with open(log, "a") as fh:
+                fh.write(f"{kind} {inputs['stage']['hash']}\n")
+            out = {"kind": kind, "inputs": sorted(k for k in inputs if k != "stage")}
+            if kind == "eval":
+                out["metrics"] = {"success_rate": {"name": "success_rate", "value": 50.0 + cfg.bridge.sigma, "unit": "%"}}
+            return out
+        return fn
+    return {k: make(k) for k in SPECS}
+
+
+def calls(log: Path) -> list[str]:
+    return log.read_text().split() [::2] if log.exists() else []
+
+
+# ----------------------------------------------------------------------------- parsing
+
+
+def test_rows_columns_grid_and_smoke(tmp_path: Path) -> None:
+    s = parse_sweep(write(tmp_path, SWEEP))
+    assert [r for r, _ in s.rows] == ["sigma-0.01", "sigma-0.1", "k8"]
+    assert [r.name for r in s.runs] == ["sigma-0.01.HA", "sigma-0.1.HA", "k8.HA", "sigma-0.01.HS", "sigma-0.1.HS", "k8.HS"]
+    assert s.runs[0].row_label == "σ=0.01" and s.runs[0].column_label == "H→A"
+    assert s.mean_column  # two columns
+    sm = parse_sweep(write(tmp_path, SWEEP), smoke=True)
+    assert [r.name for r in sm.runs] == ["k8.HA"] and sm.runs[0].overrides[-1] == "eval.max_objects=1"
+    cfgs = validate_sweep(tmp_path / "s.toml")
+    assert [c.bridge.sigma for _, c in cfgs][:2] == [0.01, 0.1]
+    assert cfgs[3][1].target_hand.name == "shadow" and cfgs[2][1].eval.samples_per_grasp == 8
+    assert s.only(["HS"]) == s.runs[3:] and [r.name for r in s.only(["k8"])] == ["k8.HA", "k8.HS"]
+    with pytest.raises(SweepError, match="--only 'nope'"):
+        s.only(["nope"])
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[[rows]]\nname = 'a'\nsett = {seed = 1}\n", r"s\.toml \[\[rows\]\] entry 0 \(a\): unknown key 'sett'"),
+    ("[[rows]]\nname = 'a b'\n", r"entry 0: key 'name' = 'a b'"),
+    ("[[rows]]\nname = 'a'\ngrid = { seed = 3 }\n", r"entry 0 \(a\): grid key 'seed': expected a non-empty list"),
+    ("title = 1\n[[rows]]\nname = 'a'\n", r"s\.toml: key 'title' must be a str"),
+    ("[base]\npreset = 'nope.toml'\n[[rows]]\nname = 'a'\n", r"\[base\]: key 'preset': file not found"),
+    ("[[rows]]\nname = 'a'\n[[rows]]\nname = 'a'\n", "row name 'a' used twice"),
+    ("rows = [\n", r"cannot parse .*s\.toml"),
+    ("[columns.HA]\nset = 3\n[[rows]]\nname = 'a'\n", r"\[columns\.HA\]: 'set' must be a table"),
+])
+def test_malformed_files_name_file_entry_and_key(tmp_path: Path, text: str, match: str) -> None:
+    with pytest.raises(SweepError, match=match):
+        parse_sweep(write(tmp_path, text))
+
+
+def test_unknown_config_key_names_the_run_and_key(tmp_path: Path) -> None:
+    p = write(tmp_path, "[[rows]]\nname = 'ok'\n[[rows]]\nname = 'bad'\nset = { bridge.sigmaa = 1.0 }\n")
+    with pytest.raises(SweepError) as err:
+        validate_sweep(p)
+    msg = str(err.value)
+    assert "s.toml" in msg and "'bad'" in msg and "sigmaa" in msg and "\n" not in msg
+    with pytest.raises(SweepError, match="wrong type for 'sigma'"):
+        validate_sweep(write(tmp_path, "[[rows]]\nname = 'x'\nset = ['bridge.sigma=\"big\"']\n"))
+
+
+def test_cli_malformed_sweep_is_one_line_exit_2(tmp_path: Path) -> None:
+    p = write(tmp_path, "[[rows]]\nname = 'a'\nset = { seeed = 1 }\n")
+    proc = subprocess.run([sys.executable, "-m", "g2g", "sweep", str(p), "--dry-run"], capture_output=True, text=True,
+                          cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "seeed" in proc.stderr and "'a'" in proc.stderr
+
+
+# ----------------------------------------------------------------------------- stage graph
+
+
+def test_hashes_share_what_is_equal() -> None:
+    def cfg(*sets: str) -> ExperimentConfig:
+        from g2g.config import load_config
+        return load_config(ExperimentConfig, None, list(sets))
+
+    a = {n.label: n for n in run_graph(cfg("bridge.sigma=0.1"))}
+    b = {n.label: n for n in run_graph(cfg("bridge.sigma=0.01"))}
+    c = {n.label: n for n in run_graph(cfg("eval.samples_per_grasp=8"))}
+    d = {n.label: n for n in run_graph(cfg("target_hand.name=shadow"))}
+    assert [n for n in a] == ["data_source", "data_target", "vae_source", "vae_target", "object_encoder", "fit",
+                              "translate", "eval", "oracle"]
+    assert a["vae_source"].id == b["vae_source"].id and a["fit"].id != b["fit"].id
+    assert a["fit"].id == c["fit"].id and a["translate"].id != c["translate"].id and a["eval"].id != c["eval"].id
+    assert a["data_source"].id == d["data_source"].id and a["data_target"].id != d["data_target"].id
+    # the same hand as source in one run and target in another is one data stage
+    e = {n.label: n for n in run_graph(cfg("source_hand.name=allegro", "target_hand.name=human"))}
+    assert e["data_source"].id == a["data_target"].id and e["vae_target"].id == a["vae_source"].id
+    # worker counts do not change results
+    assert {n.label: n.id for n in run_graph(cfg("physics.workers=7"))} == {k: v.id for k, v in a.items()}
+    vae_only = run_graph(cfg(), target="vae_eval")
+    assert [n.kind for n in vae_only] == ["data", "vae", "vae_eval"]
+
+
+# ----------------------------------------------------------------------------- runner
+
+
+def test_runner_reuses_shared_stages_and_skips_done(tmp_path: Path) -> None:
+    sweep = parse_sweep(write(tmp_path, SWEEP))
+    log = tmp_path / "calls.log"
+    out = run_sweep(sweep, sweep.runs, tmp_path / "runs", stages=fake_stages(log), log=lambda s: None)
+    assert out.ok and len(out.runs_done) == 6
+    c = calls(log)
+    # 2 source/target-distinct data stages per hand set: human, allegro, shadow -> 3 data, 3 vae
+    assert c.count("data") == 3 and c.count("vae") == 3 and c.count("object_encoder") == 1
+    assert c.count("fit_bridge") == 4  # (2 sigmas) x (2 target hands); k8 reuses sigma-0.1's fit
+    assert c.count("translate") == 6 and c.count("eval") == 6 and c.count("oracle") == 4  # per (column, K): the oracle draws K
+    m = json.loads((tmp_path / "runs/s/sigma-0.01.HS/metrics.json").read_text())
+    assert m["row"] == "sigma-0.01" and m["column"] == "HS" and m["metrics"]["success_rate"]["value"] == 50.01
+    assert m["row_label"] == "σ=0.01" and m["table"] == "s"
+    assert (tmp_path / "runs/s/k8.HA/config.toml").exists()
+    roles = json.loads((tmp_path / "runs/s/k8.HA/stages.json").read_text())
+    assert roles["fit"]["id"] == json.loads((tmp_path / "runs/s/sigma-0.1.HA/stages.json").read_text())["fit"]["id"]
+    # everything done: a second sweep runs nothing
+    log.unlink()
+    again = run_sweep(sweep, sweep.runs, tmp_path / "runs", stages=fake_stages(log), log=lambda s: None)
+    assert calls(log) == [] and len(again.reused) == len(out.ran)
+    # the dry-run plan names differences and sharing
+    plan = format_plan(sweep, plan_sweep(sweep, sweep.runs, tmp_path / "runs"), tmp_path / "runs", fake_stages(log))
+    assert "k8.HA" in plan and "eval.samples_per_grasp=8" in plan and "done" in plan and "shared with" in plan
+
+
+def test_runner_parallel_workers_and_failures(tmp_path: Path) -> None:
+    sweep = parse_sweep(write(tmp_path, SWEEP))
+    log = tmp_path / "calls.log"
+    stages = fake_stages(log)
+
+    def broken(cfg, stage_dir, inputs):
+        if cfg.target_hand.name == "shadow":
+            raise RuntimeError("boom")
+        return {"ok": True}
+
+    stages["vae"] = broken
+    out = run_sweep(sweep, sweep.runs, tmp_path / "runs", workers=2, stages=stages, log=lambda s: None)
+    assert not out.ok and any("boom" in e for e in out.failed.values())
+    assert sorted(out.runs_done) == ["k8.HA", "sigma-0.01.HA", "sigma-0.1.HA"]
+    assert calls(log).count("fit_bridge") == 2  # shadow's fits are blocked by its failed VAE
+    logs = [p.read_text() for p in (tmp_path / "runs/stages").glob("vae-*/log.txt")]
+    assert any("RuntimeError: boom" in t for t in logs)
+    with pytest.raises(SweepError, match="no stage function for 'fit_bridge'"):
+        run_sweep(sweep, sweep.runs, tmp_path / "runs2", stages={k: v for k, v in stages.items() if k != "fit_bridge"})
+
+
+DRIVER = """
+import sys, time
+sys.path.insert(0, {tests!r})
+from test_sweep import fake_stages
+from g2g.experiments.runner import run_sweep
+from g2g.experiments.sweep import parse_sweep
+s = parse_sweep({sweep!r})
+run_sweep(s, s.runs, {root!r}, workers={workers}, stages=fake_stages({log!r}, "fit_bridge", {sleep}), log=lambda m: None)
+"""
+
+
+def _driver(tmp_path: Path, workers: int, sleep: float) -> subprocess.Popen:
+    code = DRIVER.format(tests=str(Path(__file__).parent), sweep=str(tmp_path / "s.toml"), root=str(tmp_path / "runs"),
+                         log=str(tmp_path / "calls.log"), workers=workers, sleep=sleep)
+    return subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+def _wait_for(pred, timeout: float = 60.0) -> None:
+    t0 = time.time()
+    while not pred():
+        if time.time() - t0 > timeout:
+            raise AssertionError("timed out")
+        time.sleep(0.1)
+
+
+def test_killed_sweep_resumes_and_workers_die_with_it(tmp_path: Path) -> None:
+    write(tmp_path, SWEEP)
+    proc = _driver(tmp_path, workers=2, sleep=30.0)
+    pids = lambda: list((tmp_path / "runs/stages").glob("fit_bridge-*/pid"))  # noqa: E731
+    _wait_for(lambda: len(pids()) >= 1)
+    worker = int(pids()[0].read_text())
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    _wait_for(lambda: not Path(f"/proc/{worker}").exists() or "Z" in Path(f"/proc/{worker}/stat").read_text().split()[2],
+              timeout=20)
+    before = calls(tmp_path / "calls.log")
+    assert "fit_bridge" not in before and before.count("data") >= 2  # what the fit needed had finished
+    done = {p.parent.name for p in (tmp_path / "runs/stages").glob("*/done.json")}
+    assert not any(d.startswith("fit_bridge") for d in done)
+    # resume: finished stages are not called again, the killed ones are
+    proc = _driver(tmp_path, workers=1, sleep=0.0)
+    assert proc.wait(timeout=120) == 0
+    lines = (tmp_path / "calls.log").read_text().splitlines()
+    assert len(lines) == len(set(lines)), "a finished stage ran twice"
+    after = calls(tmp_path / "calls.log")[len(before):]
+    assert after.count("fit_bridge") == 4 and before.count("data") + after.count("data") == 3
+    assert len(list((tmp_path / "runs/s").glob("*/metrics.json"))) == 6

@@ -1,0 +1,78 @@
+"""Every paper table has a sweep file with the paper's rows and columns, and a smoke variant."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from g2g.experiments.sweep import SweepError, parse_sweep, validate_sweep
+
+SWEEPS = Path(__file__).resolve().parent.parent / "sweeps"
+TASKS = ["HA", "HS", "SA"]
+EXTRA = ["AH", "SH", "AS"]
+MAIN_ROWS = ["rfp", "dex_retargeting", "crossdex", "diffusion", "ours-pose", "ours-contact", "ours-gwh", "ours-jacobian"]
+EXPECTED = {  # table: (rows, columns, metrics)
+    1: (MAIN_ROWS, TASKS, ["success_rate", "diversity", "gwh_iou_6d"]),
+    2: (["sigma-0.01", "sigma-0.1", "sigma-1.0"], [], ["success_rate", "diversity", "gwh_iou_6d"]),
+    3: (["steps-10", "steps-100", "steps-200"], ["ours", "diffusion"], ["success_rate", "diversity", "gwh_iou_6d"]),
+    4: (["crossdex", "dex_retargeting", "diffusion", "ours", "rfp"], TASKS, ["seconds_per_grasp"]),
+    5: (["rfp", "dex_retargeting", "crossdex", "ours-contact", "ours-gwh"], TASKS, ["contact_alignment"]),
+    6: (["pointnet", "no_mesh_loss", "no_param_loss", "full"], ["allegro", "shadow", "human"], ["vae_param_l2"]),
+    7: (["rfp", "diffusion", "ours-contact", "ours-gwh"], ["AS"], ["success_rate"]),
+    8: (["rfp", "diffusion", "ours-contact", "ours-gwh"], EXTRA, ["diversity"]),
+    9: (["rfp", "diffusion", "ours-contact", "ours-gwh"], EXTRA, ["gwh_iou_6d"]),
+}
+# Config keys the method adds after the merge (SCHEMA.md); until they exist, validation says so.
+PENDING = ("method", "baseline", "diffusion", "vae", "object_encoder", "train", "sampler")
+
+
+@pytest.mark.parametrize("table", sorted(EXPECTED))
+def test_table_rows_columns_and_smoke(table: int) -> None:
+    rows, columns, metrics = EXPECTED[table]
+    s = parse_sweep(SWEEPS / f"table{table}.toml")
+    assert [r for r, _ in s.rows] == rows and [c for c, _ in s.columns] == columns and s.metrics == metrics
+    assert len(s.runs) == len(rows) * max(1, len(columns)) and s.paper == f"table{table}"
+    smoke = parse_sweep(SWEEPS / f"table{table}.toml", smoke=True)
+    assert 0 < len(smoke.runs) <= 4 and {r.name for r in smoke.runs} <= {r.name for r in s.runs}
+    assert smoke.preset is not None and smoke.preset.name == "tiny.toml"
+
+
+def test_table_settings_follow_the_paper() -> None:
+    t1 = {r.name: r for r in parse_sweep(SWEEPS / "table1.toml").runs}
+    assert 'bridge.cost.name="jacobian"' in t1["ours-jacobian.SA"].overrides
+    assert 'source_hand.name="shadow"' in t1["ours-jacobian.SA"].overrides
+    t2 = parse_sweep(SWEEPS / "table2.toml").runs
+    assert [r.overrides[-1] for r in t2] == ["bridge.sigma=0.01", "bridge.sigma=0.1", "bridge.sigma=1.0"]
+    t3 = {r.name: r for r in parse_sweep(SWEEPS / "table3.toml").runs}
+    assert {"bridge.sampler.steps=200", "diffusion.steps=200", 'method="diffusion"'} <= set(t3["steps-200.diffusion"].overrides)
+    t6 = parse_sweep(SWEEPS / "table6.toml")
+    assert t6.target == "vae_eval" and "vae.mesh_loss=false" in t6.runs[1].overrides
+
+
+def test_paper_numbers_cover_every_table_row() -> None:
+    from g2g.experiments.report import paper_numbers
+
+    numbers = paper_numbers()
+    for table, (rows, columns, metrics) in EXPECTED.items():
+        for metric in metrics:
+            got = numbers[f"table{table}"][metric]
+            assert set(got) == set(rows), (table, metric)
+            for row in rows:
+                assert set(columns or ["value"]) <= set(got[row]), (table, metric, row)
+    assert numbers["table1"]["success_rate"]["ours-jacobian"]["mean"] == 67.45
+    assert numbers["table5"]["contact_alignment"]["ours-contact"]["SA"] == 6.54
+
+
+@pytest.mark.parametrize("table", sorted(EXPECTED))
+@pytest.mark.parametrize("smoke", [False, True])
+def test_every_run_config_validates(table: int, smoke: bool) -> None:
+    """validate_sweep on every file; keys the method has not added yet are reported as a skip, never a pass."""
+    try:
+        validate_sweep(SWEEPS / f"table{table}.toml", smoke=smoke)
+    except SweepError as err:
+        key = re.search(r"unknown key '([^']+)'", str(err))
+        if key and key.group(1) in PENDING:
+            pytest.skip(f"config key {key.group(1)!r} not in ExperimentConfig yet (SCHEMA.md): {err}")
+        raise

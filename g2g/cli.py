@@ -213,7 +213,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 def cmd_view(args: argparse.Namespace) -> int:
     from g2g.viz.rerun_log import view_command
 
-    return view_command(args.target, out=args.out, serve=args.serve, spawn=args.spawn, port=args.port)
+    return view_command(args.target, out=args.out, serve=args.serve, spawn=args.spawn, port=args.port,
+                        log_only=args.log_only)
 
 
 def _not_yet(name: str) -> Callable[[argparse.Namespace], int]:
@@ -312,6 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--serve", action="store_true", help="serve the web viewer on loopback instead of spawning")
     p.add_argument("--spawn", action="store_true", help="spawn the native viewer")
     p.add_argument("--port", type=int, default=9090, help="web viewer port with --serve")
+    p.add_argument("--log-only", action="store_true", help="write the .rrd and exit without opening a viewer")
     p.set_defaults(func=cmd_view)
 
     for name, what in _NOT_YET.items():

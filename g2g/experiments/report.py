@@ -216,8 +216,8 @@ def render_png(td: TableData, path: str | Path) -> Path:
 
     cols = td.column_keys
     rows = td.all_rows()
-    fig, axes = plt.subplots(1, len(td.metrics), figsize=(max(4.0, 1.2 * len(cols) * len(rows) ** 0.5) * len(td.metrics), 3.8),
-                             squeeze=False)
+    panel = min(7.0, max(4.0, 0.22 * len(cols) * len(rows) + 1.0))
+    fig, axes = plt.subplots(1, len(td.metrics), figsize=(panel * len(td.metrics), 4.0), squeeze=False)
     width = 0.8 / max(1, len(rows))
     x = np.arange(len(cols))
     for ax, m in zip(axes[0], td.metrics):
@@ -229,7 +229,7 @@ def render_png(td: TableData, path: str | Path) -> Path:
             paper = [td.paper_value(row, c, m) for c, _ in cols]
             ax.scatter(pos, paper, marker="_", s=120, color="black", zorder=3,
                        label="paper" if j == 0 and any(math.isfinite(p) for p in paper) else None)
-        ax.set_xticks(x, [lab or td.table for _, lab in cols])
+        ax.set_xticks(x, [lab for _, lab in cols])
         ax.set_title(METRIC_LABELS.get(m, m) + (" ↓" if m in LOWER_IS_BETTER else " ↑"), fontsize=10)
         if m == "seconds_per_grasp":
             ax.set_yscale("log")

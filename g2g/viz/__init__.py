@@ -1,0 +1,1 @@
+"""Visualisation: Rerun recordings of translations and bridge trajectories (g2g.viz.rerun_log)."""

@@ -15,8 +15,7 @@ from g2g.viz.rerun_log import log_translations, read_rrd_summary
 pytest.importorskip("rerun")
 
 
-@pytest.fixture(scope="module")
-def run_dir(tmp_path_factory) -> Path:
+def make_fake_run(run: Path) -> Path:
     """A fake run: one object, one source grasp, one target sample with a 5-step trajectory, and a record."""
     from g2g.hands import load_hand
     from g2g.objects import load_object_set
@@ -28,13 +27,17 @@ def run_dir(tmp_path_factory) -> Path:
     gt = tgt.canonical_g().numpy()
     gt[2] = -0.08  # palm 8 cm under the object centre, facing +z
     traj = np.stack([gt + np.r_[np.zeros(9), np.full(tgt.dof, 0.1 * i)].astype(np.float32) for i in range(5)])
-    run = tmp_path_factory.mktemp("run")
     write_translations(run / "translations", ObjectTranslations(oid, gs, traj[-1][None, None], 0.5, np.array([3]),
                                                                 traj[None, None], np.linspace(0, 1, 5)), "human", "allegro")
     rec = {"object_id": oid, "source": 0, "sample": 0, "success": False, "reason": "moved_+z",
            "displacement": [0.001, 0.002, 0.0, 0.0, 0.05, None]}
     (run / "metrics.records.jsonl").write_text(json.dumps(rec) + "\n")
     return run
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    return make_fake_run(tmp_path_factory.mktemp("run"))
 
 
 def test_rrd_has_object_hands_trajectory_contacts_and_verdict(run_dir: Path) -> None:

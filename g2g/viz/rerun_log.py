@@ -9,7 +9,7 @@ Entity layout (one object per ``world/<object_id>``)::
     world/<obj>/src<s>/k<k>/trajectory               LineStrips3D: the palm's path over the steps (static)
     world/<obj>/src<s>/k<k>/contacts, .../anchors    Points3D of the final grasp's contacts / anchors (static)
     world/<obj>/src<s>/k<k>/verdict                  TextDocument (success, reason, displacements)
-    world/<obj>/src<s>/k<k>/pushes                   Arrows3D: the six push displacements (x10), from the object centre
+    world/<obj>/src<s>/k<k>/pushes                   Arrows3D: the six push displacements (x PUSH_SCALE), from the object centre
 
 ``g2g view RUN``: opens RUN/*.rrd (or logs RUN/translations into RUN/translations.rrd first) in the
 native viewer (``--spawn``, default with a display) or the web viewer on loopback (``--serve``).
@@ -31,7 +31,7 @@ __all__ = ["new_recording", "log_object", "log_hand", "log_trajectory", "log_con
            "log_translations", "view_command", "read_rrd_summary", "PUSH_SCALE"]
 
 TIMELINE = "bridge_t"
-PUSH_SCALE = 10.0
+PUSH_SCALE = 2.0
 """Push displacement arrows are drawn this many times longer than the displacement."""
 _DIRS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float32)
 SOURCE_COLOR = (80, 140, 230)
@@ -202,7 +202,19 @@ def read_rrd_summary(path: str | Path) -> dict[str, dict[str, Any]]:
 
 
 def rerun_binary() -> str:
-    """The rerun CLI of this environment (beside the Python executable, else on PATH)."""
+    """The rerun viewer binary itself (rerun_cli's), so that stopping it stops the server.
+
+    The ``rerun`` script in the venv's bin is a Python wrapper that starts this binary as a child:
+    terminating the wrapper would leave the server running.
+    """
+    try:
+        import rerun_cli
+
+        exe = Path(rerun_cli.__file__).parent / "rerun"
+        if exe.exists():
+            return str(exe)
+    except ImportError:
+        pass
     exe = Path(sys.executable).parent / "rerun"
     return str(exe) if exe.exists() else (shutil.which("rerun") or "rerun")
 

@@ -23,7 +23,11 @@ def test_version() -> None:
 
 def test_list_json_has_every_kind_and_descriptions(capsys: pytest.CaptureFixture) -> None:
     assert main(["list", "--json"]) == 0
-    rows = json.loads(capsys.readouterr().out)
+    kinds = json.loads(capsys.readouterr().out)
+    from g2g.registry import KINDS
+
+    assert list(kinds) == list(KINDS)  # every kind, also those with nothing registered
+    rows = [{"kind": k, **r} for k, group in kinds.items() for r in group]
     assert all(set(r) == {"kind", "name", "description"} for r in rows)
     names = {(r["kind"], r["name"]) for r in rows}
     for hand in ("human", "allegro", "shadow"):

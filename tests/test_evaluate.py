@@ -127,3 +127,21 @@ def test_eval_cli_grasps_and_source_grasps(data_root: Path, tmp_path: Path) -> N
     assert "success_rate" in proc.stdout
     bad = subprocess.run(cmd[:5] + [str(tmp_path / "nope.npz"), *cmd[6:]], capture_output=True, text=True, env=env, timeout=300)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "nope.npz" in bad.stderr
+
+
+def test_eval_stage_scores_a_translations_folder(oracle, tmp_path: Path) -> None:
+    """The shipped eval stage function, as the sweep runner calls it."""
+    from g2g.config import load_config
+    from g2g.experiment import ExperimentConfig
+    from g2g.experiments.builtin import eval_stage
+    from g2g.experiments.stages import STAGES, load_stage_modules
+
+    load_stage_modules()
+    assert STAGES["eval"] is eval_stage and "data" in STAGES and "oracle" in STAGES
+    items, _ = oracle
+    write_translations(tmp_path / "tr", items[0], "human", "allegro")
+    cfg = load_config(ExperimentConfig, None, ["physics.workers=1", 'eval.metrics=["success_rate","diversity"]'])
+    out = eval_stage(cfg, tmp_path / "stage", {"translations": {"translations": str(tmp_path / "tr")}})
+    m = json.loads(Path(out["metrics_file"]).read_text())
+    assert set(m["metrics"]) == {"success_rate", "diversity"} and m["num_grasps"] == 4
+    assert Path(out["records_file"]).exists()

@@ -201,7 +201,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         return 0
     return eval_command(cfg, run=args.run, grasps=args.grasps, source_grasps=args.source_grasps,
                         source_hand=args.source_hand, target_hand=args.target_hand, out=args.out,
-                        oracle=args.oracle, json_out=args.json)
+                        oracle=args.oracle, json_out=args.json, rerun=args.rerun)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -297,6 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--oracle", action=argparse.BooleanOptionalAction, default=None,
                    help="also score the oracle (default: eval.oracle; needs the data root)")
     p.add_argument("--json", action="store_true", help="print the metrics JSON")
+    p.add_argument("--rerun", action="store_true", help="also write OUT/translations.rrd with each grasp's verdict")
     _add_config_args(p)
     p.set_defaults(func=cmd_eval)
 

@@ -118,13 +118,17 @@ def test_eval_cli_grasps_and_source_grasps(data_root: Path, tmp_path: Path) -> N
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     cmd = [sys.executable, "-m", "g2g", "eval", "--grasps", str(tmp_path / "tgt.npz"), "--source-grasps",
            str(tmp_path / "src.npz"), "--out", str(tmp_path / "ev"), "--no-oracle", "--set", "physics.workers=1",
-           "--set", "eval.metrics=[\"success_rate\",\"seconds_per_grasp\",\"diversity\"]"]
+           "--set", "eval.metrics=[\"success_rate\",\"seconds_per_grasp\",\"diversity\"]", "--rerun"]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
     m = json.loads((tmp_path / "ev/metrics.json").read_text())
     assert set(m["metrics"]) == {"success_rate", "seconds_per_grasp", "diversity"}
     assert m["metrics"]["seconds_per_grasp"]["value"] == pytest.approx(0.5) and m["samples_per_grasp"] == 1
     assert "success_rate" in proc.stdout
+    from g2g.viz.rerun_log import read_rrd_summary
+
+    summary = read_rrd_summary(tmp_path / "ev/translations.rrd")
+    assert f"/world/{OBJ}/src0/k0/verdict" in summary and f"/world/{OBJ}/src1/k0/target_hand" in summary
     bad = subprocess.run(cmd[:5] + [str(tmp_path / "nope.npz"), *cmd[6:]], capture_output=True, text=True, env=env, timeout=300)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "nope.npz" in bad.stderr
 

@@ -175,6 +175,7 @@ def test_runner_reuses_shared_stages_and_skips_done(tmp_path: Path) -> None:
     assert m["row"] == "sigma-0.01" and m["column"] == "HS" and m["metrics"]["success_rate"]["value"] == 50.01
     assert m["row_label"] == "σ=0.01" and m["table"] == "s"
     assert (tmp_path / "runs/s/k8.HA/config.toml").exists()
+    assert "fit_bridge-" in (tmp_path / "runs/s/k8.HA/log.txt").read_text()
     roles = json.loads((tmp_path / "runs/s/k8.HA/stages.json").read_text())
     assert roles["fit"]["id"] == json.loads((tmp_path / "runs/s/sigma-0.1.HA/stages.json").read_text())["fit"]["id"]
     # everything done: a second sweep runs nothing

@@ -37,7 +37,7 @@ def format_metrics(result: EvalResult, oracle: EvalResult | None = None) -> str:
 
 def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, source_grasps: Path | None = None,
                  source_hand: str | None = None, target_hand: str | None = None, out: Path | None = None,
-                 oracle: bool | None = None, json_out: bool = False) -> int:
+                 oracle: bool | None = None, json_out: bool = False, rerun: bool = False) -> int:
     """Score a run's translations (or a grasps file against its source grasps) with every metric."""
     from g2g.eval.evaluate import (evaluate, evaluation_objects, oracle_translations, pair_grasps_files,
                                    read_translations, write_outputs)
@@ -79,6 +79,16 @@ def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, 
         else:
             oracle_result = evaluate(ecfg, cfg.physics, src, tgt, objects, o_items)
             paths.update({f"oracle_{k}": v for k, v in write_outputs(oracle_result, out, ecfg.records, "oracle").items()})
+    if rerun:
+        from g2g.eval.evaluate import write_translations
+        from g2g.viz.rerun_log import log_translations
+
+        folder = Path(run) / "translations" if run is not None else out / "translations"
+        if run is None:
+            for it in items:
+                write_translations(folder, it, src, tgt)
+        rrd = log_translations(folder, out / "translations.rrd", objects=objects, records=paths.get("records_file"))
+        print(f"rerun recording: {rrd}", file=sys.stderr)
     if json_out:
         data = result.to_json()
         if oracle_result is not None:

@@ -299,6 +299,9 @@ def _write_run(sweep: Sweep, p: PlannedRun, results: dict[str, dict[str, Any]], 
     save_config(p.cfg, p.folder / "config.toml")
     roles = {n.label: {"id": n.id, "dir": str(store / n.id), "done": n.id in results} for n in p.nodes}
     atomic_write_text(p.folder / "stages.json", json.dumps(roles, indent=2))
+    atomic_write_text(p.folder / "log.txt", "".join(
+        f"{n.label:<15} {n.id:<34} {'done' if n.id in results else ('FAILED: ' + outcome.failed[n.id]) if n.id in outcome.failed else 'not run'}"
+        f"  (log: {store / n.id / 'log.txt'})\n" for n in p.nodes))
     terminal = p.nodes[-1] if p.nodes[-1].kind != "oracle" else next(n for n in p.nodes if n.kind == "eval")
     if terminal.id not in results:
         return

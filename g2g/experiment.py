@@ -16,6 +16,7 @@ from g2g.config import component
 from g2g.data.config import LoaderConfig, SynthConfig
 from g2g.models.object_encoder import ObjectEncoderConfig
 from g2g.models.vae import VAEConfig
+from g2g.eval.config import EvalConfig
 from g2g.ot import OTConfig
 from g2g.physics.config import PhysicsTestConfig
 from g2g.train.config import TrainerConfig
@@ -115,3 +116,5 @@ class ExperimentConfig:
     """Which translator a run evaluates: g2g's bridge, the diffusion baseline, or the [baseline] below."""
     baseline: Any = component("baseline", "naive")
     """The baseline translator used when method = 'baseline' (registry kind 'baseline')."""
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    """Evaluation: test split, source grasps and samples per object, metrics, the oracle."""

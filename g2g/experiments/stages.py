@@ -71,7 +71,7 @@ STAGES: dict[str, StageFn] = {}
 
 #: Modules imported before a sweep runs, so their ``STAGES[kind] = fn`` lines take effect.
 #: The method adds its own (e.g. "g2g.train.stages"); a missing module is skipped.
-STAGE_MODULES: list[str] = ["g2g.experiments.builtin"]
+STAGE_MODULES: list[str] = ["g2g.experiments.builtin", "g2g.method.stages"]
 
 
 def load_stage_modules() -> None:

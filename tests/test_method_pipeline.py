@@ -73,13 +73,14 @@ def trained(tmp_path_factory):
     fake_dataset(root)
     cfg = load_config(ExperimentConfig, None, tiny_overrides(root, out))
     summaries = {"vae-source": runs.train_vae(cfg, "source"), "vae-target": runs.train_vae(cfg, "target"),
-                 "objects": runs.train_objects(cfg), "bridge": runs.train_latent_stage(cfg, "bridge")}
+                 "objects": runs.train_objects(cfg), "bridge": runs.train_latent_stage(cfg, "bridge"),
+                 "diffusion": runs.train_latent_stage(cfg, "diffusion")}
     return cfg, root, out, summaries
 
 
 def test_stages_write_their_folders_and_summaries(trained):
     cfg, root, out, summaries = trained
-    for name in ("vae-human", "vae-allegro", "objects", "bridge"):
+    for name in ("vae-human", "vae-allegro", "objects", "bridge", "diffusion"):
         folder = out / name
         assert (folder / "config.toml").exists() and (folder / "summary.json").exists(), name
         assert (folder / "checkpoints" / "last.pt").exists()
@@ -120,6 +121,12 @@ def test_translator_outputs_valid_target_grasps(trained):
     again = tr.translate(TranslationQuery(oid, objects.get(oid), obs, g), num_samples=2,
                          generator=torch.Generator().manual_seed(0))
     assert torch.equal(again.g, res.g)  # seeded
+
+    diff = load_translator(out / "diffusion", steps=3)
+    dres = diff.translate(TranslationQuery(oid, objects.get(oid), obs, g), num_samples=2,
+                          generator=torch.Generator().manual_seed(0), trajectory=True)
+    assert dres.g.shape == (3, 2, 9 + tgt.dof) and dres.trajectory.shape == (3, 2, 4, 9 + tgt.dof)
+    assert bool(tgt.joints_within_limits(dres.g.reshape(-1, dres.g.shape[-1]).double()).all())
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:

@@ -66,3 +66,39 @@ def compare_on_test(bridge_dir: str | Path, per_object: int = 8, samples: int = 
                      "source": parts["src_hand"].name, "target": parts["tgt_hand"].name,
                      "steps": bridge.sampler.cfg.steps}
     return out
+
+
+def vae_reconstruction_check(vae_dir: str | Path, per_object: int = 8, seed: int = 0) -> dict[str, Any]:
+    """Held-out objects: the VAE's reconstruction errors (param L2 as in the paper's VAE table, translation,
+    rotation, joints) and the physics success of decoded reconstructions beside that of the very grasps they
+    reconstruct (re-judged by the same test, so the two rates are comparable)."""
+    from g2g.method.grasp_pool import HandGraspPool, surface_observation
+    from g2g.method.runs import load_vae, read_run_config
+    from g2g.method.vae_stage import grasp_errors
+    from g2g.objects import load_object_set
+    from g2g.physics import run_physics_test
+
+    cfg = read_run_config(vae_dir)
+    vae, hand = load_vae(vae_dir)
+    objects = load_object_set(cfg.objects)
+    pool = HandGraspPool(cfg.data.root, hand, objects, "test")
+    rng = np.random.default_rng(seed)
+    originals, recons, errors = [], [], []
+    for oid in pool.object_ids:
+        g_all = pool.g[oid]
+        g = torch.as_tensor(g_all[rng.choice(len(g_all), size=min(per_object, len(g_all)), replace=False)])
+        pts = surface_observation(hand, g, cfg.loader.observation.hand_points, rng)
+        with torch.no_grad():
+            g_hat = vae.reconstruct(pts)
+        errors.append((len(g), grasp_errors(g_hat, g)))
+        originals.extend(run_physics_test(hand, objects.get(oid), g, cfg.physics))
+        recons.extend(run_physics_test(hand, objects.get(oid), g_hat, cfg.physics))
+    n = sum(k for k, _ in errors)
+    mean = {key: sum(k * e[key] for k, e in errors) / n for key in errors[0][1]}
+    rate = lambda recs: float(np.mean([bool(r.success) for r in recs]))  # noqa: E731
+    out = {"hand": hand.name, "test_objects": len(pool.object_ids), "grasps": n, **mean,
+           "success_reconstructed": rate(recons), "success_original": rate(originals)}
+    if recons and hasattr(recons[0], "strict_success"):
+        out["strict_success_reconstructed"] = float(np.mean([bool(r.strict_success) for r in recons]))
+        out["strict_success_original"] = float(np.mean([bool(r.strict_success) for r in originals]))
+    return out

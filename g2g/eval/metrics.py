@@ -193,9 +193,13 @@ class GWHIoU6DConfig(ComponentConfig):
     """6-D grasp-wrench-hull IoU between each source grasp and its translation."""
 
     num_samples: int = 200_000
-    """Uniform samples drawn inside EACH hull of a pair."""
+    """Uniform samples drawn inside EACH hull of a pair ('uniform'); the most per hull ('adaptive')."""
     seed: int = 0
     """Seed of pair 0 (pair i uses seed + i)."""
+    method: Literal["adaptive", "uniform"] = "adaptive"
+    """'adaptive' (g2g.grasp.iou6: same estimator, stops at target_stderr, pruned facets, float32) or 'uniform' (fixed num_samples)."""
+    target_stderr: float = 0.002
+    """'adaptive': per-pair standard error (absolute IoU) at which sampling stops."""
     degenerate: Literal["exclude", "zero"] = "exclude"
     """Pairs with a degenerate hull: left out (the authors) or counted as IoU 0."""
     device: str = "cpu"
@@ -212,6 +216,7 @@ class GWHIoU6D(Metric):
 
     def compute(self, source_hulls: Sequence[Any], target_hulls: Sequence[Any]) -> MetricResult:  # type: ignore[override]
         from g2g.grasp.iou import iou_uniform
+        from g2g.grasp.iou6 import IoU6Config, iou6
 
         cfg = self.config
         if len(source_hulls) != len(target_hulls):
@@ -225,7 +230,11 @@ class GWHIoU6D(Metric):
                 else:
                     skipped += 1
                 continue
-            est = iou_uniform(a, b, num_samples=cfg.num_samples, seed=cfg.seed + i, device=cfg.device)
+            if cfg.method == "adaptive":
+                est = iou6(a, b, IoU6Config(target_stderr=cfg.target_stderr, max_samples=cfg.num_samples),
+                           seed=cfg.seed + i, device=cfg.device)
+            else:
+                est = iou_uniform(a, b, num_samples=cfg.num_samples, seed=cfg.seed + i, device=cfg.device)
             vals.append(est.iou)
             ses.append(est.stderr)
         if not vals:

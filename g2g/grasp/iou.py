@@ -306,6 +306,8 @@ class IoUEstimate:
     """True if either hull is degenerate (then iou = stderr = 0)."""
     reason: str = ""
     """Why degenerate ('' otherwise)."""
+    num_samples_b: int = -1
+    """Samples drawn inside B when it differs from ``num_samples`` (adaptive estimators); -1 = the same."""
 
 
 def _fan_simplices(h: WrenchHull) -> tuple[np.ndarray, np.ndarray]:

@@ -17,6 +17,8 @@ A subclass implements ``descriptor`` and ``pairwise`` and registers itself::
 
 from __future__ import annotations
 
+import math
+
 import hashlib
 import json
 from dataclasses import dataclass
@@ -44,14 +46,14 @@ def normalise_matrix(M: torch.Tensor, how: str) -> torch.Tensor:
         raise ValueError(f"normalise must be 'none', 'max' or 'mean', got {how!r}")
     if how == "none" or M.numel() == 0:
         return M
+    # without host reads (no sync on CUDA): masked reductions and a select instead of branches
     finite = torch.isfinite(M)
-    if not bool(finite.any()):
-        return M
-    vals = M[finite]
-    scale = vals.max() if how == "max" else vals.mean()
-    if not bool(scale > 0):
-        return M
-    return M / scale
+    if how == "max":
+        scale = torch.where(finite, M, torch.full_like(M, -math.inf)).amax()
+    else:
+        scale = torch.where(finite, M, torch.zeros_like(M)).sum() / finite.sum().clamp_min(1)
+    ok = finite.any() & (scale > 0)
+    return torch.where(ok, M / torch.where(ok, scale, torch.ones_like(scale)), M)
 
 
 def sq_dists(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:

@@ -142,18 +142,20 @@ class GWHCost(OTCost):
         return d
 
     def pairwise(self, src: Descriptor, tgt: Descriptor) -> torch.Tensor:
+        # The fixed-box path (training) is sync-free: no tensor is read on the host, so on CUDA the
+        # whole matrix is queued kernels (tests run it on 'meta' tensors, which cannot be read).
         dev = src["halfspaces"].device
         vs, vt = src["valid"].bool().to(dev), tgt["valid"].bool().to(dev)
-        if not bool(vs.any()) or not bool(vt.any()):
-            return torch.ones(vs.shape[0], vt.shape[0], dtype=torch.float32, device=dev)
         S = self.cfg.num_samples
         if "members" in src and "members" in tgt and self.uses_fixed_box():
-            ma = unpack_bits(src["members"], S).to(torch.float32)
+            ma = unpack_bits(src["members"].to(dev), S).to(torch.float32)
             mb = unpack_bits(tgt["members"].to(dev), S).to(torch.float32)
-            inter = ma @ mb.T
+            inter = ma @ mb.T  # 0/1 inputs, float32 accumulation: exact counts (also under TF32)
             na, nb = ma.sum(1), mb.sum(1)
             union = na[:, None] + nb[None, :] - inter
             iou = torch.where(union > 0, inter / union.clamp_min(1), torch.zeros_like(inter))
+        elif not bool(vs.any()) or not bool(vt.any()):
+            return torch.ones(vs.shape[0], vt.shape[0], dtype=torch.float32, device=dev)
         else:
             from g2g.grasp.iou import pairwise_iou_mc
 

@@ -116,8 +116,8 @@ class ObservationConfig:
     """With fov = 0, the image half-width covers this many object bounding radii (hand around it included)."""
     camera_distance: tuple[float, float] = (0.35, 0.5)
     """Range (m) of the random camera's distance to the object origin (depth kind)."""
-    ray_engine: Literal["torch", "trimesh"] = "trimesh"
-    """Ray caster of the depth kind: batched Moller-Trumbore in torch, or trimesh's (embree if installed)."""
+    ray_engine: Literal["torch", "trimesh", "embree", "triangle"] = "trimesh"
+    """Depth ray caster: 'torch' Moller-Trumbore, 'trimesh' (embree if embreex is installed), 'embree', 'triangle' (trimesh's pure Python)."""
     anchor_threshold: float = 0.005
     """Object points this close (m) to the nearest hand point are contacts (paper: 5 mm)."""
     num_anchors: int = 5

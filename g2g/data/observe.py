@@ -259,12 +259,32 @@ def raycast_first(vertices: np.ndarray, faces: np.ndarray, origins: np.ndarray, 
     return t_best.numpy(), f_best.numpy()
 
 
+def ray_intersector(mesh: trimesh.Trimesh, engine: str = "trimesh") -> Any:
+    """trimesh ray intersector of ``mesh``: its default ('trimesh'), embree ('embree') or pure Python ('triangle')."""
+    if engine == "trimesh":
+        return mesh.ray
+    if engine == "triangle":
+        from trimesh.ray.ray_triangle import RayMeshIntersector
+
+        return RayMeshIntersector(mesh)
+    if engine == "embree":
+        try:
+            import embreex  # noqa: F401
+        except ImportError as err:
+            raise ValueError("ray_engine 'embree' needs the embreex package (pip install 'g2g[fast]')") from err
+        from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+        return RayMeshIntersector(mesh)
+    raise ValueError(f"unknown ray engine {engine!r}; allowed: 'trimesh', 'embree', 'triangle'")
+
+
 def depth_view(hand_mesh: trimesh.Trimesh, object_mesh: trimesh.Trimesh, cam: np.ndarray, size: int,
                fov: float, engine: str = "torch") -> tuple[np.ndarray, np.ndarray]:
     """First hits of the camera's rays: (hand points (H,3), object points (O,3)), segmented.
 
-    ``engine``: 'torch' (batched Moller-Trumbore here) or 'trimesh' (trimesh's ray module; embree
-    when embreex is installed).
+    ``engine``: 'torch' (batched Moller-Trumbore here), 'trimesh' (trimesh's choice: embree when
+    embreex is installed, else its pure-Python caster), 'embree' (requires embreex; ~5 ms a
+    96 x 96 view) or 'triangle' (trimesh's pure-Python caster, 0.5-2 s a view).
     """
     scene = trimesh.util.concatenate([object_mesh, hand_mesh])
     n_obj_faces = len(object_mesh.faces)
@@ -274,10 +294,10 @@ def depth_view(hand_mesh: trimesh.Trimesh, object_mesh: trimesh.Trimesh, cam: np
         keep = tri >= 0
         locs = origins[keep] + dirs[keep] * t[keep, None]
         tri_idx = tri[keep]
-    elif engine == "trimesh":
-        locs, _, tri_idx = scene.ray.intersects_location(origins, dirs, multiple_hits=False)
+    elif engine in ("trimesh", "embree", "triangle"):
+        locs, _, tri_idx = ray_intersector(scene, engine).intersects_location(origins, dirs, multiple_hits=False)
     else:
-        raise ValueError(f"unknown ray engine {engine!r}; allowed: 'torch', 'trimesh'")
+        raise ValueError(f"unknown ray engine {engine!r}; allowed: 'torch', 'trimesh', 'embree', 'triangle'")
     is_hand = tri_idx >= n_obj_faces
     return locs[is_hand].astype(np.float32), locs[~is_hand].astype(np.float32)
 

@@ -21,7 +21,6 @@ _NOT_YET: dict[str, str] = {
     "sweep": "ablation sweeps from sweeps/*.toml",
     "report": "paper tables from finished runs",
     "view": "Rerun viewer logging of bridge trajectories",
-    "bench": "the benchmark suite (run the scripts in bench/ meanwhile)",
 }
 
 EXIT_USAGE = 2
@@ -235,6 +234,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("path", type=Path, help="data root, grasp file, or MultiGripperGrasp JSON")
     p.add_argument("--hand", default=None, help="hand of a MultiGripperGrasp file (default: from its name)")
     p.set_defaults(func=cmd_data_show)
+
+    from g2g.bench.cli import add_parser as add_bench_parser
+
+    add_bench_parser(sub)
 
     for name, what in _NOT_YET.items():
         p = sub.add_parser(name, help=f"{what} (not implemented yet)")

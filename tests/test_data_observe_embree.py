@@ -44,3 +44,28 @@ def test_depth_view_engines_agree_and_bad_engine():
     assert np.abs(np.sort(he, 0) - np.sort(hp, 0)).max() < 1e-5
     with pytest.raises(ValueError, match="ray engine"):
         depth_view(hand, obj, cam, 8, 30.0, engine="nope")
+
+
+def test_fast_paths_equal_the_plain_computations():
+    """k-d tree nearest distances = all-pairs distances; the posed-hand soup = trimesh's copy+transform+concatenate."""
+    import torch
+
+    from g2g.data.observe import _min_dists, hand_collision_meshes, posed_hand_mesh
+    from g2g.hands import load_hand
+
+    gen = torch.Generator().manual_seed(0)
+    op, hp = torch.rand(2, 300, 3, generator=gen), torch.rand(2, 200, 3, generator=gen)
+    ref = torch.cdist(op.double(), hp.double()).amin(-1).float()
+    assert torch.allclose(_min_dists(op, hp), ref, atol=1e-6)
+    hand = load_hand("allegro")
+    g = hand.canonical_g().reshape(-1)
+    mesh = posed_hand_mesh(hand, g)
+    poses = hand.link_poses(g.reshape(1, -1).float())
+    parts = []
+    for name, m in hand_collision_meshes(hand).items():
+        if name in poses:
+            m = m.copy()
+            m.apply_transform(poses[name][0].double().numpy())
+            parts.append(m)
+    plain = trimesh.util.concatenate(parts)
+    assert np.allclose(mesh.vertices, plain.vertices, atol=1e-12) and np.array_equal(mesh.faces, plain.faces)

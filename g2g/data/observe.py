@@ -59,9 +59,19 @@ def farthest_point_sampling(points: torch.Tensor, k: int, start: int = 0) -> tor
 
 
 def _min_dists(object_points: torch.Tensor, hand_points: torch.Tensor, chunk: int = 1 << 24) -> torch.Tensor:
-    """(B, No, 3), (B, Nh, 3) -> (B, No) distance of each object point to its nearest hand point."""
+    """(B, No, 3), (B, Nh, 3) -> (B, No) distance of each object point to its nearest hand point.
+
+    CPU tensors: a k-d tree per grasp (scipy; exact distances, ~10x cheaper than all No x Nh pairs);
+    other devices: batched cdist.
+    """
     B, No, _ = object_points.shape
     Nh = hand_points.shape[1]
+    if object_points.device.type == "cpu" and Nh > 0:
+        from scipy.spatial import cKDTree
+
+        op, hp = object_points.detach().double().numpy(), hand_points.detach().double().numpy()
+        d = np.stack([cKDTree(hp[b]).query(op[b], k=1)[0] for b in range(B)]) if B else np.zeros((0, No))
+        return torch.as_tensor(d, dtype=torch.float32)
     step = max(1, chunk // max(1, No * Nh))
     return torch.cat([torch.cdist(object_points[s:s + step].float(), hand_points[s:s + step].float()).amin(-1)
                       for s in range(0, B, step)], 0)
@@ -185,10 +195,18 @@ def posed_hand_mesh(hand: Any, g: torch.Tensor) -> trimesh.Trimesh:
     for name, mesh in meshes.items():
         if name not in poses:
             continue
-        m = mesh.copy()
-        m.apply_transform(poses[name][0].double().cpu().numpy())
-        parts.append(m)
-    return trimesh.util.concatenate(parts)
+        T = poses[name][0].double().cpu().numpy()
+        parts.append((np.asarray(mesh.vertices) @ T[:3, :3].T + T[:3, 3], np.asarray(mesh.faces)))
+    return _soup(parts)
+
+
+def _soup(parts: list[tuple[np.ndarray, np.ndarray]]) -> trimesh.Trimesh:
+    """One unprocessed mesh of (vertices, faces) parts, faces in part order (what trimesh's concatenate
+    gives, without copying and re-validating every part: ~10x cheaper per grasp)."""
+    offsets = np.cumsum([0] + [len(v) for v, _ in parts[:-1]])
+    verts = np.concatenate([v for v, _ in parts]) if parts else np.zeros((0, 3))
+    faces = np.concatenate([f + o for (_, f), o in zip(parts, offsets)]) if parts else np.zeros((0, 3), np.int64)
+    return trimesh.Trimesh(vertices=verts, faces=faces, process=False)
 
 
 # ----------------------------------------------------------------------------- cameras and rays
@@ -218,8 +236,8 @@ def camera_rays(cam: np.ndarray, size: int, fov_deg: float) -> tuple[np.ndarray,
     """Ray origins and unit directions (size*size, 3) of a pinhole camera."""
     f = 0.5 * size / math.tan(math.radians(fov_deg) / 2)
     u, v = np.meshgrid(np.arange(size) + 0.5 - size / 2, np.arange(size) + 0.5 - size / 2)
-    dirs = np.stack([u.ravel() / f, v.ravel() / f, np.ones(size * size)], -1)
-    dirs = dirs @ cam[:3, :3].T
+    R = cam[:3, :3]
+    dirs = (u.ravel() / f)[:, None] * R[:, 0] + (v.ravel() / f)[:, None] * R[:, 1] + R[:, 2]  # R @ [u/f, v/f, 1]
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     return np.repeat(cam[None, :3, 3], len(dirs), 0), dirs
 
@@ -286,7 +304,8 @@ def depth_view(hand_mesh: trimesh.Trimesh, object_mesh: trimesh.Trimesh, cam: np
     embreex is installed, else its pure-Python caster), 'embree' (requires embreex; ~5 ms a
     96 x 96 view) or 'triangle' (trimesh's pure-Python caster, 0.5-2 s a view).
     """
-    scene = trimesh.util.concatenate([object_mesh, hand_mesh])
+    scene = _soup([(np.asarray(object_mesh.vertices), np.asarray(object_mesh.faces)),
+                   (np.asarray(hand_mesh.vertices), np.asarray(hand_mesh.faces))])
     n_obj_faces = len(object_mesh.faces)
     origins, dirs = camera_rays(cam, size, fov)
     if engine == "torch":

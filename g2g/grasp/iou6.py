@@ -49,6 +49,8 @@ class IoU6Config:
     """Facets per rejection step on the CPU (points rejected by a chunk skip the rest)."""
     point_chunk: int = 1 << 14
     """Points per dense membership block (GPU path)."""
+    point_block: int = 2048
+    """Points per block on the CPU path (keeps each block x chunk product in cache)."""
     compact: str = "auto"
     """'auto' (compact survivors on the CPU, dense on GPUs), 'yes' or 'no'."""
 
@@ -95,6 +97,7 @@ class _Tester:
         self.A64, self.b64 = A[keep][order], b[keep][order]
         self.A32 = self.A64.T.float().contiguous()
         self.b32 = self.b64.float()
+        self.b32n = -self.b32
         self.lo = torch.as_tensor(q.lo, dtype=torch.float64, device=dev)
         self.hi = torch.as_tensor(q.hi, dtype=torch.float64, device=dev)
         # float32 error of x.a - b: well above (D+2) ulps of the largest terms
@@ -116,6 +119,13 @@ class _Tester:
     def _count_compact(self, x: torch.Tensor) -> int:
         inbox = ((x >= self.lo) & (x <= self.hi)).all(1)
         x = x[inbox]
+        total = 0
+        pb = max(1, self.cfg.point_block)  # points per block: the (block, chunk) products stay in cache
+        for s0 in range(0, x.shape[0], pb):
+            total += self._count_block(x[s0:s0 + pb])
+        return total
+
+    def _count_block(self, x: torch.Tensor) -> int:
         x32 = x.float()
         runmax = torch.full((x.shape[0],), -math.inf, device=x.device)
         alive = torch.arange(x.shape[0], device=x.device)
@@ -123,11 +133,12 @@ class _Tester:
         for f0 in range(0, self.num_facets, ch):
             if alive.numel() == 0:
                 break
-            v = (x32[alive] @ self.A32[:, f0:f0 + ch] - self.b32[f0:f0 + ch]).amax(1)
+            v = torch.addmm(self.b32n[f0:f0 + ch], x32[alive], self.A32[:, f0:f0 + ch]).amax(1)
             self.work += int(alive.numel()) * min(ch, self.num_facets - f0)
             ok = v <= self.eps
-            alive = alive[ok]
-            runmax[alive] = torch.maximum(runmax[alive], v[ok])
+            if not bool(ok.all()):
+                alive, v = alive[ok], v[ok]
+            runmax[alive] = torch.maximum(runmax[alive], v)
         near = runmax[alive] > -self.eps
         sure = int((~near).sum())
         amb = alive[near]

@@ -1,0 +1,62 @@
+"""g2g bench: the registry, machine info, JSON output, comparison, and the built-in names."""
+
+import json
+
+import pytest
+
+from g2g.bench import BENCHMARKS, benchmark, compare, load_builtin, machine_info, run_benchmark
+from g2g.cli import main
+
+BUILTIN = {"costs", "iou6", "physics", "synth", "depth"}
+
+
+@pytest.fixture
+def toy():
+    calls = []
+
+    @benchmark("toy_for_test", "a toy benchmark")
+    def toy(argv):
+        calls.append(list(argv))
+        return {"seconds": 0.5 * len(argv), "nested": {"n": [1, 2]}, "label": "x"}
+
+    yield calls
+    BENCHMARKS.pop("toy_for_test", None)
+
+
+def test_builtins_registered_and_nothing_else():
+    names = set(load_builtin())
+    assert BUILTIN <= names
+    assert not names & {"inference", "train_step"}  # not written yet: not listed
+
+
+def test_machine_info_fields():
+    m = machine_info()
+    for key in ("date", "cpu", "cores", "gpu", "torch", "g2g", "python"):
+        assert key in m
+    assert m["cores"] >= 1 and m["date"].endswith("Z")
+
+
+def test_run_json_and_compare(toy, capsys, tmp_path):
+    out = tmp_path / "r.json"
+    assert main(["bench", "toy_for_test", "--json", "--out", str(out), "a", "b"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed == json.loads(out.read_text())
+    assert printed["benchmark"] == "toy_for_test" and printed["args"] == ["a", "b"]
+    assert printed["results"]["seconds"] == 1.0 and toy == [["a", "b"]]
+    assert printed["machine"]["torch"]
+    other = run_benchmark("toy_for_test", ["a"])
+    rows = {k: (x, y, r) for k, x, y, r in compare(printed, other)}
+    assert rows["seconds"] == (1.0, 0.5, 0.5) and rows["nested.n[1]"] == (2.0, 2.0, 1.0)
+    assert "label" not in rows  # only numbers are compared
+    (tmp_path / "o.json").write_text(json.dumps(other))
+    assert main(["bench", "--compare", str(out), str(tmp_path / "o.json")]) == 0
+    assert "x0.5" in capsys.readouterr().out
+
+
+def test_bad_names_and_list(toy, capsys):
+    assert main(["bench", "no_such_bench"]) == 2
+    assert "no_such_bench" in capsys.readouterr().err
+    assert main(["bench", "--list"]) == 0
+    listed = {line.split()[0] for line in capsys.readouterr().out.splitlines() if line.strip()}
+    assert BUILTIN | {"toy_for_test"} <= listed
+    assert main(["bench", "iou6", "--no-such-option"]) == 2  # the benchmark's own parser rejects it

@@ -49,6 +49,8 @@ class IoU6Config:
     """Facets per rejection step on the CPU (points rejected by a chunk skip the rest)."""
     point_chunk: int = 1 << 14
     """Points per dense membership block (GPU path)."""
+    dense_elements: int = 1 << 26
+    """Most (points x facets) float32 margins held at once on the dense path (256 MiB)."""
     point_block: int = 2048
     """Points per block on the CPU path (keeps each block x chunk product in cache)."""
     compact: str = "auto"
@@ -149,7 +151,7 @@ class _Tester:
 
     def _count_dense(self, x: torch.Tensor) -> int:
         total = torch.zeros((), dtype=torch.long, device=x.device)
-        pc = max(1, self.cfg.point_chunk)
+        pc = max(1, min(self.cfg.point_chunk, self.cfg.dense_elements // max(1, self.num_facets)))
         for s0 in range(0, x.shape[0], pc):
             xc = x[s0:s0 + pc]
             v = (xc.float() @ self.A32 - self.b32).amax(1)

@@ -136,6 +136,9 @@ def run_benchmark(name: str, argv: list[str] | None = None, quiet: bool = False)
     ctx = contextlib.redirect_stdout(sys.stderr) if quiet else contextlib.nullcontext()
     with ctx:
         results = BENCHMARKS[name].fn(argv)
+    import torch
+
+    machine["torch_threads"] = torch.get_num_threads()  # as the benchmark left it (it may set its own)
     out = {"benchmark": name, "args": argv, "machine": machine, "results": results}
     with contextlib.suppress(OSError):
         out["load_average_after"] = [round(x, 2) for x in os.getloadavg()]

@@ -331,9 +331,9 @@ def observe(hand: Any, obj: Any, g: torch.Tensor, cfg: ObservationConfig | None 
     g = g.reshape(-1, g.shape[-1])
     B = g.shape[0]
     rng = np.random.default_rng(seed)
-    with torch.no_grad():
-        surf = hand.surface_points(g).float()  # (B, N, 3)
     if cfg.kind == "surface":
+        with torch.no_grad():
+            surf = hand.surface_points(g).float()  # (B, N, 3)
         n_surf = surf.shape[1]
         if n_surf >= cfg.hand_points:
             idx = np.stack([rng.permutation(n_surf)[: cfg.hand_points] for _ in range(B)])

@@ -32,7 +32,12 @@ def run(argv: list[str] | None = None) -> dict:
     ap.add_argument("--engines", nargs="+", default=["embree", "triangle"],
                     help="ray engines (embree, triangle = trimesh's pure Python, torch, trimesh = its default)")
     ap.add_argument("--image-size", type=int, default=ObservationConfig.image_size)
+    ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = leave)")
     args = ap.parse_args(argv)
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     out: dict = {"object": args.object, "image_size": args.image_size, "hands": {}}
     for h in args.hands:
         hand, obj, g, src = dataset_or_heuristic_grasps(h, args.object, args.grasps, args.root)

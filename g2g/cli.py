@@ -15,7 +15,6 @@ from g2g.config import ConfigError, field_docs, load_config, save_config, to_tom
 
 # Subcommands that later pieces of the roadmap fill in. Each says so and exits non-zero until then.
 _NOT_YET: dict[str, str] = {
-    "bench": "the benchmark suite (run the scripts in bench/ meanwhile)",
 }
 
 EXIT_USAGE = 2
@@ -379,6 +378,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=9090, help="web viewer port with --serve")
     p.add_argument("--log-only", action="store_true", help="write the .rrd and exit without opening a viewer")
     p.set_defaults(func=cmd_view)
+    from g2g.bench.cli import add_parser as add_bench_parser
+
+    add_bench_parser(sub)
 
     for name, what in _NOT_YET.items():
         p = sub.add_parser(name, help=f"{what} (not implemented yet)")

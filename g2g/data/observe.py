@@ -59,9 +59,19 @@ def farthest_point_sampling(points: torch.Tensor, k: int, start: int = 0) -> tor
 
 
 def _min_dists(object_points: torch.Tensor, hand_points: torch.Tensor, chunk: int = 1 << 24) -> torch.Tensor:
-    """(B, No, 3), (B, Nh, 3) -> (B, No) distance of each object point to its nearest hand point."""
+    """(B, No, 3), (B, Nh, 3) -> (B, No) distance of each object point to its nearest hand point.
+
+    CPU tensors: a k-d tree per grasp (scipy; exact distances, ~10x cheaper than all No x Nh pairs);
+    other devices: batched cdist.
+    """
     B, No, _ = object_points.shape
     Nh = hand_points.shape[1]
+    if object_points.device.type == "cpu" and Nh > 0:
+        from scipy.spatial import cKDTree
+
+        op, hp = object_points.detach().double().numpy(), hand_points.detach().double().numpy()
+        d = np.stack([cKDTree(hp[b]).query(op[b], k=1)[0] for b in range(B)]) if B else np.zeros((0, No))
+        return torch.as_tensor(d, dtype=torch.float32)
     step = max(1, chunk // max(1, No * Nh))
     return torch.cat([torch.cdist(object_points[s:s + step].float(), hand_points[s:s + step].float()).amin(-1)
                       for s in range(0, B, step)], 0)
@@ -185,10 +195,18 @@ def posed_hand_mesh(hand: Any, g: torch.Tensor) -> trimesh.Trimesh:
     for name, mesh in meshes.items():
         if name not in poses:
             continue
-        m = mesh.copy()
-        m.apply_transform(poses[name][0].double().cpu().numpy())
-        parts.append(m)
-    return trimesh.util.concatenate(parts)
+        T = poses[name][0].double().cpu().numpy()
+        parts.append((np.asarray(mesh.vertices) @ T[:3, :3].T + T[:3, 3], np.asarray(mesh.faces)))
+    return _soup(parts)
+
+
+def _soup(parts: list[tuple[np.ndarray, np.ndarray]]) -> trimesh.Trimesh:
+    """One unprocessed mesh of (vertices, faces) parts, faces in part order (what trimesh's concatenate
+    gives, without copying and re-validating every part: ~10x cheaper per grasp)."""
+    offsets = np.cumsum([0] + [len(v) for v, _ in parts[:-1]])
+    verts = np.concatenate([v for v, _ in parts]) if parts else np.zeros((0, 3))
+    faces = np.concatenate([f + o for (_, f), o in zip(parts, offsets)]) if parts else np.zeros((0, 3), np.int64)
+    return trimesh.Trimesh(vertices=verts, faces=faces, process=False)
 
 
 # ----------------------------------------------------------------------------- cameras and rays
@@ -218,8 +236,8 @@ def camera_rays(cam: np.ndarray, size: int, fov_deg: float) -> tuple[np.ndarray,
     """Ray origins and unit directions (size*size, 3) of a pinhole camera."""
     f = 0.5 * size / math.tan(math.radians(fov_deg) / 2)
     u, v = np.meshgrid(np.arange(size) + 0.5 - size / 2, np.arange(size) + 0.5 - size / 2)
-    dirs = np.stack([u.ravel() / f, v.ravel() / f, np.ones(size * size)], -1)
-    dirs = dirs @ cam[:3, :3].T
+    R = cam[:3, :3]
+    dirs = (u.ravel() / f)[:, None] * R[:, 0] + (v.ravel() / f)[:, None] * R[:, 1] + R[:, 2]  # R @ [u/f, v/f, 1]
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     return np.repeat(cam[None, :3, 3], len(dirs), 0), dirs
 
@@ -259,14 +277,35 @@ def raycast_first(vertices: np.ndarray, faces: np.ndarray, origins: np.ndarray, 
     return t_best.numpy(), f_best.numpy()
 
 
+def ray_intersector(mesh: trimesh.Trimesh, engine: str = "trimesh") -> Any:
+    """trimesh ray intersector of ``mesh``: its default ('trimesh'), embree ('embree') or pure Python ('triangle')."""
+    if engine == "trimesh":
+        return mesh.ray
+    if engine == "triangle":
+        from trimesh.ray.ray_triangle import RayMeshIntersector
+
+        return RayMeshIntersector(mesh)
+    if engine == "embree":
+        try:
+            import embreex  # noqa: F401
+        except ImportError as err:
+            raise ValueError("ray_engine 'embree' needs the embreex package (pip install 'g2g[fast]')") from err
+        from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+        return RayMeshIntersector(mesh)
+    raise ValueError(f"unknown ray engine {engine!r}; allowed: 'trimesh', 'embree', 'triangle'")
+
+
 def depth_view(hand_mesh: trimesh.Trimesh, object_mesh: trimesh.Trimesh, cam: np.ndarray, size: int,
                fov: float, engine: str = "torch") -> tuple[np.ndarray, np.ndarray]:
     """First hits of the camera's rays: (hand points (H,3), object points (O,3)), segmented.
 
-    ``engine``: 'torch' (batched Moller-Trumbore here) or 'trimesh' (trimesh's ray module; embree
-    when embreex is installed).
+    ``engine``: 'torch' (batched Moller-Trumbore here), 'trimesh' (trimesh's choice: embree when
+    embreex is installed, else its pure-Python caster), 'embree' (requires embreex; ~5 ms a
+    96 x 96 view) or 'triangle' (trimesh's pure-Python caster, 0.5-2 s a view).
     """
-    scene = trimesh.util.concatenate([object_mesh, hand_mesh])
+    scene = _soup([(np.asarray(object_mesh.vertices), np.asarray(object_mesh.faces)),
+                   (np.asarray(hand_mesh.vertices), np.asarray(hand_mesh.faces))])
     n_obj_faces = len(object_mesh.faces)
     origins, dirs = camera_rays(cam, size, fov)
     if engine == "torch":
@@ -274,10 +313,10 @@ def depth_view(hand_mesh: trimesh.Trimesh, object_mesh: trimesh.Trimesh, cam: np
         keep = tri >= 0
         locs = origins[keep] + dirs[keep] * t[keep, None]
         tri_idx = tri[keep]
-    elif engine == "trimesh":
-        locs, _, tri_idx = scene.ray.intersects_location(origins, dirs, multiple_hits=False)
+    elif engine in ("trimesh", "embree", "triangle"):
+        locs, _, tri_idx = ray_intersector(scene, engine).intersects_location(origins, dirs, multiple_hits=False)
     else:
-        raise ValueError(f"unknown ray engine {engine!r}; allowed: 'torch', 'trimesh'")
+        raise ValueError(f"unknown ray engine {engine!r}; allowed: 'torch', 'trimesh', 'embree', 'triangle'")
     is_hand = tri_idx >= n_obj_faces
     return locs[is_hand].astype(np.float32), locs[~is_hand].astype(np.float32)
 
@@ -292,9 +331,9 @@ def observe(hand: Any, obj: Any, g: torch.Tensor, cfg: ObservationConfig | None 
     g = g.reshape(-1, g.shape[-1])
     B = g.shape[0]
     rng = np.random.default_rng(seed)
-    with torch.no_grad():
-        surf = hand.surface_points(g).float()  # (B, N, 3)
     if cfg.kind == "surface":
+        with torch.no_grad():
+            surf = hand.surface_points(g).float()  # (B, N, 3)
         n_surf = surf.shape[1]
         if n_surf >= cfg.hand_points:
             idx = np.stack([rng.permutation(n_surf)[: cfg.hand_points] for _ in range(B)])

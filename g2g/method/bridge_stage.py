@@ -7,7 +7,7 @@ from typing import Any, Iterable
 import torch
 
 from g2g.bridge.sf2m import sf2m_loss, sf2m_targets
-from g2g.method.coupling import LatentStandardiser, couple, draw_objects, step_rng
+from g2g.method.coupling import LatentBank, LatentStandardiser, couple_from_bank, draw_objects, draw_picks, step_rng
 from g2g.train.module import TrainModule
 
 
@@ -42,7 +42,7 @@ class BridgeModule(TrainModule):
     def __init__(self, nets: BridgeNets, src_vae: torch.nn.Module, tgt_vae: torch.nn.Module,
                  src_std: LatentStandardiser, tgt_std: LatentStandardiser, encoder: torch.nn.Module,
                  dataset: Any, val_dataset: Any, planner: Any, cost_label: str, latent_cost: bool, sigma: float,
-                 objects_per_step: int, seed: int = 0, train_encoder: bool = False) -> None:
+                 objects_per_step: int, seed: int = 0, train_encoder: bool = False, obs_cfg: Any = None) -> None:
         super().__init__()
         self.nets = nets
         self.src_vae, self.tgt_vae, self.encoder = src_vae, tgt_vae, encoder
@@ -55,6 +55,13 @@ class BridgeModule(TrainModule):
         self.cost_label, self.latent_cost = cost_label, latent_cost
         self.sigma, self.objects_per_step, self.seed = float(sigma), int(objects_per_step), int(seed)
         self._tokens: dict[str, Any] | None = None if train_encoder else {}  # frozen encoder: tokens once per object
+        # frozen VAEs: every usable grasp observed and encoded once (train and validation objects)
+        encoders = {dataset.source_hand: (src_vae, src_std), dataset.target_hand: (tgt_vae, tgt_std)}
+        from g2g.data.config import ObservationConfig
+
+        obs_cfg = obs_cfg or ObservationConfig()
+        self.bank = LatentBank(dataset, encoders, obs_cfg, seed)
+        self.val_bank = LatentBank(val_dataset, encoders, obs_cfg, seed + 1) if val_dataset is not None else None
 
     def train(self, mode: bool = True) -> "BridgeModule":
         super().train(mode)
@@ -65,19 +72,28 @@ class BridgeModule(TrainModule):
     def _batches(self, dataset: Any, step: int, rank: int, world_size: int) -> list[Any]:
         rng = step_rng(self.seed, step, rank)
         ids = draw_objects(dataset.object_ids, self.objects_per_step, step, rank, world_size, self.seed)
-        return [dataset.batch(oid, rng) for oid in ids]
+        return draw_picks(dataset, ids, dataset.cfg.batch_size, rng)
 
     def train_batch(self, step: int, rank: int, world_size: int, generator: Any = None) -> Any:
-        return self._batches(self.dataset, step, rank, world_size)
+        return ("train", self._batches(self.dataset, step, rank, world_size))
 
-    def pairs(self, batches: list[Any]) -> Any:
-        cache = self._tokens
-        if cache is not None and cache:
+    def transfer_batch(self, batch: Any, device: Any) -> Any:
+        return batch  # positions only; the bank's latents are moved once per device
+
+    @property
+    def device(self) -> torch.device:
+        return self.src_std.mean.device
+
+    def pairs(self, batch: Any) -> Any:
+        which, picks = batch
+        dataset, bank = (self.dataset, self.bank) if which == "train" else (self.val_dataset, self.val_bank)
+        cache = self._tokens if which == "train" else None
+        if cache:
             dev = next(iter(cache.values())).global_.device
-            if dev != batches[0].object_points.device:  # moved to another device: encode again there
+            if dev != self.device:  # moved to another device: encode again there
                 cache.clear()
-        return couple(batches, self.src_vae, self.tgt_vae, self.src_std, self.tgt_std, self.encoder, self.planner,
-                      self.cost_label, self.latent_cost, cache)
+        return couple_from_bank(picks, bank, dataset, self.encoder, self.planner, self.cost_label, self.latent_cost,
+                                self.device, cache)
 
     def loss(self, batches: list[Any], generator: torch.Generator | None = None) -> tuple[torch.Tensor, dict[str, float]]:
         p = self.pairs(batches)
@@ -89,16 +105,16 @@ class BridgeModule(TrainModule):
         return loss, metrics
 
     def training_step(self, batch: Any, step: int) -> tuple[torch.Tensor, dict[str, float]]:
-        gen = torch.Generator(device=batch[0].object_points.device).manual_seed(self.seed * 1_000_003 + step)
+        gen = torch.Generator(device=self.device).manual_seed(self.seed * 1_000_003 + step)
         return self.loss(batch, gen)
 
     def val_batches(self) -> Iterable[Any]:
         if self.val_dataset is None or not len(self.val_dataset):
             return []
-        return [self._batches(self.val_dataset, 10_000_000 + k, 0, 1) for k in range(2)]
+        return [("val", self._batches(self.val_dataset, 10_000_000 + k, 0, 1)) for k in range(2)]
 
     @torch.no_grad()
     def validation_step(self, batch: Any, step: int) -> dict[str, float]:
-        gen = torch.Generator(device=batch[0].object_points.device).manual_seed(12345)
+        gen = torch.Generator(device=self.device).manual_seed(12345)
         _, metrics = self.loss(batch, gen)
         return metrics

@@ -1,5 +1,6 @@
-"""Paired latent minibatches: frozen VAEs encode unpaired source and target grasps of each object, minibatch OT
-under the configured ground cost couples them, and the object encoder and source anchors give the condition.
+"""Paired latent minibatches: frozen VAEs encode unpaired source and target grasps of each object (once, into a
+:class:`LatentBank`), minibatch OT under the configured ground cost couples them, and the object encoder and the
+source anchors give the condition.
 
 Both the bridge and the diffusion baseline train on these pairs (the paper's diffusion baseline is trained
 with samples from the contact-cost OT, conditioned on the source contacts).
@@ -75,35 +76,6 @@ def object_condition(encoder: torch.nn.Module, object_points: torch.Tensor, anch
     return BridgeCondition(object_global=glob, object_local=torch.cat([cent, loc], -1), anchors=anchors)
 
 
-def couple(batches: list[Any], src_vae: torch.nn.Module, tgt_vae: torch.nn.Module, src_std: LatentStandardiser,
-           tgt_std: LatentStandardiser, encoder: torch.nn.Module, planner: Any, cost_label: str,
-           latent_cost: bool, token_cache: dict[str, Any] | None = None) -> LatentPairs:
-    """Encode, OT-couple and condition the per-object batches of one training step.
-
-    ``token_cache`` (object id -> tokens) skips re-encoding objects when the encoder is frozen."""
-    z0s, z1s, conds, costs = [], [], [], []
-    for b in batches:
-        z0 = src_std(encode_mean(src_vae, b.source.observation.hand_points))
-        z1 = tgt_std(encode_mean(tgt_vae, b.target.observation.hand_points))
-        if latent_cost:
-            ds, dt = {"x": z0}, {"x": z1}
-        else:
-            ds, dt = b.source.descriptors[cost_label], b.target.descriptors[cost_label]
-        i, j, info = planner.pairs(ds, dt)
-        i, j = i.to(z0.device), j.to(z0.device)
-        costs.append(float(info["cost_matrix"][i.cpu(), j.cpu()].float().mean()) / max(float(info["scale"]), 1e-12))
-        z0s.append(z0[i])
-        z1s.append(z1[j])
-        conds.append((b.object_id, b.object_points[None], b.source.observation.anchors[i]))
-    from g2g.models.condition import BridgeCondition
-
-    parts = [object_condition(encoder, pts, anc, token_cache, oid) for oid, pts, anc in conds]
-    cond = BridgeCondition(object_global=torch.cat([c.object_global for c in parts]),
-                           object_local=torch.cat([c.object_local for c in parts]),
-                           anchors=torch.cat([c.anchors for c in parts]))
-    return LatentPairs(torch.cat(z0s), torch.cat(z1s), cond, float(np.mean(costs)))
-
-
 def draw_objects(object_ids: list[str], n: int, step: int, rank: int, world_size: int, seed: int) -> list[str]:
     """The objects of one step on one rank: each rank draws from its own shard (the DistributedSampler rule)."""
     shard = object_ids[rank::world_size] or object_ids
@@ -115,5 +87,94 @@ def step_rng(seed: int, step: int, rank: int) -> np.random.Generator:
     return np.random.default_rng([seed, step, rank])
 
 
-__all__ = ["LatentStandardiser", "LatentPairs", "encode_mean", "object_condition", "couple", "draw_objects",
-           "step_rng", "index_descriptor"]
+__all__ = ["LatentStandardiser", "LatentPairs", "LatentBank", "BankPick", "encode_mean", "object_condition",
+           "couple_from_bank", "draw_objects", "draw_picks", "step_rng"]
+
+
+class LatentBank:
+    """Frozen-VAE latents (standardised) and contact anchors of every usable grasp of a dataset, computed once.
+
+    The VAEs do not change during bridge training, so each grasp is observed once (seeded) and encoded once;
+    a training step then costs OT plus the network. Row j of a (hand, object) entry is usable row j of the
+    dataset (the rows its descriptors are indexed by).
+    """
+
+    def __init__(self, dataset: Any, encoders: dict[str, tuple[torch.nn.Module, LatentStandardiser]], obs_cfg: Any,
+                 seed: int = 0) -> None:
+        from g2g.data.observe import observe
+
+        self.z: dict[tuple[str, str], torch.Tensor] = {}
+        self.anchors: dict[tuple[str, str], torch.Tensor] = {}
+        for (hand, oid), rows in sorted(dataset.usable.items()):
+            if oid not in dataset.object_ids or len(rows) == 0:
+                continue
+            rs = dataset.records[(hand, oid)]
+            g = torch.as_tensor(rs.g[rows])
+            obs = observe(dataset.hands[hand], dataset.objects_set.get(oid), g, obs_cfg,
+                          seed=int(np.random.default_rng([seed, len(self.z)]).integers(2**31)))
+            vae, std = encoders[hand]
+            dev = std.mean.device
+            with torch.no_grad():
+                self.z[(hand, oid)] = std(encode_mean(vae, obs.hand_points.to(dev))).cpu()
+            self.anchors[(hand, oid)] = obs.anchors.float()
+        self._on: dict[str, tuple[dict, dict]] = {}
+
+    def on(self, device: torch.device) -> tuple[dict, dict]:
+        """(z, anchors) dicts on ``device`` (copied once per device)."""
+        key = str(device)
+        if key not in self._on:
+            self._on[key] = ({k: v.to(device) for k, v in self.z.items()}, {k: v.to(device) for k, v in self.anchors.items()})
+        return self._on[key]
+
+
+@dataclass
+class BankPick:
+    """One object's minibatch as positions among its usable rows (what a bank-based training step draws)."""
+
+    object_id: str
+    source_pos: torch.Tensor
+    target_pos: torch.Tensor
+
+
+def draw_picks(dataset: Any, object_ids: list[str], batch_size: int, rng: np.random.Generator) -> list[BankPick]:
+    """``batch_size`` source and target rows of each object, by success mask (the loader's rule)."""
+    out = []
+    for oid in object_ids:
+        pos = []
+        for hand in (dataset.source_hand, dataset.target_hand):
+            n = len(dataset.usable[(hand, oid)])
+            pos.append(torch.as_tensor(rng.choice(n, size=batch_size, replace=n < batch_size)))
+        out.append(BankPick(oid, pos[0], pos[1]))
+    return out
+
+
+def couple_from_bank(picks: list[BankPick], bank: LatentBank, dataset: Any, encoder: torch.nn.Module, planner: Any,
+                     cost_label: str, latent_cost: bool, device: torch.device,
+                     token_cache: dict[str, Any] | None = None) -> LatentPairs:
+    """Like :func:`couple`, from precomputed latents: OT per object, then conditions."""
+    from g2g.models.condition import BridgeCondition
+
+    zb, ab = bank.on(device)
+    src, tgt = dataset.source_hand, dataset.target_hand
+    z0s, z1s, parts, costs = [], [], [], []
+    for p in picks:
+        z0 = zb[(src, p.object_id)][p.source_pos.to(device)]
+        z1 = zb[(tgt, p.object_id)][p.target_pos.to(device)]
+        if latent_cost:
+            ds, dt = {"x": z0}, {"x": z1}
+        else:
+            descs = dataset.descriptors(src, p.object_id)[cost_label], dataset.descriptors(tgt, p.object_id)[cost_label]
+            ds = {k: v.to(device) for k, v in index_descriptor(descs[0], p.source_pos).items()}
+            dt = {k: v.to(device) for k, v in index_descriptor(descs[1], p.target_pos).items()}
+        i, j, info = planner.pairs(ds, dt)
+        i, j = i.to(device), j.to(device)
+        costs.append(float(info["cost_matrix"][i.cpu(), j.cpu()].float().mean()) / max(float(info["scale"]), 1e-12))
+        z0s.append(z0[i])
+        z1s.append(z1[j])
+        anchors = ab[(src, p.object_id)][p.source_pos.to(device)][i]
+        pts = dataset.object_cloud(p.object_id)[0].to(device)[None]
+        parts.append(object_condition(encoder, pts, anchors, token_cache, p.object_id))
+    cond = BridgeCondition(object_global=torch.cat([c.object_global for c in parts]),
+                           object_local=torch.cat([c.object_local for c in parts]),
+                           anchors=torch.cat([c.anchors for c in parts]))
+    return LatentPairs(torch.cat(z0s), torch.cat(z1s), cond, float(np.mean(costs)))

@@ -289,7 +289,7 @@ def train_latent_stage(cfg: Any, stage: str, run_dir: str | Path | None = None,
                   encoder=parts["encoder"], dataset=parts["dataset"], val_dataset=parts["val_dataset"],
                   planner=parts["planner"], cost_label=parts["cost_label"], latent_cost=parts["latent_cost"],
                   sigma=cfg.bridge.sigma, objects_per_step=cfg.train.objects_per_step, seed=cfg.seed,
-                  train_encoder=cfg.object_encoder.pretrain == "joint")
+                  train_encoder=cfg.object_encoder.pretrain == "joint", obs_cfg=cfg.loader.observation)
     if stage == "bridge":
         module = BridgeModule(nets=make_bridge_nets(cfg, parts["object_global_dim"], parts["object_local_dim"]), **common)
         train_cfg = cfg.train.bridge

@@ -65,13 +65,18 @@ class TinyHand:
 
     name = "tiny"
     joint_names = ["a_j1", "a_j2", "b_j1", "b_j2"]  # not SAPIEN's order (it sorts breadth-first)
+    link_names = ["palm", "a1", "a2", "b1", "b2"]
+    dtype = torch.float32
 
     def __init__(self, directory: Path):
+        from g2g.hands.collision import read_collision_geometry
+
         self.dof = 4
         self.param_dim = 13
         self.joint_limits = torch.tensor([[0.0, 2.5]] * 4)
         self.urdf_path = directory / "tiny_hand.urdf"
         self.urdf_path.write_text(self._urdf())
+        self.link_geometry = read_collision_geometry(self.urdf_path)  # exact penetration uses these
         self._pts = {
             "palm": _box_points((2 * W, 2 * R + 0.02, 0.02), (0, 0, -0.01)),
             "a1": _box_points((W, L1, T), (0, L1 / 2, -T / 2)),
@@ -113,6 +118,10 @@ class TinyHand:
             out[f"{side}1"] = m1
             out[f"{side}2"] = m1 @ _tf(_rx(sgn * q[:, i + 1]), t2)
         return out
+
+    def link_pose_tensor(self, g: torch.Tensor) -> torch.Tensor:
+        poses = self.link_poses(g)
+        return torch.stack([poses[k] for k in self.link_names], 1)
 
     def surface_points(self, g: torch.Tensor) -> torch.Tensor:
         poses = self.link_poses(g)

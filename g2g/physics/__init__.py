@@ -9,7 +9,7 @@ The runner (and with it torch) is imported lazily: spawned worker processes only
 """
 
 from g2g.physics.config import DIRECTIONS, PhysicsTestConfig
-from g2g.physics.record import REASONS, PhysicsRecord, success_rate
+from g2g.physics.record import REASONS, PhysicsRecord, strict_success_rate, strict_verdict, success_rate
 
 _RUNNER_NAMES = ("run_physics_test", "run_physics_tests", "shutdown_pool", "start_pool")
 
@@ -31,5 +31,7 @@ __all__ = [
     "run_physics_tests",
     "shutdown_pool",
     "start_pool",
+    "strict_success_rate",
+    "strict_verdict",
     "success_rate",
 ]

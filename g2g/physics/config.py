@@ -102,6 +102,18 @@ class PhysicsTestConfig:
     flung_distance: float = 0.1
     """An object that moves more than this (m) while settling is 'flung' (a failed grasp)."""
 
+    strict_max_penetration: float = 0.005
+    """Strict success: the hand's collision geometry may lie at most this deep (m) inside the object at the stored grasp (exact depth, g2g.physics.penetration; 5 mm as DRO-Grasp's/GenDexGrasp's depth check)."""
+
+    strict_max_drift: float = 0.01
+    """Strict success: the object may move at most this far (m) while settling, stored grasp -> settled state."""
+
+    strict_max_rotation: float = 0.2618
+    """Strict success: the object may turn at most this much (rad; 0.2618 = 15 deg) while settling."""
+
+    exact_penetration: bool = True
+    """Measure penetration on the hand's collision primitives (seeds + projected refinement, g2g.physics.penetration) instead of only its 2048 surface points (a lower bound)."""
+
     early_stop: bool = True
     """End a push once the object is past the threshold (checked every 10 steps) and skip the remaining trials (their displacements are NaN)."""
 

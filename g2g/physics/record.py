@@ -38,7 +38,13 @@ class PhysicsRecord:
     displacement: list[float] = field(default_factory=lambda: [math.nan] * 6)
     """Object displacement (m) at the end of each push, order +x,-x,+y,-y,+z,-z (NaN = not run)."""
     penetration: float = math.nan
-    """Deepest hand surface point inside the object at the grasp (m), from the object's SDF."""
+    """Depth (m) of the deepest point of the hand's collision geometry inside the object at the stored grasp (exact: g2g.physics.penetration; surface points only when exact_penetration is off)."""
+    penetration_volume: float = math.nan
+    """Volume (m^3) of the hand's collision geometry inside the object at the stored grasp (grid estimate, 3 mm cells)."""
+    strict_success: bool = False
+    """success AND penetration <= strict_max_penetration AND settle drift <= strict_max_drift / strict_max_rotation."""
+    strict_reason: str = ""
+    """'ok', 'failed' (the six pushes did not pass), 'penetration', 'drift' or 'rotation' (first that applies)."""
     settle_displacement: float = math.nan
     """Object translation (m) during settling."""
     settle_rotation: float = math.nan
@@ -73,15 +79,38 @@ class PhysicsRecord:
         kw = {k: v for k, v in data.items() if k in names}
         if "displacement" in kw:
             kw["displacement"] = [math.nan if v is None else float(v) for v in kw["displacement"]]
-        for k in ("penetration", "settle_displacement", "settle_rotation", "joint_error"):
+        for k in ("penetration", "penetration_volume", "settle_displacement", "settle_rotation", "joint_error"):
             if k in kw and kw[k] is None:
                 kw[k] = math.nan
         return cls(**kw)
 
 
 def success_rate(records: Iterable[PhysicsRecord]) -> float:
-    """Fraction of successful records (NaN for none)."""
+    """Fraction of successful records (the paper's success; NaN for none)."""
     recs = list(records)
     if not recs:
         return math.nan
     return sum(1 for r in recs if r.success) / len(recs)
+
+
+def strict_verdict(success: bool, penetration: float, drift: float, rotation: float, cfg: Any) -> tuple[bool, str]:
+    """(strict_success, strict_reason) from the paper's verdict and the grasp's penetration / settle drift.
+
+    NaN measurements fail (an unmeasured grasp is not strictly successful)."""
+    if not success:
+        return False, "failed"
+    if not penetration <= cfg.strict_max_penetration:
+        return False, "penetration"
+    if not drift <= cfg.strict_max_drift:
+        return False, "drift"
+    if not rotation <= cfg.strict_max_rotation:
+        return False, "rotation"
+    return True, "ok"
+
+
+def strict_success_rate(records: Iterable[PhysicsRecord]) -> float:
+    """Fraction of strictly successful records (NaN for none)."""
+    recs = list(records)
+    if not recs:
+        return math.nan
+    return sum(1 for r in recs if r.strict_success) / len(recs)

@@ -30,7 +30,7 @@ import torch
 
 from g2g.physics.config import PhysicsTestConfig
 from g2g.runtime import cache_dir, cpu_count
-from g2g.physics.record import PhysicsRecord
+from g2g.physics.record import PhysicsRecord, strict_verdict
 from g2g.physics.sim import HandSpec, ObjectSpec, run_chunk, worker_init
 
 # ---------------------------------------------------------------------- specs from models
@@ -95,6 +95,7 @@ class Prepared:
     q_init: np.ndarray  # (N, dof)
     q_target: np.ndarray  # (N, dof) squeezed drive targets
     penetration: np.ndarray  # (N,)
+    penetration_volume: np.ndarray | None = None  # (N,) with exact penetration
 
 
 def _as_tensor(grasps: Any) -> torch.Tensor:
@@ -195,7 +196,18 @@ def _prepare(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig, chunk: in
             q_init[rows.numpy()] = q.double().numpy()
             q_target[rows.numpy()] = qt.double().numpy()
             pen[rows.numpy()] = torch.clamp(-sdf.detach(), min=0).amax(dim=1).double().numpy()
-    return Prepared(valid=valid, detail=detail, root7=root7, q_init=q_init, q_target=q_target, penetration=pen)
+    vol = None
+    if cfg.exact_penetration and hasattr(hand, "link_geometry") and hasattr(hand, "link_pose_tensor") and len(idx):
+        from g2g.physics.penetration import hand_penetration
+
+        vol = np.full(n, math.nan)
+        for s in range(0, len(idx), chunk):
+            rows = idx[s:s + chunk]
+            depth, volume = hand_penetration(hand, obj, g[torch.as_tensor(rows)])
+            pen[rows] = np.maximum(pen[rows], depth.numpy())  # the surface sample is a lower bound of it
+            vol[rows] = volume.numpy()
+    return Prepared(valid=valid, detail=detail, root7=root7, q_init=q_init, q_target=q_target, penetration=pen,
+                    penetration_volume=vol)
 
 
 # ---------------------------------------------------------------------- pool
@@ -267,7 +279,9 @@ def run_physics_tests(hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTe
         oid = str(getattr(obj, "id", ""))
         recs = [
             PhysicsRecord(success=False, reason="invalid_grasp", detail=prep.detail[i], index=i,
-                          object_id=oid, hand=hspec.name, penetration=float(prep.penetration[i]))
+                          object_id=oid, hand=hspec.name, penetration=float(prep.penetration[i]),
+                          penetration_volume=math.nan if prep.penetration_volume is None else float(prep.penetration_volume[i]),
+                          strict_reason="failed")
             for i in range(n)
         ]
         out.append(recs)
@@ -308,6 +322,8 @@ def run_physics_tests(hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTe
                 setattr(rec, k, float(r.get(k, math.nan)))
             rec.num_contacts = int(r.get("num_contacts", 0))
             rec.settle_steps = int(r.get("settle_steps", 0))
+            rec.strict_success, rec.strict_reason = strict_verdict(
+                rec.success, rec.penetration, rec.settle_displacement, rec.settle_rotation, cfg)
     return out
 
 

@@ -271,3 +271,18 @@ def test_start_pool(setup):
     recs = run_physics_test(hand, obj, np.stack([grasp(POWER)] * 3), PhysicsTestConfig(batch_size=1), workers=2)
     assert [r.success for r in recs] == [True] * 3
     shutdown_pool()
+
+
+def test_every_trial_starts_from_the_same_state(setup):
+    # with no push, a trial's displacement is how far the object drifts from its start: under the old
+    # protocol (relax_steps=0) trials 2-6 start from the unpacked state, whose reset contact cache
+    # kicks the object (~0.2 mm here) while trial 1 barely moves; now all six are identical and calm
+    hand, obj = setup
+    g = np.stack([grasp(POWER), grasp([1.4, 1.6, 1.5, 1.7])])
+    still = dict(workers=1, push_accel=0.0, early_stop=False)
+    old = run_physics_test(hand, obj, g, PhysicsTestConfig(relax_steps=0, **still))
+    new = run_physics_test(hand, obj, g, PhysicsTestConfig(**still))
+    for o, n in zip(old, new):
+        assert min(o.displacement[1:]) > 5 * o.displacement[0] and min(o.displacement[1:]) > 1e-4  # the jump
+        assert n.displacement == [n.displacement[0]] * 6  # identical start, identical trajectory
+        assert n.displacement[0] < 5e-5  # and no jump: < 0.05 mm in a whole push's time

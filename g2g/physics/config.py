@@ -21,6 +21,9 @@ class PhysicsTestConfig:
     settle_steps: int = 200
     """Control steps of settling (hand driven to the squeezed targets, no push) before the trials (GenDexGrasp: 200)."""
 
+    relax_steps: int = 20
+    """Same start for every trial: the state is packed `relax_steps` before the end of settling and EVERY trial (the first too) unpacks it and runs these free steps before its push (an unpack resets PhysX's contact cache, which kicks the object by up to ~1 mm; the free steps let that die out). 0 = the old protocol (first trial straight from settling, the others from the unpacked state)."""
+
     settle_min_steps: int = 40
     """Settling may end early after this many control steps once every grasp in a batch is at rest."""
 

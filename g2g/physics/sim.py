@@ -14,10 +14,14 @@ Per grasp:
  2. settle for ``cfg.settle_steps`` control steps (earlier once object and joints are at rest, but
     not before ``cfg.settle_min_steps``) -- the early exit only fires when nothing moves, i.e. the
     state would not change anyway;
- 3. the settled state is packed; each of the six trials unpacks it (exact restore: poses,
-    velocities, joint positions/velocities; checked) and pushes the object with
+ 3. the state is packed ``cfg.relax_steps`` control steps before the end of settling; EVERY trial
+    (the first too) unpacks it, runs those steps without a push, then pushes the object with
     mass * push_accel along one axis for ``cfg.push_steps`` control steps; displacement is measured
-    from the settled position.
+    from the position at the start of the push. Unpacking restores poses, velocities and joint
+    positions/velocities exactly, but setting a pose resets PhysX's contact cache (friction
+    anchors), which kicks a held object by 0.03-1 mm in the next step; before this change only
+    trials 2-6 got that kick. Now all six start from the same state and the kick has died out
+    before the push. ``relax_steps = 0`` is the old protocol.
 """
 
 from __future__ import annotations
@@ -234,16 +238,20 @@ class GraspScene:
         oc.set_linear_velocity(_ZERO3)
         oc.set_angular_velocity(_ZERO3)
 
-        # ---------------- settle
+        # ---------------- settle (the last relax_steps of it are run by every trial)
+        relax = max(0, min(cfg.relax_steps, cfg.settle_steps))
         step = 0
-        for step in range(1, cfg.settle_steps + 1):
+        for step in range(1, cfg.settle_steps - relax + 1):
             self._step()
             if step >= cfg.settle_min_steps and step % 5 == 0:
                 v = float(np.abs(oc.linear_velocity).max())
                 w = float(np.abs(art.qvel).max()) if self.dof else 0.0
                 if v < cfg.settle_tol and w < cfg.settle_tol:  # NaN -> not at rest
                     break
-        r["settle_steps"] = step
+        state = self.system.pack() if relax else None
+        for _ in range(relax):  # the first trial's relaxation doubles as the end of settling
+            self._step()
+        r["settle_steps"] = step + relax
         if not self._finite():
             r["reason"] = "unstable_nan"
             return r
@@ -256,12 +264,18 @@ class GraspScene:
             r["reason"] = "flung"
             return r
 
-        # ---------------- six trials from the same settled state
-        state = self.system.pack()
+        # ---------------- six trials from the same state
+        if state is None:  # old protocol: trial 1 from the settled state, trials 2-6 from its unpacked copy
+            state = self.system.pack()
         start = self._obj_pos()
         force_mag = self.mass * cfg.push_accel
         for d, dvec in enumerate(_DIR_VECS):
-            if d > 0:
+            if relax:
+                self.system.unpack(state)
+                for _ in range(relax):
+                    self._step()
+                start = self._obj_pos()
+            elif d > 0:
                 self.system.unpack(state)
             force = dvec * force_mag
             for step in range(1, cfg.push_steps + 1):

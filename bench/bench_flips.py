@@ -1,0 +1,115 @@
+"""Verdict flips under solver settings that should not matter (issue 10's experiment).
+
+    python bench/bench_flips.py --root data/g2g-default --n 100            # the default protocol
+    python bench/bench_flips.py --set relax_steps=0                          # the old protocol (before)
+    python bench/bench_flips.py --set substeps=4 --set position_iterations=16
+
+Takes ``--n`` stored grasps per hand (uniformly at random over the dataset's grasp files, seed
+``--seed``; passing and failing ones alike), judges them with the base config (the defaults plus
+``--set`` overrides) and with each variant, and counts the grasps whose verdict differs from the
+base: the paper's success and the strict success. Variants: twice the substeps; half the control
+step at the same physical time (all step counts doubled); twice the solver position iterations;
+object density x0.5 and x2 (the push is mass x accel, so it scales along). Prints a markdown table
+and, with ``--out``, writes the verdicts as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import glob
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from g2g.physics import PhysicsTestConfig, run_physics_tests, start_pool
+
+
+def variants(b: PhysicsTestConfig) -> dict[str, PhysicsTestConfig]:
+    rep = dataclasses.replace
+    return {
+        "base": b,
+        "substeps x2": rep(b, substeps=2 * b.substeps),
+        "dt / 2 (same time)": rep(b, timestep=b.timestep / 2, settle_steps=2 * b.settle_steps,
+                                  settle_min_steps=2 * b.settle_min_steps, push_steps=2 * b.push_steps,
+                                  relax_steps=2 * b.relax_steps),
+        "iterations x2": rep(b, position_iterations=2 * b.position_iterations),
+        "density x0.5": rep(b, density=0.5 * b.density),
+        "density x2": rep(b, density=2.0 * b.density),
+    }
+
+
+def sample(root: Path, hand: str, n: int, seed: int) -> list[tuple[str, np.ndarray]]:
+    """[(object_id, grasps)] with n grasps in all, drawn uniformly from the hand's files."""
+    files = sorted(glob.glob(str(root / "grasps" / hand / "*.npz")))
+    rows = []
+    for f in files:
+        d = np.load(f)
+        rows += [(str(d["object_id"]), i) for i in range(len(d["g"]))]
+    rng = np.random.default_rng(seed)
+    pick = sorted(rng.choice(len(rows), size=min(n, len(rows)), replace=False).tolist())
+    by_obj: dict[str, list[int]] = {}
+    for k in pick:
+        by_obj.setdefault(rows[k][0], []).append(rows[k][1])
+    out = []
+    for oid, idx in by_obj.items():
+        d = np.load(root / "grasps" / hand / f"{oid}.npz")
+        out.append((oid, d["g"][np.asarray(idx)]))
+    return out
+
+
+def _parse_set(items: list[str]) -> dict:
+    kw = {}
+    types = {f.name: f.type for f in dataclasses.fields(PhysicsTestConfig)}
+    for it in items:
+        k, v = it.split("=", 1)
+        if k not in types:
+            raise SystemExit(f"error: --set {it}: unknown PhysicsTestConfig field {k!r}")
+        t = type(getattr(PhysicsTestConfig(), k))
+        kw[k] = (v.lower() in ("1", "true", "yes")) if t is bool else t(v)
+    return kw
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--root", type=Path, default=Path("data/g2g-default"))
+    ap.add_argument("--hands", nargs="+", default=["allegro", "human"])
+    ap.add_argument("--n", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--set", action="append", default=[], help="base-config override key=value")
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args()
+
+    from g2g.hands import load_hand
+    from g2g.objects import load_object_set
+
+    base = dataclasses.replace(PhysicsTestConfig(workers=args.workers), **_parse_set(args.set))
+    objs = load_object_set(json.loads((args.root / "manifest.json").read_text()).get("object_set", "procedural"))
+    start_pool(args.workers)
+    result = {"base": dataclasses.asdict(base), "hands": {}}
+    print(f"base: {' '.join(args.set) or 'defaults'}; {args.n} grasps per hand from {args.root}")
+    print("| hand | variant | success % | strict % | flips (paper) | flips (strict) | CPU s |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for h in args.hands:
+        hand = load_hand(h)
+        jobs = [(objs.get(o), g) for o, g in sample(args.root, h, args.n, args.seed)]
+        verdicts = {}
+        for name, cfg in variants(base).items():
+            t = time.process_time()
+            w = time.perf_counter()
+            recs = [r for rs in run_physics_tests(hand, jobs, cfg) for r in rs]
+            verdicts[name] = (np.array([r.success for r in recs]), np.array([r.strict_success for r in recs]))
+            s0, t0 = verdicts["base"]
+            s, st = verdicts[name]
+            print(f"| {h} | {name} | {100 * s.mean():.0f} | {100 * st.mean():.0f} | {int((s != s0).sum())} | "
+                  f"{int((st != t0).sum())} | wall {time.perf_counter() - w:.0f} s |", flush=True)
+            result["hands"].setdefault(h, {})[name] = {"success": s.tolist(), "strict": st.tolist()}
+    if args.out:
+        args.out.write_text(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

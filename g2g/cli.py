@@ -146,6 +146,15 @@ def cmd_physics_test(args: argparse.Namespace) -> int:
     return code
 
 
+def cmd_physics_rejudge(args: argparse.Namespace) -> int:
+    from g2g.physics.rejudge import rejudge_command
+
+    cfg = _experiment_config(args)
+    if _maybe_print_config(args, cfg):
+        return 0
+    return rejudge_command(args.root, args.out, cfg.physics, args.hands, args.require_strict)
+
+
 def cmd_data_synth(args: argparse.Namespace) -> int:
     from g2g.data.cli import synth_command
 
@@ -223,6 +232,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print records as JSON")
     _add_config_args(p)
     p.set_defaults(func=cmd_physics_test)
+
+    p = physics.add_parser("rejudge", help="re-judge a data root's stored grasps with the current physics test")
+    p.add_argument("root", type=Path, help="data root (manifest.json + grasps/)")
+    p.add_argument("--out", type=Path, default=None, help="data root to write (default: rewrite ROOT in place)")
+    p.add_argument("--hands", nargs="+", default=None, help="only these hands")
+    p.add_argument("--require-strict", action="store_true", help="mark only strictly successful grasps valid")
+    _add_config_args(p)
+    p.set_defaults(func=cmd_physics_rejudge)
 
     data = sub.add_parser("data", help="grasp datasets").add_subparsers(dest="data_command", metavar="ACTION", required=True)
     p = data.add_parser("synth", help="synthesise a physics-checked grasp dataset")

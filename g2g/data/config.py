@@ -83,6 +83,8 @@ class SynthConfig:
     """torch intra-op threads with jobs = 1 (0 = leave torch's default)."""
     physics: dict[str, Any] = field(default_factory=dict)
     """Overrides of the physics test's PhysicsTestConfig fields (e.g. {num_workers = 2})."""
+    require_strict: bool = False
+    """Count as valid (the files' `success`) only strictly successful grasps: six pushes AND penetration AND settle drift within PhysicsTestConfig's strict_* bounds."""
 
     def toml(self) -> str:
         """The resolved config as TOML (stored in every grasp file)."""
@@ -93,6 +95,8 @@ class SynthConfig:
         data = to_dict(self)
         for key in ("device", "threads", "objects", "jobs"):
             data.pop(key, None)
+        if not data.get("require_strict"):  # off: the digest of datasets made before the field existed
+            data.pop("require_strict", None)
         return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
 
 

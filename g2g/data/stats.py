@@ -31,6 +31,16 @@ def diversity(g: np.ndarray) -> dict[str, float]:
     }
 
 
+def judge_counts(rs: GraspRecordSet) -> dict[str, Any]:
+    """Both verdicts of a file: the paper's success (record reason 'ok') and the strict success
+    (g2g.physics strict_success; None for files judged before it existed: `g2g physics rejudge`)."""
+    rec = rs.records
+    paper = rec["reason"] == "ok" if "reason" in rec else np.asarray(rs.success, bool)
+    strict = np.asarray(rec["strict_success"], bool) if "strict_success" in rec else None
+    return {"num_paper_success": int(np.sum(paper)),
+            "num_strict_success": None if strict is None else int(strict.sum())}
+
+
 def pair_stats(rs: GraspRecordSet) -> dict[str, Any]:
     """Statistics of one (hand, object) file."""
     ok = rs.success
@@ -41,6 +51,7 @@ def pair_stats(rs: GraspRecordSet) -> dict[str, Any]:
         "num_success": int(ok.sum()),
         "success_rate": float(ok.mean()) if len(rs) else float("nan"),
         "mean_penetration_success_m": float(np.nanmean(pen[ok])) if ok.any() and np.isfinite(pen[ok]).any() else float("nan"),
+        **judge_counts(rs),
         "time_s": rs.meta.get("time_s"),
         "cpu_s": rs.meta.get("cpu_s"),
         **div,
@@ -61,7 +72,10 @@ def dataset_stats(root: str | Path, num_valid: int | None = None) -> dict[str, d
         total = np.array([r["num_grasps"] for r in rows])
         nanmean = lambda k: float(np.nanmean([r[k] for r in rows if r[k] is not None])) if any(  # noqa: E731
             r[k] is not None and np.isfinite(r[k]) for r in rows) else float("nan")
+        strict = [r["num_strict_success"] for r in rows]
         out[hand] = {
+            "paper_success_rate": float(sum(r["num_paper_success"] for r in rows) / max(1, total.sum())),
+            "strict_success_rate": float(sum(strict) / max(1, total.sum())) if None not in strict else float("nan"),
             "pairs": len(rows),
             "grasps": int(total.sum()),
             "valid": int(valid.sum()),
@@ -81,12 +95,16 @@ def dataset_stats(root: str | Path, num_valid: int | None = None) -> dict[str, d
 
 def format_stats(stats: dict[str, dict[str, Any]]) -> str:
     """A plain-text table of dataset_stats."""
-    head = f"{'hand':10s} {'pairs':>5s} {'grasps':>7s} {'valid':>6s} {'succ%':>6s} {'min/mean valid':>15s} {'pen(mm)':>8s} {'dt(cm)':>7s} {'dR(deg)':>8s} {'qstd':>6s} {'wall(s)':>8s} {'cpu/pair':>8s}"
+    head = f"{'hand':10s} {'pairs':>5s} {'grasps':>7s} {'valid':>6s} {'succ%':>6s} {'paper%':>6s} {'strict%':>7s} {'min/mean valid':>15s} {'pen(mm)':>8s} {'dt(cm)':>7s} {'dR(deg)':>8s} {'qstd':>6s} {'wall(s)':>8s} {'cpu/pair':>8s}"
     lines = [head]
     for h, s in stats.items():
+        strict = s.get("strict_success_rate", float("nan"))
         lines.append(
             f"{h:10s} {s['pairs']:5d} {s['grasps']:7d} {s['valid']:6d} {100 * s['success_rate']:6.1f} "
+            f"{100 * s.get('paper_success_rate', s['success_rate']):6.1f} {'-' if strict != strict else f'{100 * strict:.1f}':>7s} "
             f"{s['valid_per_pair_min']:6d}/{s['valid_per_pair_mean']:8.1f} {1000 * s['mean_penetration_success_m']:8.2f} "
             f"{100 * s['pair_translation_m']:7.2f} {s['pair_rotation_deg']:8.1f} {s['joint_std_rad']:6.3f} {s['time_s_total']:8.0f} {s['cpu_s_per_pair']:8.1f}"
         )
+    lines.append("succ% = share of grasps marked valid; paper% = the paper's six-push success; strict% = also "
+                 "penetration and settle drift within bounds (g2g.physics; '-' = judged before it existed: g2g physics rejudge)")
     return "\n".join(lines)

@@ -236,7 +236,7 @@ def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", obje
         accept.append(res.accept_rate)
         cols = records_to_columns(records, len(res.g))
         gs.append(res.g.numpy())
-        succ.append(np.asarray(cols["success"], bool))
+        succ.append(np.asarray(cols["strict_success" if cfg.require_strict else "success"], bool))
         recs.append(cols)
         rounds.append(np.full(len(res.g), r, np.int32))
         for key in energies:

@@ -1,0 +1,118 @@
+"""Re-judge a dataset's stored grasps with the current physics test (new records, same grasps).
+
+``rejudge_dataset(root, out, cfg)`` reads every ``grasps/<hand>/<object>.npz`` of the data root
+``root``, runs :func:`g2g.physics.run_physics_tests` on its ``g``, replaces the ``rec/*`` columns
+with the new records and ``success`` with the new verdict (the paper's, or the strict one with
+``require_strict``), and writes the file under ``out`` (atomically, one file at a time, then the
+manifest); ``out == root`` rewrites in place. Files already re-judged under ``out`` with the same
+physics config are skipped (``meta["rejudge"]`` holds the config digest), so an interrupted run
+resumes. The old verdict is kept as ``rec/success_before``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import shutil
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from g2g.physics.config import PhysicsTestConfig
+
+
+def _digest(cfg: PhysicsTestConfig, require_strict: bool) -> str:
+    d = dataclasses.asdict(cfg)
+    for k in ("workers", "batch_size"):
+        d.pop(k, None)
+    d["require_strict"] = require_strict
+    return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def rejudge_dataset(root: Path, out: Path | None = None, cfg: PhysicsTestConfig | None = None,
+                    hands: list[str] | None = None, require_strict: bool = False,
+                    progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Re-judge every grasp file of ``root`` into ``out`` (default: in place). Returns per-hand counts."""
+    from g2g.data.storage import DatasetError, load_grasps, read_manifest, records_to_columns, save_grasps, write_manifest
+    from g2g.hands import load_hand
+    from g2g.objects import load_object_set
+    from g2g.physics.runner import run_physics_tests
+
+    cfg = cfg or PhysicsTestConfig()
+    root, out = Path(root), Path(out or root)
+    manifest = read_manifest(root)
+    objset = load_object_set(manifest.get("object_set", "procedural"))
+    digest = _digest(cfg, require_strict)
+    if out != root:
+        out.mkdir(parents=True, exist_ok=True)
+        for name in ("synth.toml", "config.toml"):
+            if (root / name).exists() and not (out / name).exists():
+                shutil.copyfile(root / name, out / name)
+    summary: dict[str, Any] = {}
+    for hand_name, objs in manifest["hands"].items():
+        if hands and hand_name not in hands:
+            continue
+        hand = load_hand(hand_name)
+        row = summary.setdefault(hand_name, {"files": 0, "skipped": 0, "grasps": 0, "success": 0, "strict": 0,
+                                             "success_before": 0})
+        for oid in sorted(objs):
+            rel = Path(objs[oid]["file"]) if isinstance(objs[oid], dict) and "file" in objs[oid] else Path("grasps") / hand_name / f"{oid}.npz"
+            dst = out / rel
+            if dst.exists():
+                try:
+                    done = load_grasps(dst)
+                    if done.meta.get("rejudge", {}).get("digest") == digest:
+                        row["skipped"] += 1
+                        _count(row, done)
+                        write_manifest(out, update=done)
+                        continue
+                except DatasetError:
+                    pass
+            rs = load_grasps(root / rel)
+            recs = run_physics_tests(hand, [(objset.get(oid), rs.g)], cfg)[0]
+            cols = records_to_columns(recs, len(rs))
+            before = np.asarray(rs.success, bool)
+            cols["success_before"] = before
+            paper = np.asarray(cols.pop("success"), bool)
+            rs.records = cols
+            rs.success = np.asarray(cols["strict_success"], bool) if require_strict else paper
+            rs.meta = {**rs.meta, "rejudge": {"digest": digest, "require_strict": require_strict,
+                                               "physics_config": dataclasses.asdict(cfg)}}
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            save_grasps(dst, rs)  # atomic
+            write_manifest(out, update=rs)
+            row["files"] += 1
+            _count(row, rs)
+            if progress is not None:
+                progress(f"{hand_name}/{oid}: {int(paper.sum())}/{len(rs)} pass (before {int(before.sum())}), "
+                         f"{int(np.sum(cols['strict_success']))} strict")
+    return summary
+
+
+def _count(row: dict[str, Any], rs: Any) -> None:
+    rec = rs.records
+    row["grasps"] += len(rs)
+    row["success"] += int(np.sum(rec["reason"] == "ok")) if "reason" in rec else int(rs.success.sum())
+    row["strict"] += int(np.sum(rec["strict_success"])) if "strict_success" in rec else 0
+    row["success_before"] += int(np.sum(rec["success_before"])) if "success_before" in rec else 0
+
+
+def rejudge_command(root: Path, out: Path | None, cfg: PhysicsTestConfig, hands: list[str] | None,
+                    require_strict: bool) -> int:
+    """CLI body of `g2g physics rejudge ROOT [--out DIR]`: prints a per-hand table; 2 on bad input."""
+    import sys
+
+    from g2g.data.storage import DatasetError
+
+    try:
+        summary = rejudge_dataset(root, out, cfg, hands, require_strict, progress=lambda s: print(s, flush=True))
+    except (DatasetError, FileNotFoundError, KeyError, ValueError) as err:
+        print(f"error: {root}: {err}", file=sys.stderr)
+        return 2
+    print(f"{'hand':10s} {'grasps':>7s} {'before%':>8s} {'success%':>9s} {'strict%':>8s}")
+    for h, r in summary.items():
+        n = max(1, r["grasps"])
+        print(f"{h:10s} {r['grasps']:7d} {100 * r['success_before'] / n:8.1f} {100 * r['success'] / n:9.1f} {100 * r['strict'] / n:8.1f}")
+    return 0

@@ -20,6 +20,18 @@ torch ``pinv`` version used to check it.
 
 :func:`contact_point_jacobians` gives J_hand by forward-mode autodiff through the hand's
 forward kinematics (``hand.link_pose_tensor``), one tangent per joint.
+
+Well-posed default (:func:`grasp_jacobian_tsvd`, ``JacobianConfig.solver = "tsvd"``): the contact
+matrix mixes units (force rows [n; p x n]: 1 and metres), and on round objects some twists are not
+constrained by any normal (spinning a sphere or a cylinder about its axis: p x n has no component
+there), so ``N G^T`` is rank-deficient up to tessellation noise (singular-value ratios ~1e-10) and
+a damped inverse returns noise / damping in those directions. The TSVD solve (1) scales the angular
+columns by a length L (default: the RMS distance of the grasp's contacts from the centre of mass),
+making both kinds of twist m/s, (2) keeps only the singular values above ``rtol`` (1e-3) times the
+largest and (3) maps back. Physically: J gives the least-squares object twist, in the metric
+|v|^2 + L^2 |w|^2, that follows the contact normals' motion, and 0 in every twist direction that
+the contacts do not constrain (within rtol). An optional Tikhonov ``damping`` (relative to the
+largest squared singular value) changes m by at most damping / rtol^2 (0.1 % at the default 1e-9).
 """
 
 from __future__ import annotations
@@ -36,6 +48,7 @@ __all__ = [
     "hand_contact_jacobians",
     "contact_rows",
     "grasp_jacobian_analytic",
+    "grasp_jacobian_tsvd",
     "grasp_jacobian_warp",
     "grasp_jacobian",
     "max_effect",
@@ -49,8 +62,14 @@ class JacobianConfig:
 
     contact_model: Literal["normal", "sticking"] = "normal"
     """Velocity components matched at each contact: along the normal, or all three."""
+    solver: Literal["tsvd", "warp"] = "tsvd"
+    """'tsvd': scale-aware truncated SVD (well-posed on round objects; module docstring); 'warp': the damped normal-equation kernels differentiated with wp.Tape."""
+    rtol: float = 1e-3
+    """TSVD: singular values below rtol x the largest (of the length-scaled contact matrix) are dropped."""
+    length_scale: float = 0.0
+    """TSVD: length (m) that scales the angular twist columns; 0 = the RMS distance of the grasp's contacts from the centre of mass."""
     damping: float = 1e-9
-    """Tikhonov damping of the normal matrix, relative to its mean eigenvalue (trace / 6)."""
+    """Tikhonov damping: tsvd -- relative to the largest squared singular value (m moves < damping / rtol^2); warp -- of the normal matrix, relative to its mean eigenvalue (trace / 6)."""
     angular_scale: float = 1.0
     """Factor on the angular rows of J (1: rad/rad; a length in m gives m/rad)."""
     device: str = "cpu"
@@ -189,6 +208,44 @@ def grasp_jacobian_analytic(
     return torch.linalg.pinv(A, rtol=rcond) @ R
 
 
+def grasp_jacobian_tsvd(
+    points: torch.Tensor,
+    normals: torch.Tensor,
+    J_hand: torch.Tensor,
+    mask: torch.Tensor | None = None,
+    contact_model: str = "normal",
+    rtol: float = 1e-3,
+    length_scale: float = 0.0,
+    damping: float = 0.0,
+) -> torch.Tensor:
+    """J (B, 6, dof) by the scale-aware truncated SVD (module docstring); inputs as grasp_jacobian_analytic."""
+    pts = points.to(torch.float64)
+    nrm = normals.to(torch.float64)
+    jh = J_hand.to(torch.float64)
+    B, K = pts.shape[:2]
+    rows = contact_rows(pts, nrm, contact_model)  # (B, K, C, 6)
+    rhs = _directions(nrm, contact_model) @ jh  # (B, K, C, dof)
+    valid = torch.ones(B, K, dtype=torch.float64) if mask is None else mask.to(torch.float64)
+    rows = rows * valid[..., None, None]
+    rhs = rhs * valid[..., None, None]
+    if length_scale > 0:
+        L = torch.full((B,), float(length_scale), dtype=torch.float64)
+    else:
+        r2 = (pts.pow(2).sum(-1) * valid).sum(1) / valid.sum(1).clamp_min(1)
+        L = r2.sqrt().clamp_min(1e-6)
+    scale = torch.ones(B, 6, dtype=torch.float64)
+    scale[:, 3:] = 1.0 / L[:, None]
+    C = rows.shape[2]
+    A = rows.reshape(B, K * C, 6) * scale[:, None, :]  # columns for xi_s = [v; L w]
+    R = rhs.reshape(B, K * C, -1)
+    U, S, Vh = torch.linalg.svd(A, full_matrices=False)  # S: (B, min(KC, 6))
+    smax = S.amax(-1, keepdim=True)
+    keep = (S > rtol * smax) & (smax > 0)
+    inv = torch.where(keep, S / (S * S + damping * smax * smax).clamp_min(1e-300), torch.zeros_like(S))
+    Xs = Vh.transpose(-1, -2) @ (inv[..., None] * (U.transpose(-1, -2) @ R))  # (B, 6, dof)
+    return Xs * scale[..., None]  # w = (L w) / L
+
+
 def grasp_jacobian_warp(
     points: torch.Tensor,
     normals: torch.Tensor,
@@ -248,6 +305,11 @@ def grasp_jacobian(hand: Any, g: torch.Tensor, contacts: Any, config: JacobianCo
     """J (B, 6, dof) of grasps g given their :class:`g2g.grasp.contacts.GraspContacts` (warp)."""
     cfg = config or JacobianConfig()
     jh = hand_contact_jacobians(hand, g, contacts.point_index, contacts.link_index)
+    if cfg.solver == "tsvd":
+        return grasp_jacobian_tsvd(contacts.hand_points, contacts.normals, jh, contacts.mask, cfg.contact_model,
+                                   cfg.rtol, cfg.length_scale, cfg.damping)
+    if cfg.solver != "warp":
+        raise ValueError(f"JacobianConfig.solver: unknown {cfg.solver!r}; allowed: 'tsvd', 'warp'")
     return grasp_jacobian_warp(
         contacts.hand_points, contacts.normals, jh, contacts.mask, cfg.contact_model, cfg.damping, cfg.device
     )

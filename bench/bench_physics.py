@@ -135,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="worker processes")
     ap.add_argument("--objects", nargs="*", default=None, help="procedural object ids (default: 4 shapes)")
     ap.add_argument("--early-pass", action="store_true", help="also time PhysicsTestConfig(early_pass=True)")
+    ap.add_argument("--before", action="store_true",
+                    help="also time the judge before issue 10 (relax_steps=0, exact_penetration=False)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)  # small ops; more threads only spin against the workers on few cores
 
@@ -166,6 +168,8 @@ def main(argv: list[str] | None = None) -> int:
     print("the run (this process + workers) x workers: the rate on `workers` otherwise idle cores.")
     print(f"{'hand':8s} {'grasps/s':>9s} {'(cpu)':>7s} {'ms/grasp':>9s} {'succ':>6s} {'settle':>7s}  reasons")
     variants = [("", cfg)] + ([("+ep", dataclasses.replace(cfg, early_pass=True))] if args.early_pass else [])
+    if args.before:
+        variants.append(("-old", dataclasses.replace(cfg, relax_steps=0, exact_penetration=False)))
     for n, h in hands.items():
         for tag, c in variants:
             c0 = _cpu_seconds()

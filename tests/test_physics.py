@@ -65,13 +65,18 @@ class TinyHand:
 
     name = "tiny"
     joint_names = ["a_j1", "a_j2", "b_j1", "b_j2"]  # not SAPIEN's order (it sorts breadth-first)
+    link_names = ["palm", "a1", "a2", "b1", "b2"]
+    dtype = torch.float32
 
     def __init__(self, directory: Path):
+        from g2g.hands.collision import read_collision_geometry
+
         self.dof = 4
         self.param_dim = 13
         self.joint_limits = torch.tensor([[0.0, 2.5]] * 4)
         self.urdf_path = directory / "tiny_hand.urdf"
         self.urdf_path.write_text(self._urdf())
+        self.link_geometry = read_collision_geometry(self.urdf_path)  # exact penetration uses these
         self._pts = {
             "palm": _box_points((2 * W, 2 * R + 0.02, 0.02), (0, 0, -0.01)),
             "a1": _box_points((W, L1, T), (0, L1 / 2, -T / 2)),
@@ -113,6 +118,10 @@ class TinyHand:
             out[f"{side}1"] = m1
             out[f"{side}2"] = m1 @ _tf(_rx(sgn * q[:, i + 1]), t2)
         return out
+
+    def link_pose_tensor(self, g: torch.Tensor) -> torch.Tensor:
+        poses = self.link_poses(g)
+        return torch.stack([poses[k] for k in self.link_names], 1)
 
     def surface_points(self, g: torch.Tensor) -> torch.Tensor:
         poses = self.link_poses(g)
@@ -262,3 +271,18 @@ def test_start_pool(setup):
     recs = run_physics_test(hand, obj, np.stack([grasp(POWER)] * 3), PhysicsTestConfig(batch_size=1), workers=2)
     assert [r.success for r in recs] == [True] * 3
     shutdown_pool()
+
+
+def test_every_trial_starts_from_the_same_state(setup):
+    # with no push, a trial's displacement is how far the object drifts from its start: under the old
+    # protocol (relax_steps=0) trials 2-6 start from the unpacked state, whose reset contact cache
+    # kicks the object (~0.2 mm here) while trial 1 barely moves; now all six are identical and calm
+    hand, obj = setup
+    g = np.stack([grasp(POWER), grasp([1.4, 1.6, 1.5, 1.7])])
+    still = dict(workers=1, push_accel=0.0, early_stop=False)
+    old = run_physics_test(hand, obj, g, PhysicsTestConfig(relax_steps=0, **still))
+    new = run_physics_test(hand, obj, g, PhysicsTestConfig(**still))
+    for o, n in zip(old, new):
+        assert min(o.displacement[1:]) > 5 * o.displacement[0] and min(o.displacement[1:]) > 1e-4  # the jump
+        assert n.displacement == [n.displacement[0]] * 6  # identical start, identical trajectory
+        assert n.displacement[0] < 5e-5  # and no jump: < 0.05 mm in a whole push's time

@@ -87,6 +87,8 @@ class SynthConfig:
     in-process (0 = one per CPU core; 1 = in this process, physics with its own worker pool)."""
     threads: int = 0
     """torch intra-op threads with jobs = 1 (0 = leave torch's default)."""
+    require_strict: bool = False
+    """Count as valid (the files' `success`) only strictly successful grasps: six pushes AND penetration AND settle drift within PhysicsTestConfig's strict_* bounds."""
 
     def __post_init__(self) -> None:
         check_ranges(
@@ -109,6 +111,8 @@ class SynthConfig:
         data = to_dict(self)
         for key in NOT_DIGESTED:
             data.pop(key, None)
+        if not data.get("require_strict"):  # off: the digest of datasets made before the field existed
+            data.pop("require_strict", None)
         return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
 
 

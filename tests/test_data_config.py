@@ -32,10 +32,10 @@ def test_tiny_preset_object_count_reaches_synthesis(tmp_path):
     from g2g.data.synth import synthesize
 
     cfg = load_config(ExperimentConfig, CONF / "tiny.toml", tiny())
-    assert cfg.objects.count == 12
+    assert cfg.objects.count == 24
     summary = synthesize(cfg.data, tmp_path, ["allegro"], show_progress=False, physics=fake_physics,
                          objects=cfg.objects, physics_config=cfg.physics)
-    assert summary["pairs"] == 12 and len(summary["made"]) == 12
+    assert summary["pairs"] == 24 and len(summary["made"]) == 24
 
 
 def test_data_root_and_hands_are_config_keys():

@@ -45,8 +45,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--physics-workers", type=int, default=0, help="physics worker processes (0 = in process)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="", help="JSON results file")
+    ap.add_argument("--timing-only", type=int, default=0, metavar="N",
+                    help="no dataset, no physics: time N random source grasps per pair (for hands without data)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
+    if args.timing_only:
+        return timing_only(args)
 
     from g2g.physics import PhysicsTestConfig, run_physics_test, success_rate
 
@@ -100,6 +104,32 @@ def main(argv: list[str] | None = None) -> int:
               f"cpu {row['seconds_per_grasp_cpu']:.2e} s/grasp  reasons {reasons}", file=sys.stderr)
         if args.out:
             atomic_write_text(args.out, json.dumps(results, indent=1))
+    return 0
+
+
+def timing_only(args: argparse.Namespace) -> int:
+    """Seconds per grasp on N random source grasps (joints in the middle 60 % of their ranges); crossdex fits
+    on random source joints first (labels from its teacher)."""
+    from g2g.hands import load_hand
+
+    src, tgt = load_hand(args.source), load_hand(args.target)
+    gen = torch.Generator().manual_seed(args.seed)
+    lo, hi = src.joint_limits[:, 0], src.joint_limits[:, 1]
+    g = src.canonical_g(lo + (hi - lo) * (0.2 + 0.6 * torch.rand(args.timing_only, src.dof, generator=gen).to(lo)))
+    query = TranslationQuery("none", None, None, source_g=g)
+    results = {"source": args.source, "target": args.target, "grasps": args.timing_only, "threads": args.threads, "baselines": {}}
+    for name in args.baselines:
+        tr = registry.build("baseline", make_component_config("baseline", name), source_hand=src, target_hand=tgt)
+        if tr.learns:
+            tr.fit(None, args.run_dir)
+        c0 = time.process_time()
+        res = tr.translate(query, num_samples=1, generator=gen)
+        cpu = (time.process_time() - c0) / len(g)
+        results["baselines"][name] = {"seconds_per_grasp_wall": res.seconds_per_grasp, "seconds_per_grasp_cpu": cpu,
+                                      "paper_seconds_per_grasp": PAPER_SECONDS.get(name)}
+        print(f"{args.source}->{args.target} {name:16s} wall {res.seconds_per_grasp:.2e} s/grasp  cpu {cpu:.2e} s/grasp", file=sys.stderr)
+    if args.out:
+        atomic_write_text(args.out, json.dumps(results, indent=1))
     return 0
 
 

@@ -13,10 +13,12 @@ network is kept under ``--run-dir``). Timings: wall-clock seconds of ``translate
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -47,6 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="", help="JSON results file")
     ap.add_argument("--timing-only", type=int, default=0, metavar="N",
                     help="no dataset, no physics: time N random source grasps per pair (for hands without data)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME.FIELD=VALUE",
+                    help="override a baseline's config field (Python literal value), e.g. dex_retargeting.scale=1.3")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     if args.timing_only:
@@ -70,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     results = {"source": args.source, "target": args.target, "per_object": args.per_object, "objects": ids,
                "threads": args.threads, "baselines": {}}
     for name in args.baselines:
-        cfg = make_component_config("baseline", name)
+        cfg = configured(name, args.set)
         tr = registry.build("baseline", cfg, source_hand=src, target_hand=tgt)
         fit_s = 0.0
         if tr.learns:
@@ -107,6 +111,22 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def configured(name: str, overrides: list[str]) -> Any:
+    """The baseline's default Config with the ``--set`` overrides meant for it applied."""
+    cfg = make_component_config("baseline", name)
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        owner, _, fld = key.partition(".")
+        if not sep or not fld:
+            raise SystemExit(f"--set {item!r}: expected NAME.FIELD=VALUE")
+        if owner != name:
+            continue
+        if not hasattr(cfg, fld):
+            raise SystemExit(f"--set {item!r}: {name} has no field {fld!r}")
+        setattr(cfg, fld, ast.literal_eval(value))
+    return cfg
+
+
 def timing_only(args: argparse.Namespace) -> int:
     """Seconds per grasp on N random source grasps (joints in the middle 60 % of their ranges); crossdex fits
     on random source joints first (labels from its teacher)."""
@@ -119,7 +139,7 @@ def timing_only(args: argparse.Namespace) -> int:
     query = TranslationQuery("none", None, None, source_g=g)
     results = {"source": args.source, "target": args.target, "grasps": args.timing_only, "threads": args.threads, "baselines": {}}
     for name in args.baselines:
-        tr = registry.build("baseline", make_component_config("baseline", name), source_hand=src, target_hand=tgt)
+        tr = registry.build("baseline", configured(name, args.set), source_hand=src, target_hand=tgt)
         if tr.learns:
             tr.fit(None, args.run_dir)
         c0 = time.process_time()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -191,3 +192,20 @@ def test_dex_retargeting_absent_is_reported(monkeypatch):
     monkeypatch.setitem(sys.modules, "nlopt", None)  # import nlopt now raises ImportError
     why = dex_available()
     assert "nlopt" in why and "g2g[baselines]" in why
+
+
+def test_dex_retargeting_config_names_every_unique_keypoint(hands, tmp_path):
+    """The generated config targets one added link per distinct keypoint; Allegro's repeated little finger is dropped."""
+    import yaml
+
+    from g2g.baselines.dex_retargeting import DexRetargetingConfig, write_retargeting_config
+
+    a = hands["allegro"]
+    path = write_retargeting_config(a, DexRetargetingConfig(config_dir=str(tmp_path)))
+    table = yaml.safe_load(path.read_text())["retargeting"]
+    assert table["target_link_human_indices"] == [4, 8, 12, 16, 2, 6, 10, 14]
+    assert table["add_dummy_free_joint"] is True and table["type"] == "position"
+    urdf = Path(table["urdf_path"]).read_text()
+    assert all(f'name="{link}"' in urdf for link in table["target_link_names"]) and "<collision" not in urdf
+    with pytest.raises(BaselineError, match="keypoints"):
+        write_retargeting_config(a, DexRetargetingConfig(keypoints=[4, 21], config_dir=str(tmp_path)))

@@ -122,10 +122,10 @@ def write_retargeting_config(hand: Any, cfg: DexRetargetingConfig | None = None)
     import yaml
 
     cfg = cfg or DexRetargetingConfig()
-    indices = unique_keypoints(hand, tuple(cfg.keypoints))
     bad = [i for i in cfg.keypoints if not 0 <= int(i) < 21]
-    if bad:
-        raise BaselineError(f"[baseline] keypoints: indices {bad} are outside the 21 MANO keypoints")
+    if bad or not cfg.keypoints:
+        raise BaselineError(f"[baseline] keypoints: expected MANO indices 0..20, got {list(cfg.keypoints)}")
+    indices = unique_keypoints(hand, tuple(int(i) for i in cfg.keypoints))
     urdf_text = retargeting_urdf_text(hand, indices)
     base = Path(cfg.config_dir).expanduser() if cfg.config_dir else cache_dir() / "dex_retargeting"
     digest = hashlib.sha1((urdf_text + repr(retargeting_config_dict(hand, Path(), indices, cfg))).encode()).hexdigest()[:12]

@@ -203,7 +203,7 @@ def cmd_translate(args: argparse.Namespace) -> int:
 
     try:
         return translate_command(args.run, args.obs, args.out, samples=args.samples, steps=args.steps,
-                                 physics=args.physics, device=args.device, seed=args.seed)
+                                 physics=args.physics, device=args.device, seed=args.seed, rerun=args.rerun)
     except (TranslateError, RunError) as err:
         raise CLIError(str(err)) from None
 
@@ -356,6 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--physics", action="store_true", help="also run the six-push test (needs object_id in the file)")
     p.add_argument("--device", default="auto", help="torch device (default auto)")
     p.add_argument("--seed", type=int, default=0, help="sampling seed")
+    p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
+                   help="also write a Rerun recording: object, source hand, each sample's bridge trajectory")
     p.set_defaults(func=cmd_translate)
     p = sub.add_parser("sweep", help="run a sweep file (sweeps/*.toml): shared stages once, resumable")
     p.add_argument("file", type=Path, help="sweep file, e.g. sweeps/table2.toml")

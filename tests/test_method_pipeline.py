@@ -144,9 +144,16 @@ def test_translate_cli_and_its_one_line_errors(trained, tmp_path):
              "--rows", "0:4", "--out", str(obs), *over)
     assert r.returncode == 0, r.stderr
     res = tmp_path / "res.npz"
-    r = _cli("translate", "--run", str(out), "--obs", str(obs), "--out", str(res), "--samples", "3", "--steps", "4")
+    rrd = tmp_path / "bridge.rrd"
+    r = _cli("translate", "--run", str(out), "--obs", str(obs), "--out", str(res), "--samples", "3", "--steps", "4",
+             "--rerun", str(rrd))
     assert r.returncode == 0, r.stderr
     assert np.load(res)["g"].shape == (4, 3, 25) and "ms per grasp" in r.stdout
+    from g2g.viz.rerun_log import read_rrd_summary
+
+    entities = read_rrd_summary(rrd)
+    assert any("object" in e for e in entities) and any("source" in e for e in entities)
+    assert max(len(v["steps"]) for v in entities.values()) == 5  # the 4-step trajectory: bridge_t = 0..4
 
     data = dict(np.load(obs))
     bad_cases = {

@@ -105,7 +105,7 @@ def read_observation(path: str | Path, cfg: Any, source_hand: str) -> dict[str, 
 
 
 def translate_command(run: str | Path, obs_path: str | Path, out: str | Path, samples: int = 1, steps: int | None = None,
-                      physics: bool = False, device: str = "auto", seed: int = 0) -> int:
+                      physics: bool = False, device: str = "auto", seed: int = 0, rerun: str | Path | None = None) -> int:
     """Translate the grasps of an observation file; write (B, K, 9 + dof) target grasps and, optionally, physics."""
     from g2g.data.observe import Observation, contact_anchors
     from g2g.method.runs import read_run_config
@@ -137,9 +137,12 @@ def translate_command(run: str | Path, obs_path: str | Path, out: str | Path, sa
             obj = objects.get(obs["object_id"])
     if physics and obj is None:
         raise TranslateError(f"--physics needs an object_id of the run's object set in {obs_path}")
+    if rerun and (obj is None or "source_g" not in obs):
+        raise TranslateError(f"--rerun needs object_id (of the run's object set) and source_g in {obs_path} "
+                             "(`g2g data observe` writes both)")
     query = TranslationQuery(obs["object_id"], obj, observation, obs.get("source_g"))
     gen = torch.Generator(device=dev).manual_seed(seed)
-    result = translator.translate(query, num_samples=samples, generator=gen)
+    result = translator.translate(query, num_samples=samples, generator=gen, trajectory=bool(rerun))
     arrays = {"g": result.g.numpy().astype(np.float32), "hand": np.array(translator.target_hand.name),
               "source_hand": np.array(obs["source_hand"]), "object_id": np.array(obs["object_id"]),
               "seconds": np.array(result.seconds)}
@@ -148,6 +151,8 @@ def translate_command(run: str | Path, obs_path: str | Path, out: str | Path, sa
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
     print(f"{B * samples} {translator.target_hand.name} grasps -> {out} ({result.seconds_per_grasp * 1e3:.2f} ms per grasp on {dev})")
+    if rerun:
+        _write_rerun(Path(rerun), out, obs, result, translator, cfg)
     if physics:
         from g2g.physics import run_physics_test
 
@@ -159,6 +164,25 @@ def translate_command(run: str | Path, obs_path: str | Path, out: str | Path, sa
         ok = sum(bool(r.success) for r in records)
         print(f"physics: {ok}/{len(records)} passed the six-push test -> {rec_path}")
     return 0
+
+
+def _write_rerun(rrd: Path, out: Path, obs: dict[str, Any], result: Any, translator: Any, cfg: Any) -> None:
+    """The object, the source hand and every sample's decoded bridge trajectory (timeline bridge_t) in an .rrd."""
+    import tempfile
+
+    from g2g.eval.evaluate import ObjectTranslations, write_translations
+    from g2g.objects import load_object_set
+    from g2g.viz.rerun_log import log_translations
+
+    traj = result.trajectory.numpy() if result.trajectory is not None else None
+    steps = traj.shape[2] - 1 if traj is not None else 0
+    with tempfile.TemporaryDirectory() as tmp:
+        tr = ObjectTranslations(obs["object_id"], obs["source_g"].numpy(), result.g.numpy(), result.seconds,
+                                trajectory=traj, bridge_t=np.linspace(0.0, 1.0, steps + 1) if traj is not None else None)
+        write_translations(tmp, tr, obs["source_hand"], translator.target_hand.name)
+        log_translations(tmp, rrd, objects=load_object_set(cfg.objects), records=None,
+                         max_sources=len(result.g), max_samples=result.g.shape[1])
+    print(f"rerun recording -> {rrd} (open it with `rerun {rrd}` or `g2g view {rrd}`)")
 
 
 def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: str = "", cfg: Any = None) -> int:

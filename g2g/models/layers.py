@@ -33,6 +33,16 @@ def sinusoidal_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0)
     return emb
 
 
+def batch_times(t: torch.Tensor | float, batch: int, device: torch.device) -> torch.Tensor:
+    """t as a (batch,) float tensor: a scalar (or one-element tensor) is repeated, (batch, 1) flattened."""
+    t = torch.as_tensor(t, device=device, dtype=torch.float32).reshape(-1)
+    if t.numel() == 1:
+        return t.expand(batch)
+    if t.numel() != batch:
+        raise ValueError(f"t has {t.numel()} entries for a batch of {batch}")
+    return t
+
+
 def farthest_point_sampling(points: torch.Tensor, k: int) -> torch.Tensor:
     """(B, N, 3) -> (B, k) indices of a farthest-point sample, batched.
 

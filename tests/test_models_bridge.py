@@ -120,7 +120,7 @@ def test_uvit_paper_size_tokens_and_parameters() -> None:
     assert net.num_tokens(512) == 1 + 1 + 1 + 512 + 5 == 520
     n = sum(p.numel() for p in net.parameters())
     assert n == _expected_uvit_params(512, 12, 4.0, 768, 128, dl, 1)
-    assert 40e6 < n < 50e6  # 45.0M: docs/METHOD.md
+    assert n == 47_087_360  # 47.1M at latent 768, local tokens 3 + 32: docs/METHOD.md
     gen = torch.Generator().manual_seed(0)
     cond = BridgeCondition(torch.randn(1, 128, generator=gen), torch.randn(1, 512, dl, generator=gen), torch.randn(1, 5, 3, generator=gen))
     with torch.no_grad():

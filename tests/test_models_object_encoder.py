@@ -57,7 +57,7 @@ def test_fps_and_knn_match_direct_computation() -> None:
     for b in range(pts.shape[0]):
         for m in range(5):
             d = ((pts[b] - pts[b, m]) ** 2).sum(1)
-            assert set(nb[b, m].tolist()) == set(d.argsort()[:4].tolist())
+            assert torch.allclose(d[nb[b, m]], d.sort().values[:4], atol=1e-9)  # the 4 smallest distances, in order
             assert nb[b, m, 0] == m  # a point is its own nearest neighbour
 
 
@@ -101,6 +101,7 @@ def test_autoencoder_pretraining_learns() -> None:
     with torch.no_grad():
         after = ae.loss(pts)[1]
     assert after["loss"] < 0.25 * before["loss"], (before, after)
+    assert after["fine"] < before["fine"], (before, after)  # local tokens' offsets fit the surface better than their centres
     assert after["coarse"] < 0.5 * before["coarse"], (before, after)  # the global token alone encodes the shape
     fine, coarse = ae.reconstruct(pts)
     assert fine.shape == (4, 16 * 8, 3) and coarse.shape == (4, 32, 3)

@@ -110,7 +110,12 @@ class HandVAE(nn.Module):
         """9 + dof of the hand."""
         self.latent_dim: int = cfg.latent_dim
         """Width of z."""
-        self.encoder = build("backbone", cfg.encoder)
+        try:
+            self.encoder = build("backbone", cfg.encoder)
+        except TypeError as err:
+            raise ValueError(f"vae.encoder {cfg.encoder.name!r} is not a point-cloud encoder (pvcnn, pointnet): {err}") from None
+        if not hasattr(self.encoder, "out_dim"):
+            raise ValueError(f"vae.encoder {cfg.encoder.name!r} is not a point-cloud encoder (no out_dim)")
         act = _ACTIVATIONS[cfg.activation]
         self.to_latent = _mlp([self.encoder.out_dim, *cfg.encoder_hidden, 2 * cfg.latent_dim], act)
         self.decoder = _mlp([cfg.latent_dim, *cfg.decoder_hidden, self.param_dim], act)
@@ -173,7 +178,7 @@ class HandVAE(nn.Module):
         mesh (the scaled mean squared vertex distance) and vertex_error_m (mean vertex distance, metres).
         """
         cfg = self.cfg
-        g = g.to(self.g_mean.dtype)
+        g = g.to(self.g_mean)
         mu, logvar = self.encode(points)
         z = self.reparameterise(mu, logvar) if self.training else mu
         raw = self.decode_raw(z)

@@ -1,6 +1,21 @@
-"""Object tokens for the bridge (LION, pretrained on ShapeNet, is not available here): one global token and M local
-tokens from farthest-point-sampled centres, kNN groups and a shared per-group PointNet; pretrained by autoencoding
-the training objects (``pretrain = "autoencode"``) or trained with the bridge (``"joint"``)."""
+"""Object encoder: one global token and M local tokens of an object point cloud (our stand-in for LION).
+
+The paper conditions on a LION VAE pretrained on ShapeNet (one 128-d global token, local latent
+points); that model is not available, so this is a small point encoder trained on our own objects:
+
+1. M centres by farthest-point sampling (batched, plain torch), k nearest neighbours of each;
+2. a PointNet per group (shared MLP over the neighbours' offsets from their centre, max over the k)
+   gives each local token its feature: a local token is (centre xyz, feature);
+3. a PointNet over the local tokens (shared MLP, max over M, linear) gives the global token.
+
+``pretrain = "autoencode"``: :class:`ObjectAutoencoder` trains it alone, on the object set, by
+Chamfer reconstruction (each local token predicts ``points_per_token`` points around its centre;
+the global token alone predicts a coarse cloud, so that it encodes the whole shape), and the bridge
+uses it frozen. ``"joint"``: the bridge trains it with its own loss (the training glue's choice).
+
+Units: points in metres (object frame); the network sees them times ``input_scale``; centres in
+:class:`ObjectTokens` are metres.
+"""
 
 from __future__ import annotations
 
@@ -10,125 +25,135 @@ from typing import Literal
 import torch
 from torch import nn
 
+from g2g.models.layers import chamfer, farthest_point_sampling, gather_points, knn, mlp
+
 
 @dataclass
 class ObjectEncoderConfig:
-    """Object tokens: how many, how wide, how they are learned."""
+    """Object point-cloud encoder (global + local tokens) and its autoencoder pretraining."""
 
     num_tokens: int = 512
-    """Local tokens M (farthest-point-sampled centres; paper: 512 from LION)."""
+    """M, local tokens (farthest-point-sampled centres); at most the number of object points."""
+
     neighbours: int = 32
-    """Points per local group (kNN of each centre)."""
+    """k, points grouped around each centre."""
+
     global_dim: int = 128
-    """Width of the global token (paper: LION's 128)."""
-    local_dim: int = 4
-    """Feature width of each local token, after its centre xyz (paper: LION's 4 per point)."""
-    hidden: list[int] = field(default_factory=lambda: [64, 128])
-    """Shared per-point MLP of the group PointNet."""
-    position_scale: float = 10.0
-    """Point coordinates (metres) are multiplied by this inside the encoder."""
+    """Width of the global object token."""
+
+    local_dim: int = 32
+    """Feature width of each local token (the token is xyz + this: 3 + local_dim)."""
+
+    group_hidden: list[int] = field(default_factory=lambda: [64, 128])
+    """Hidden layers of the per-group PointNet (offsets -> local feature)."""
+
+    global_hidden: list[int] = field(default_factory=lambda: [128, 256])
+    """Hidden layers of the PointNet over local tokens (-> global token)."""
+
+    input_scale: float = 10.0
+    """Points (metres) are multiplied by this (objects of 0.06-0.15 m become ~1)."""
+
+    group_scale: float = 5.0
+    """Neighbour offsets from their centre are multiplied by this on top of input_scale (groups are small)."""
+
     pretrain: Literal["autoencode", "joint"] = "autoencode"
-    """'autoencode': pretrain on the object set (g2g train objects) and freeze; 'joint': train with the bridge."""
-    decoder_points: int = 8
+    """"autoencode": pretrain alone by Chamfer reconstruction, then frozen; "joint": trained with the bridge."""
+
+    decoder_hidden: list[int] = field(default_factory=lambda: [128, 128])
+    """Autoencoder: hidden layers of the per-token point decoder."""
+
+    points_per_token: int = 8
     """Autoencoder: points each local token reconstructs around its centre."""
 
-    def __post_init__(self) -> None:
-        if self.num_tokens < 1 or self.neighbours < 1 or self.global_dim < 1 or self.local_dim < 1:
-            raise ValueError("object_encoder sizes must be >= 1")
-        if self.pretrain not in ("autoencode", "joint"):
-            raise ValueError(f"object_encoder.pretrain must be 'autoencode' or 'joint', got {self.pretrain!r}")
+    coarse_points: int = 256
+    """Autoencoder: points the global token alone reconstructs (0: no coarse branch)."""
+
+    coarse_weight: float = 0.5
+    """Autoencoder: weight of the coarse (global-only) Chamfer term."""
 
 
 @dataclass
 class ObjectTokens:
-    """Output of :class:`ObjectEncoder` for B clouds."""
+    """What the object encoder gives the bridge: global_ (B, global_dim), centres (B, M, 3) metres, local (B, M, local_dim)."""
 
     global_: torch.Tensor
-    """(B, global_dim)."""
     centres: torch.Tensor
-    """(B, M, 3) token centres (object frame, metres)."""
     local: torch.Tensor
-    """(B, M, local_dim) token features."""
 
-
-def farthest_point_sample(points: torch.Tensor, k: int) -> torch.Tensor:
-    """(B, N, 3) -> (B, k) indices of a farthest-point sample (first point: index 0; deterministic)."""
-    B, N, _ = points.shape
-    k = min(k, N)
-    idx = torch.zeros(B, k, dtype=torch.long, device=points.device)
-    dist = torch.full((B, N), float("inf"), device=points.device, dtype=points.dtype)
-    last = torch.zeros(B, dtype=torch.long, device=points.device)
-    ar = torch.arange(B, device=points.device)
-    for i in range(k):
-        idx[:, i] = last
-        d = ((points - points[ar, last][:, None]) ** 2).sum(-1)
-        dist = torch.minimum(dist, d)
-        last = dist.argmax(-1)
-    return idx
-
-
-def _gather(points: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """points (B, N, C), idx (B, ...) -> (B, ..., C)."""
-    B = points.shape[0]
-    flat = idx.reshape(B, -1)
-    out = torch.gather(points, 1, flat[..., None].expand(-1, -1, points.shape[-1]))
-    return out.reshape(*idx.shape, points.shape[-1])
+    def local_tokens(self) -> torch.Tensor:
+        """(B, M, 3 + local_dim): centre xyz (metres) then feature, the layout of BridgeCondition.object_local."""
+        return torch.cat([self.centres, self.local], dim=-1)
 
 
 class ObjectEncoder(nn.Module):
-    """(B, N, 3) object clouds -> :class:`ObjectTokens`."""
+    """Object points (B, N, 3) -> ObjectTokens: FPS centres, kNN groups, PointNet per group, global PointNet."""
 
-    def __init__(self, cfg: ObjectEncoderConfig) -> None:
+    def __init__(self, cfg: ObjectEncoderConfig | None = None) -> None:
         super().__init__()
+        cfg = cfg if cfg is not None else ObjectEncoderConfig()
         self.cfg = cfg
-        dims = [3] + list(cfg.hidden)
-        layers: list[nn.Module] = []
-        for a, b in zip(dims[:-1], dims[1:]):
-            layers += [nn.Linear(a, b), nn.LayerNorm(b), nn.GELU()]
-        self.group_mlp = nn.Sequential(*layers)
-        self.local_out = nn.Linear(dims[-1], cfg.local_dim)
-        self.global_out = nn.Sequential(nn.Linear(dims[-1] + 3, 2 * cfg.global_dim), nn.GELU(),
-                                        nn.Linear(2 * cfg.global_dim, cfg.global_dim))
+        self.group_net = mlp([3, *cfg.group_hidden, cfg.local_dim])
+        self.token_net = mlp([3 + cfg.local_dim, *cfg.global_hidden], last_activation=True)
+        self.to_global = nn.Linear(cfg.global_hidden[-1] if cfg.global_hidden else 3 + cfg.local_dim, cfg.global_dim)
+        self.global_dim: int = cfg.global_dim
+        """Width of ObjectTokens.global_."""
+        self.local_token_dim: int = 3 + cfg.local_dim
+        """Width of ObjectTokens.local_tokens() (xyz + feature)."""
 
     def forward(self, points: torch.Tensor) -> ObjectTokens:
-        pts = points.float()
-        centre_idx = farthest_point_sample(pts, self.cfg.num_tokens)
-        centres = _gather(pts, centre_idx)  # (B, M, 3)
-        k = min(self.cfg.neighbours, pts.shape[1])
-        nn_idx = torch.cdist(centres, pts).topk(k, dim=-1, largest=False).indices  # (B, M, k)
-        groups = (_gather(pts, nn_idx) - centres[:, :, None]) * self.cfg.position_scale  # local frames
-        feat = self.group_mlp(groups).amax(2)  # (B, M, H)
-        local = self.local_out(feat)
-        glob = self.global_out(torch.cat([feat, centres * self.cfg.position_scale], -1).amax(1))
-        return ObjectTokens(global_=glob, centres=centres, local=local)
-
-
-def chamfer(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Symmetric mean squared Chamfer distance between (B, N, 3) and (B, M, 3), per cloud (B,)."""
-    d = torch.cdist(a, b) ** 2
-    return d.amin(2).mean(1) + d.amin(1).mean(1)
+        """(B, N, 3) metres -> ObjectTokens with M = min(num_tokens, N) local tokens."""
+        if points.ndim != 3 or points.shape[-1] != 3:
+            raise ValueError(f"ObjectEncoder takes points of shape (B, N, 3), got {tuple(points.shape)}")
+        cfg = self.cfg
+        N = points.shape[1]
+        m, k = min(cfg.num_tokens, N), min(cfg.neighbours, N)
+        x = points * cfg.input_scale
+        centres = gather_points(x, farthest_point_sampling(x, m))  # (B, M, 3)
+        groups = gather_points(x, knn(centres, x, k)) - centres[:, :, None]  # (B, M, k, 3)
+        local = self.group_net(groups * cfg.group_scale).amax(dim=2)  # (B, M, local_dim)
+        tokens = torch.cat([centres, local], dim=-1)
+        global_ = self.to_global(self.token_net(tokens).amax(dim=1))
+        return ObjectTokens(global_=global_, centres=centres / cfg.input_scale, local=local)
 
 
 class ObjectAutoencoder(nn.Module):
-    """Encoder + a decoder that puts ``decoder_points`` points around each local token's centre, from the
-    token and the global code; trained by Chamfer distance to the input cloud."""
+    """ObjectEncoder plus a point decoder, for pretraining by Chamfer reconstruction (pretrain = "autoencode")."""
 
-    def __init__(self, cfg: ObjectEncoderConfig) -> None:
+    def __init__(self, cfg: ObjectEncoderConfig | None = None) -> None:
         super().__init__()
+        cfg = cfg if cfg is not None else ObjectEncoderConfig()
         self.cfg = cfg
         self.encoder = ObjectEncoder(cfg)
-        self.decoder = nn.Sequential(nn.Linear(cfg.local_dim + cfg.global_dim, 128), nn.GELU(),
-                                     nn.Linear(128, 128), nn.GELU(), nn.Linear(128, 3 * cfg.decoder_points))
+        self.point_decoder = mlp([cfg.local_dim + cfg.global_dim, *cfg.decoder_hidden, 3 * cfg.points_per_token])
+        self.coarse_decoder = (
+            mlp([cfg.global_dim, *cfg.decoder_hidden, 3 * cfg.coarse_points]) if cfg.coarse_points > 0 else None
+        )
 
-    def reconstruct(self, points: torch.Tensor) -> torch.Tensor:
+    def reconstruct(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(B, N, 3) -> (fine (B, M * points_per_token, 3), coarse (B, coarse_points, 3) or None), metres."""
+        cfg = self.cfg
         tok = self.encoder(points)
-        B, M, _ = tok.local.shape
-        h = torch.cat([tok.local, tok.global_[:, None].expand(-1, M, -1)], -1)
-        offsets = self.decoder(h).reshape(B, M, self.cfg.decoder_points, 3) / self.cfg.position_scale
-        return (tok.centres[:, :, None] + offsets).reshape(B, -1, 3)
+        B, M, _ = tok.centres.shape
+        feat = torch.cat([tok.local, tok.global_[:, None].expand(B, M, -1)], dim=-1)
+        offsets = self.point_decoder(feat).reshape(B, M, cfg.points_per_token, 3) / (cfg.input_scale * cfg.group_scale)
+        fine = (tok.centres[:, :, None] + offsets).reshape(B, M * cfg.points_per_token, 3)
+        coarse = None
+        if self.coarse_decoder is not None:
+            coarse = self.coarse_decoder(tok.global_).reshape(B, cfg.coarse_points, 3) / cfg.input_scale
+        return fine, coarse
 
-    def loss(self, points: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
-        """Mean Chamfer (m², scaled to cm² in metrics) between input and reconstruction."""
-        rec = self.reconstruct(points)
-        cd = chamfer(rec, points.float()).mean()
-        return cd * self.cfg.position_scale ** 2, {"chamfer_cm2": float(cd.detach()) * 1e4}
+    def loss(self, points: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """(loss, metrics): Chamfer (squared, in units of points * input_scale) of the fine reconstruction,
+        plus coarse_weight times that of the coarse one. Metrics: loss, fine, coarse, fine_m2 (fine in metres^2)."""
+        s = self.cfg.input_scale
+        fine, coarse = self.reconstruct(points)
+        target = points * s
+        fine_cd = chamfer(fine * s, target).mean()
+        loss = fine_cd
+        metrics = {"fine": fine_cd.detach(), "fine_m2": fine_cd.detach() / s**2}
+        if coarse is not None:
+            coarse_cd = chamfer(coarse * s, target).mean()
+            loss = loss + self.cfg.coarse_weight * coarse_cd
+            metrics["coarse"] = coarse_cd.detach()
+        metrics["loss"] = loss.detach()
+        return loss, metrics

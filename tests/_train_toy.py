@@ -13,6 +13,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from g2g.train import distributed
 from g2g.train.config import TrainerConfig
 from g2g.train.module import TrainModule
 from g2g.train.trainer import Trainer, TrainingInterrupted
@@ -106,6 +107,17 @@ def ddp_config() -> TrainerConfig:
                          keep_checkpoints=2, log_every=3, device="cpu", progress=False, seed=5)
 
 
+def script_config(steps: int) -> TrainerConfig:
+    """The script's run: checkpoints every 5 steps, a metrics line every 2."""
+    return TrainerConfig(steps=steps, lr=1e-2, warmup_steps=4, ema_decay=0.8, ema_start=3, ckpt_every=5,
+                         log_every=2, device="cpu", progress=False, seed=3)
+
+
+def script_module() -> ToyRegression:
+    torch.manual_seed(0)
+    return ToyRegression()
+
+
 def main() -> int:
     """Train the toy in RUN_DIR (resuming); --die-at N SIGKILLs this process inside step N."""
     parser = argparse.ArgumentParser()
@@ -114,13 +126,19 @@ def main() -> int:
     parser.add_argument("--die-at", type=int)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    torch.manual_seed(0)
-    module = ToyRegression()
+    module = script_module()
     module.die_at = args.die_at
-    cfg = TrainerConfig(steps=args.steps, lr=1e-2, warmup_steps=4, ema_decay=0.8, ema_start=3, ckpt_every=5,
-                        log_every=2, device="cpu", progress=False, seed=3)
-    summary = Trainer(cfg, args.run_dir).fit(module)
-    print(json.dumps({"start_step": summary["start_step"], "step": summary["step"]}))
+    cfg = script_config(args.steps)
+    try:
+        summary = Trainer(cfg, args.run_dir).fit(module)
+    except TrainingInterrupted as err:
+        print(err, file=sys.stderr)
+        return 130
+    finally:
+        distributed.shutdown()
+    if summary["world_size"] == 1 or int(os.environ.get("RANK", "0")) == 0:
+        print(json.dumps({"start_step": summary["start_step"], "step": summary["step"],
+                          "world_size": summary["world_size"]}))
     return 0
 
 

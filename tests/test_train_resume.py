@@ -16,6 +16,7 @@ from g2g.train.config import TrainerConfig
 from g2g.train.trainer import Trainer, TrainingInterrupted, load_checkpoint
 
 sys.path.insert(0, str(Path(__file__).parent))
+import _train_toy  # noqa: E402
 from _train_toy import ToyRegression  # noqa: E402
 
 ROOT = Path(__file__).parents[1]
@@ -48,18 +49,22 @@ def _toy(run: Path, *extra: str) -> subprocess.Popen:
 
 def test_sigkill_midway_then_resume_is_bitwise_exact(tmp_path: Path) -> None:
     ref, run = tmp_path / "ref", tmp_path / "run"
-    ref_proc, killed = _toy(ref), _toy(run, "--die-at", "12")  # checkpoints every 5 steps: dies 2 after step 10's
-    out, err = ref_proc.communicate(timeout=300)
-    assert ref_proc.returncode == 0, err
-    killed.communicate(timeout=300)
+    killed = _toy(run, "--die-at", "12")  # checkpoints every 5 steps: dies 2 steps after step 10's
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as in the script
+    try:  # the uninterrupted reference, in this process meanwhile
+        Trainer(_train_toy.script_config(20), ref).fit(_train_toy.script_module())
+    finally:
+        torch.set_num_threads(threads)
+    killed.communicate(timeout=600)
     assert killed.returncode == -signal.SIGKILL
     assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == 10
     assert max(r["step"] for r in metric_lines(run)) == 12  # lines past the checkpoint exist before resume
 
     resumed = _toy(run)
-    out, err = resumed.communicate(timeout=300)
+    out, err = resumed.communicate(timeout=600)
     assert resumed.returncode == 0, err
-    assert json.loads(out.strip().splitlines()[-1]) == {"start_step": 10, "step": 20}
+    assert json.loads(out.strip().splitlines()[-1]) == {"start_step": 10, "step": 20, "world_size": 1}
     assert_same_state(ref, run)
     lines, ref_lines = metric_lines(run), metric_lines(ref)
     steps = [r["step"] for r in lines]

@@ -63,7 +63,8 @@ def wrap(module: nn.Module, device: torch.device) -> nn.Module:
     from torch.nn.parallel import DistributedDataParallel
 
     device_ids = [device.index] if device.type == "cuda" else None
-    return DistributedDataParallel(step_forward, device_ids=device_ids)
+    unused = bool(getattr(module, "find_unused_parameters", False))
+    return DistributedDataParallel(step_forward, device_ids=device_ids, find_unused_parameters=unused)
 
 
 def barrier() -> None:

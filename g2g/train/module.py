@@ -22,6 +22,9 @@ class TrainModule(nn.Module):
     resumed run sees the same batches and every DDP rank draws different ones without a sampler.
     """
 
+    find_unused_parameters: bool = False
+    """Set True in a subclass whose training_step leaves some trainable parameters unused (DDP must know)."""
+
     def training_step(self, batch: Any, step: int) -> tuple[torch.Tensor, dict[str, float]]:
         """The loss to minimise for ``batch`` (a scalar tensor) and metrics to log (floats or 0-d tensors)."""
         raise NotImplementedError(f"{type(self).__name__} must implement training_step(batch, step)")

@@ -14,7 +14,8 @@ figures (JSON-serialisable: numbers, strings, lists, dicts)::
 :func:`run_benchmark` wraps the result with the machine (CPU model, cores, GPU, torch version, load),
 the date and the arguments, so two result files from different versions can be put side by side by
 :func:`compare` (``g2g bench --compare OLD.json NEW.json``). Built-in benchmarks live in the modules of
-this package (imported by :func:`load_builtin`); a name appears only once its function exists.
+this package (every module is imported by :func:`load_builtin`); a name appears only once its function
+exists.
 """
 
 from __future__ import annotations
@@ -32,8 +33,6 @@ from typing import Any, Callable
 
 __all__ = ["Benchmark", "BENCHMARKS", "benchmark", "machine_info", "run_benchmark", "compare", "load_builtin"]
 
-#: modules of this package that register the built-in benchmarks
-BUILTIN_MODULES = ("g2g.bench.costs", "g2g.bench.iou6", "g2g.bench.physics", "g2g.bench.synth", "g2g.bench.depth")
 
 
 @dataclass
@@ -62,11 +61,14 @@ def benchmark(name: str, help: str = "") -> Callable[[Callable[[list[str]], dict
 
 
 def load_builtin() -> dict[str, Benchmark]:
-    """Import the built-in benchmark modules (cheap: they import heavy packages inside the functions)."""
+    """Import every module of this package (except ``cli`` and ``_private`` ones): their decorated
+    functions are the built-in benchmarks, so a new one is just a decorated function in a new file."""
     import importlib
+    import pkgutil
 
-    for mod in BUILTIN_MODULES:
-        importlib.import_module(mod)
+    for mod in pkgutil.iter_modules(__path__):
+        if mod.name != "cli" and not mod.name.startswith("_"):
+            importlib.import_module(f"{__name__}.{mod.name}")
     return BENCHMARKS
 
 

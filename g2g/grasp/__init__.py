@@ -6,7 +6,8 @@ Modules (see docs/grasp_analysis.md for the estimators and conventions):
 * :mod:`g2g.grasp.wrench`   — friction cones -> wrenches ``[f; c x f / L]``; hulls per grasp;
 * :mod:`g2g.grasp.hull`     — :class:`WrenchHull` (Qhull halfspaces ``A x <= b``), never raising;
 * :mod:`g2g.grasp.iou`      — pairwise 3-D IoU by one membership-matrix product (training) and
-  the 6-D IoU by uniform sampling inside hulls with a standard error (metric);
+  the 6-D IoU by uniform sampling inside hulls with a standard error;
+* :mod:`g2g.grasp.iou6`     — the same 6-D estimator to a target standard error, fast (the metric's default);
 * :mod:`g2g.grasp.jacobian` — quasi-static grasp Jacobian with warp, m = max_j |J_j|;
 * :mod:`g2g.grasp.analysis` — all of the above from (hand, object, grasps).
 

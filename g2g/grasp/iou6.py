@@ -226,7 +226,7 @@ def iou6(
         need_se_i = cfg.target_stderr * union**2 / (va + vb)
         need_info = 1.0 / need_se_i**2 - 1.0 / se_i**2
         m = int(math.ceil(1.1 * need_info * vs * vs * q * (1 - q))) + 256
-        m = max(1024, min(m, cfg.max_samples - n[best], 4 * n[best] + n0))
+        m = min(max(1024, min(m, 4 * n[best] + n0)), cfg.max_samples - n[best])
         draw(best, m)
     inter, _, se = _combine(va, vb, k[0], n[0], k[1], n[1])
     union = va + vb - inter

@@ -236,6 +236,45 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0 if outcome.ok else 1
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    """The whole pipeline of a sweep-format file (conf/quickstart.toml): run it, print its table, write an .rrd."""
+    from g2g.experiments.report import report_command
+    from g2g.experiments.runner import default_root, run_sweep
+    from g2g.experiments.sweep import parse_sweep
+
+    sweep = parse_sweep(args.file, smoke=args.smoke)
+    runs = sweep.only([])
+    root = args.out or default_root()
+    outcome = run_sweep(sweep, runs, root, workers=1)
+    for sid, err in outcome.failed.items():
+        print(f"failed: {sid}: {err}", file=sys.stderr)
+    if not outcome.runs_done:
+        return 1
+    report_command(args.file, smoke=args.smoke, root=root)
+    for name in outcome.runs_done:  # the first run (g2g's own, in the quickstart) goes into the viewer
+        translations = _translations_of(root, sweep, name)
+        if translations is not None:
+            from g2g.viz.rerun_log import log_translations
+
+            rrd = translations.parent.parent / "translations.rrd"
+            log_translations(translations, rrd)
+            print(f"rerun recording of {name} -> {rrd} (open: rerun {rrd})")
+            break
+    return 0 if outcome.ok else 1
+
+
+def _translations_of(root: Path, sweep: Any, run_name: str) -> Path | None:
+    """The translations folder of a finished run (its translate stage's, from stages.json), or None."""
+    from g2g.experiments.runner import sweep_dir
+
+    stages = sweep_dir(sweep, Path(root)) / run_name / "stages.json"
+    if not stages.exists():
+        return None
+    entry = json.loads(stages.read_text()).get("translate")
+    folder = Path(entry["dir"]) / "translations" if entry else None
+    return folder if folder is not None and folder.is_dir() else None
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     from g2g.eval.cli import eval_command
 
@@ -367,6 +406,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--smoke", action="store_true", help="the file's small [smoke] variant (what CI runs)")
     p.add_argument("--out", type=Path, default=None, help="output root (default $G2G_RUNS or ./runs)")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("run", help="the whole pipeline of a sweep-format file, e.g. conf/quickstart.toml")
+    p.add_argument("file", type=Path, help="sweep-format file (conf/quickstart.toml)")
+    p.add_argument("--smoke", action="store_true", help="the file's small [smoke] variant")
+    p.add_argument("--out", type=Path, default=None, help="output root (default $G2G_RUNS or ./runs)")
+    p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("eval", help="score translated grasps with every metric (and the oracle)")
     p.add_argument("--run", type=Path, default=None, help="run folder: reads RUN/translations/*.npz")

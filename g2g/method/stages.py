@@ -118,8 +118,11 @@ def translate_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]
         obs = observe(tr.source_hand, objects.get(oid), g, cfg.loader.observation, seed=ecfg.seed)
         gen = torch.Generator().manual_seed(ecfg.seed)
         res = tr.translate(TranslationQuery(oid, objects.get(oid), obs, g), num_samples=ecfg.samples_per_grasp,
-                           generator=gen)
-        write_translations(folder, ObjectTranslations(oid, np.asarray(g_src), res.g.numpy(), res.seconds, rows),
+                           generator=gen, trajectory=cfg.method in ("bridge", "diffusion"))
+        traj = res.trajectory.numpy() if res.trajectory is not None else None
+        times = np.linspace(0.0, 1.0, traj.shape[2]) if traj is not None else None
+        write_translations(folder, ObjectTranslations(oid, np.asarray(g_src), res.g.numpy(), res.seconds, rows,
+                                                      trajectory=traj, bridge_t=times),
                            tr.source_hand.name, tr.target_hand.name)
     return {"translations": str(folder)}
 

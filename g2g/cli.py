@@ -256,7 +256,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         if translations is not None:
             from g2g.viz.rerun_log import log_translations
 
-            rrd = translations.parent.parent / "translations.rrd"
+            from g2g.experiments.runner import sweep_dir
+
+            rrd = sweep_dir(sweep, Path(root)) / name / "translations.rrd"
             log_translations(translations, rrd)
             print(f"rerun recording of {name} -> {rrd} (open: rerun {rrd})")
             break

@@ -113,6 +113,30 @@ def cmd_hands_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_hands_init(args: argparse.Namespace) -> int:
+    from g2g.hands.init import format_link_frames, write_draft
+
+    draft = write_draft(args.urdf, args.out, name=args.name, force=args.force)
+    print(format_link_frames(draft))
+    fingers = ", ".join(f"{f} -> {links[-1]}" for f, links in draft.fingers.items())
+    print(f"palm link {draft.palm_link!r}; fingers {fingers}; a {draft.handedness} hand")
+    print(f"wrote {args.out} (hand {draft.name!r}): check the guesses, then `g2g hands check {args.out}`")
+    return 0
+
+
+def cmd_hands_check(args: argparse.Namespace) -> int:
+    from g2g.hands.check import check_hand, format_results
+
+    results = check_hand(args.spec)
+    if args.json:
+        print(json.dumps([dataclasses.asdict(r) for r in results], indent=1))
+    else:
+        print(format_results(results))
+        failed = [r.name for r in results if not r.passed]
+        print(f"{args.spec}: {'all checks pass' if not failed else 'failed: ' + ', '.join(failed)}")
+    return 0 if all(r.passed for r in results) else 1
+
+
 def cmd_objects_show(args: argparse.Namespace) -> int:
     from g2g.objects import load_object_set
 
@@ -207,9 +231,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     hands = sub.add_parser("hands", help="hand models").add_subparsers(dest="hands_command", metavar="ACTION", required=True)
     p = hands.add_parser("show", help="print a hand's kinematic summary")
-    p.add_argument("name", help="registered hand name (g2g list hand)")
+    p.add_argument("name", help="registered hand name (g2g list hand) or a hand spec .toml path")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=cmd_hands_show)
+    p = hands.add_parser("init", help="draft a hand spec from a URDF (guesses written as comments)")
+    p.add_argument("urdf", type=Path, help="the hand's URDF")
+    p.add_argument("--out", type=Path, required=True, help="spec file to write, e.g. my_hand.toml")
+    p.add_argument("--name", default=None, help="hand name (default: the URDF's robot name)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    p.set_defaults(func=cmd_hands_init)
+    p = hands.add_parser("check", help="run every check of a hand spec (FK, palm frame, collisions, contacts, limits)")
+    p.add_argument("spec", help="hand spec .toml path or registered hand name")
+    p.add_argument("--json", action="store_true", help="results as JSON")
+    p.set_defaults(func=cmd_hands_check)
 
     objects = sub.add_parser("objects", help="object sets").add_subparsers(dest="objects_command", metavar="ACTION", required=True)
     p = objects.add_parser("show", help="list a set's objects with sizes and split")

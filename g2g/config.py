@@ -261,7 +261,13 @@ def _component_from_dict(kind: str, fld: dataclasses.Field, value: Any, source: 
     if not isinstance(name, str) or not name:
         raise ConfigError(f"missing 'name' in {_where(source, section)}: which {kind} is this?")
     try:
-        entry = registry.get(kind, name, where=_where(source, section))
+        if isinstance(value.get("spec_path"), str) and value["spec_path"] and name not in registry.names(kind):
+            entry = registry.get(kind, value["spec_path"], where=_where(source, section))  # registers the file
+            if entry.name != name:
+                raise ConfigError(f"{_where(source, section)}: spec_path {value['spec_path']!r} defines {entry.name!r}, "
+                                  f"not {name!r}; set name = {entry.name!r}")
+        else:
+            entry = registry.get(kind, name, where=_where(source, section))
     except registry.RegistryError as err:
         raise ConfigError(str(err)) from None
     if entry.config_cls is None:
@@ -270,7 +276,9 @@ def _component_from_dict(kind: str, fld: dataclasses.Field, value: Any, source: 
         return name
     cfg = from_dict(entry.config_cls, value, source, section)
     if hasattr(cfg, "name"):
-        cfg.name = name
+        cfg.name = entry.name  # a name the registry resolved (e.g. a hand spec path) becomes the registered one
+    if entry.name != name and hasattr(cfg, "spec_path") and not getattr(cfg, "spec_path"):
+        cfg.spec_path = name
     return cfg
 
 
@@ -407,11 +415,16 @@ def load_config(cls: type[T], path: str | os.PathLike | None = None, overrides: 
     """Defaults of ``cls``, updated by the TOML file at ``path``, then by ``--set`` overrides."""
     base = to_dict(cls())
     source = "defaults"
+    before_load = getattr(cls, "before_load", None)  # a hook that must see raw keys first (e.g. search folders)
     if path is not None:
         file_data = read_toml(path)
+        if before_load is not None:
+            before_load(apply_overrides(file_data, [o for o in overrides or [] if "=" in o]), str(path))
         from_dict(cls, file_data, str(path))  # validate the file on its own, so errors name it
         base = _merge(base, file_data)
         source = str(path)
+    if before_load is not None and path is None:
+        before_load(apply_overrides(base, [o for o in overrides or [] if "=" in o]), source)
     if not overrides:
         return from_dict(cls, base, source)
     try:

@@ -35,6 +35,8 @@ class ExperimentConfig:
     """Global random seed."""
     output_dir: str = "runs/default"
     """Where the run writes its outputs (and its resolved config.toml)."""
+    hand_path: list[str] = field(default_factory=list)
+    """Folders of hand spec .toml files searched for hand names that are not registered (as $G2G_HAND_PATH)."""
     source_hand: Any = component("hand", "human")
     """Hand whose observed grasps are translated (registry kind 'hand')."""
     target_hand: Any = component("hand", "allegro")
@@ -49,3 +51,17 @@ class ExperimentConfig:
     """Per-object training minibatches."""
     bridge: BridgeConfig = field(default_factory=BridgeConfig)
     """Bridge model and its OT coupling."""
+
+    @staticmethod
+    def before_load(data: dict[str, Any], source: str) -> None:
+        """Add the hand_path folders before the hand names in the config are looked up."""
+        folders = data.get("hand_path", [])
+        if not isinstance(folders, list) or not all(isinstance(f, str) for f in folders):
+            from g2g.config import ConfigError
+
+            raise ConfigError(f"wrong type for 'hand_path' in {source}: expected a list of folder paths, got {folders!r}")
+        if folders:
+            from g2g.hands import add_hand_folder
+
+            for folder in folders:
+                add_hand_folder(folder)

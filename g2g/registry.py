@@ -55,6 +55,7 @@ class Entry:
 
 
 _entries: dict[str, dict[str, Entry]] = {kind: {} for kind in KINDS}
+_finders: dict[str, Callable[[str], str | None]] = {}
 _discovered: set[str] = set()
 _plugins_loaded = False
 
@@ -141,11 +142,21 @@ def get(kind: str, name: str, where: str = "") -> Entry:
     try:
         return _entries[kind][name]
     except KeyError:
+        found = _finders[kind](name) if kind in _finders else None
+        if found is not None and found in _entries[kind]:
+            return _entries[kind][found]
         known = sorted(_entries[kind])
         loc = f" in {where}" if where else ""
         raise RegistryError(
             f"unknown {kind.replace('_', ' ')} {name!r}{loc}{suggest(name, known)}; known: {', '.join(known) or '(none)'}"
         ) from None
+
+
+def set_finder(kind: str, finder: Callable[[str], str | None]) -> None:
+    """Let ``finder(name)`` register what an unknown ``name`` of ``kind`` stands for (e.g. a hand spec
+    path, or a spec in a search folder) and return the registered name, or None."""
+    _check_kind(kind)
+    _finders[kind] = finder
 
 
 def names(kind: str) -> list[str]:

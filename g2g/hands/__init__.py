@@ -8,6 +8,7 @@ Config :class:`HandConfig`). Third-party spec files register with
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import torch
@@ -33,6 +34,9 @@ __all__ = [
     "HandSpec",
     "HandSpecError",
     "KEYPOINT_NAMES",
+    "add_hand_folder",
+    "find_hand",
+    "hand_folders",
     "load_hand",
     "load_spec",
     "register_hand_spec",
@@ -64,14 +68,51 @@ def load_hand(
 
     ``config`` gives non-default options (surface points, seed, ...); its name is ignored.
     """
-    arg = str(name_or_spec_path)
-    if arg.endswith(".toml") or Path(arg).is_file():
-        name = register_hand_spec(arg)
-    else:
-        registry.get("hand", arg)  # unknown names fail here with the registry's message
-        name = arg
+    name = registry.get("hand", str(name_or_spec_path)).name  # a spec path or a folder spec registers here
     cfg = HandConfig(name=name) if config is None else HandConfig(**{**vars(config), "name": name, "spec_path": ""})
     return HandModel(cfg, device=device, dtype=dtype)
+
+
+HAND_PATH_ENV = "G2G_HAND_PATH"
+"""Environment variable: folders of hand spec files (separated by ':'), searched for unknown hand names."""
+
+_folders: list[Path] = []
+
+
+def add_hand_folder(folder: str | Path) -> None:
+    """Search ``folder`` for hand spec files when a hand name is not registered (config key hand_path)."""
+    path = Path(folder).expanduser().resolve()
+    if not path.is_dir():
+        raise HandSpecError(f"hand spec folder {folder} does not exist; expected a folder of hand spec .toml files")
+    if path not in _folders:
+        _folders.append(path)
+
+
+def hand_folders() -> list[Path]:
+    """Folders searched for hand specs: those added by add_hand_folder, then $G2G_HAND_PATH's."""
+    env = [Path(p).expanduser() for p in os.environ.get(HAND_PATH_ENV, "").split(os.pathsep) if p]
+    return [*_folders, *(p for p in env if p.is_dir())]
+
+
+def find_hand(name: str) -> str | None:
+    """Register what an unknown hand name stands for: a spec file path, or ``NAME.toml`` (or a spec
+    whose ``name`` is NAME) in a hand folder. Returns the registered name, or None."""
+    import tomllib
+
+    path = Path(name).expanduser()
+    if path.is_file() or name.endswith(".toml"):
+        return register_hand_spec(path) if path.is_file() or path.suffix == ".toml" else None
+    for folder in hand_folders():
+        if (folder / f"{name}.toml").is_file():
+            return register_hand_spec(folder / f"{name}.toml")
+        for spec in sorted(folder.glob("*.toml")):
+            try:
+                declared = tomllib.loads(spec.read_text()).get("name")
+            except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError):
+                continue
+            if declared == name:
+                return register_hand_spec(spec)
+    return None
 
 
 def _register_builtins() -> None:
@@ -80,3 +121,4 @@ def _register_builtins() -> None:
 
 
 _register_builtins()
+registry.set_finder("hand", find_hand)

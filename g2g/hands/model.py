@@ -61,7 +61,11 @@ class HandConfig(ComponentConfig):
 def _quiet_chain(urdf_text: str):
     import pytorch_kinematics as pk
 
-    with warnings.catch_warnings():
+    import contextlib
+    import io
+
+    # the parser writes one stderr line per tag it does not know (e.g. LEAP's <joint_properties>)
+    with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
         warnings.simplefilter("ignore")
         return pk.build_chain_from_urdf(urdf_text)
 

@@ -148,6 +148,9 @@ def cmd_objects_show(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
+    for r in getattr(objects, "report", []):  # per-file report of sets read from files
+        if r["status"] != "ok":
+            print(f"{r['status']}: {r['file']}: {r['detail']}", file=sys.stderr)
     n_train = sum(1 for r in rows if r.get("split") == "train")
     print(f"object set {registry.name_of(cfg.objects, 'object_set')}: {len(rows)} objects ({n_train} train, {len(rows) - n_train} test)")
     for r in rows:
@@ -196,8 +199,8 @@ def cmd_config(args: argparse.Namespace) -> int:
     from g2g.experiment import ExperimentConfig
 
     cfg = _experiment_config(args)
-    if args.explain:
-        print("\n".join(config_help(ExperimentConfig)))
+    if args.explain:  # documents the config as loaded (--config/--set pick the components)
+        print("\n".join(config_help(ExperimentConfig, instance=cfg)))
         return 0
     sys.stdout.write(to_toml(cfg))
     return 0

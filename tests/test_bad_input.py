@@ -206,3 +206,30 @@ def test_workers_die_with_their_parent(tmp_path):
     else:
         os.kill(child, signal.SIGKILL)
         pytest.fail("worker outlived its SIGKILLed parent")
+
+
+def test_mesh_folder_skips_bad_and_duplicate_files_with_a_report(tmp_path, capsys):
+    import trimesh
+
+    from g2g.objects import load_object_set
+
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    trimesh.creation.box(extents=(0.05, 0.04, 0.03)).export(folder / "crate.obj")
+    (folder / "crate_copy.obj").write_bytes((folder / "crate.obj").read_bytes())
+    trimesh.creation.icosphere(radius=0.03).export(folder / "ball.stl")
+    (folder / "broken.obj").write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n")  # zero area
+    objects = load_object_set("mesh_dir", path=str(folder))
+    assert sorted(objects.ids()) == ["ball", "crate"]
+    status = {Path(r["file"]).name: r["status"] for r in objects.report}
+    assert status == {"crate.obj": "ok", "crate_copy.obj": "skipped", "ball.stl": "ok", "broken.obj": "skipped"}
+    assert "byte-identical" in next(r["detail"] for r in objects.report if r["file"].endswith("crate_copy.obj"))
+    assert main(["objects", "show", "mesh_dir", "--set", f"objects.path={folder}"]) == 0
+    err = capsys.readouterr().err
+    assert "skipped" in err and "zero area" in err
+
+
+def test_config_explain_follows_config_and_set(capsys):
+    assert main(["config", "--explain", "--set", "objects.name=mesh_dir"]) == 0
+    out = capsys.readouterr().out
+    assert "objects.path" in out and "objects.count" not in out

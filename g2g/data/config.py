@@ -86,7 +86,7 @@ class SynthConfig:
     """(hand, object) pairs made in parallel worker processes, each on 1 torch thread with the physics test
     in-process (0 = one per CPU core; 1 = in this process, physics with its own worker pool)."""
     threads: int = 0
-    """torch intra-op threads with jobs = 1 (0 = leave torch's default)."""
+    """torch intra-op threads with jobs = 1 (0 = the CPUs this process may run on, not torch's host-wide default)."""
 
     def __post_init__(self) -> None:
         check_ranges(

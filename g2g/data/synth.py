@@ -481,8 +481,9 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[
     tables = dataset_tables(cfg, objects, pcfg)
     try:
         if jobs <= 1 or physics is not None:
-            if cfg.threads > 0:
-                torch.set_num_threads(cfg.threads)
+            # torch's default counts the host's cores, not this process's: on a loaded or limited machine
+            # that oversubscribes; one process gets the CPUs it may run on
+            torch.set_num_threads(cfg.threads if cfg.threads > 0 else _cpu_count())
             _worker_setup(dumps_tables(tables))
             for h, o in todo:
                 bar.set_postfix_str(f"{names[h]}/{o}")

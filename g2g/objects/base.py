@@ -59,7 +59,8 @@ class ObjectSetConfig(ComponentConfig):
 def prepare_mesh(mesh: trimesh.Trimesh, where: str, repair: bool = True) -> trimesh.Trimesh:
     """Clean ``mesh``, check it is closed with positive volume, and move its centre of mass to the origin.
 
-    ``where`` names the mesh in error messages (a file path or an object id).
+    ``where`` names the mesh in error messages (a file path or an object id). With ``repair``, holes
+    are filled; what was done is in ``mesh.metadata["g2g_repair"]``.
     """
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ObjectSetError(f"{where}: no triangles found; expected a closed triangle mesh")
@@ -71,9 +72,12 @@ def prepare_mesh(mesh: trimesh.Trimesh, where: str, repair: bool = True) -> trim
     mesh.remove_unreferenced_vertices()
     if len(mesh.faces) == 0 or not mesh.area > 0:
         raise ObjectSetError(f"{where}: every triangle has zero area (a degenerate mesh); expected a closed triangle mesh")
+    done = ""
     if not mesh.is_watertight and repair:
+        open_edges = _open_edge_count(mesh)
         trimesh.repair.fill_holes(mesh)
         mesh.merge_vertices()
+        done = f"filled holes ({open_edges} open or non-manifold edges)"
     if not mesh.is_watertight:
         open_edges = _open_edge_count(mesh)
         hint = "and could not be repaired" if repair else "(repair is off)"
@@ -93,6 +97,8 @@ def prepare_mesh(mesh: trimesh.Trimesh, where: str, repair: bool = True) -> trim
     if not mesh.volume > 0:
         raise ObjectSetError(f"{where}: mesh encloses no volume ({mesh.volume:.3g} m^3); expected a solid")
     mesh.apply_translation(-mesh.center_mass)
+    if done:
+        mesh.metadata["g2g_repair"] = done
     return mesh
 
 
@@ -211,7 +217,8 @@ class GraspObject:
         """The cached convex decomposition (parts, files, folder, from_cache, seconds)."""
         if self._decomposition is None:
             self._decomposition = convex_decomposition(
-                self.mesh, self._config.decomposition_settings(self.coacd_preprocess), convex=self.is_convex
+                self.mesh, self._config.decomposition_settings(self.coacd_preprocess), convex=self.is_convex,
+                label=f"object {self.id!r}",
             )
         return self._decomposition
 

@@ -104,7 +104,8 @@ def _run_coacd(mesh: trimesh.Trimesh, s: DecompositionSettings) -> list[trimesh.
 
 
 def convex_decomposition(
-    mesh: trimesh.Trimesh, settings: DecompositionSettings | None = None, convex: bool = False, root: Path | None = None
+    mesh: trimesh.Trimesh, settings: DecompositionSettings | None = None, convex: bool = False, root: Path | None = None,
+    label: str = "",
 ) -> Decomposition:
     """Convex parts of ``mesh`` (cached). ``convex=True``: the mesh is convex; its hull is the one part."""
     settings = settings or DecompositionSettings()
@@ -116,7 +117,15 @@ def convex_decomposition(
     if folder.exists():  # unreadable leftover: recompute
         shutil.rmtree(folder, ignore_errors=True)
     t0 = time.perf_counter()
+    if not convex:  # CoACD takes 1-20 s per object on first use: say so (cached afterwards)
+        import sys
+
+        print(f"g2g: convex decomposition of {label or 'a mesh'} (CoACD, first use; cached in {root}) ...",
+              file=sys.stderr, flush=True)
     parts = [mesh.convex_hull] if convex else _run_coacd(mesh, settings)
+    if not convex:
+        print(f"g2g: convex decomposition of {label or 'a mesh'}: {len(parts)} parts in "
+              f"{time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
     if not parts:
         parts = [mesh.convex_hull]
     seconds = time.perf_counter() - t0

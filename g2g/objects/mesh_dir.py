@@ -40,6 +40,8 @@ class MeshDirConfig(ObjectSetConfig):
     """Simplify meshes with more faces toward this many (manifold3d); 0 keeps them as they are."""
     convex_tolerance: float = 1e-3
     """A mesh within this fraction of its hull's volume is treated as convex (one part, no CoACD)."""
+    skip_bad: bool = True
+    """Skip files that cannot be used (listed in the set's report) instead of failing the whole set."""
 
 
 def _sanitize(stem: str) -> str:
@@ -102,23 +104,36 @@ class MeshDirObjectSet(ObjectSet):
         files = sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower().lstrip(".") in exts)
         if not files:
             raise ObjectSetError(f"mesh_dir: no mesh files in {root}; expected files ending in {', '.join('.' + e for e in sorted(exts))}")
+        import hashlib
+
         by_id: dict[str, Path] = {}
+        by_hash: dict[str, Path] = {}
+        self.report: list[dict[str, str]] = []
+        """One row per file: file, id, status ('ok', 'repaired', 'skipped') and detail."""
         for f in files:
             oid = _sanitize(f.stem)
+            digest = hashlib.sha256(f.read_bytes()).hexdigest()
+            if digest in by_hash:
+                self.report.append({"file": str(f), "id": oid, "status": "skipped",
+                                    "detail": f"byte-identical to {by_hash[digest]}"})
+                continue
             if oid in by_id:
                 raise ObjectSetError(f"mesh_dir: {by_id[oid]} and {f} both give object id {oid!r}; rename one")
-            by_id[oid] = f
+            by_id[oid], by_hash[digest] = f, f
         self.root = root
         errors: list[str] = []
         for oid, f in by_id.items():
             try:
                 self._objects[oid] = self._load(oid, f)
+                repair = self._objects[oid].mesh.metadata.get("g2g_repair", "")
+                self.report.append({"file": str(f), "id": oid, "status": "repaired" if repair else "ok", "detail": repair})
             except ObjectSetError as err:
                 errors.append(str(err))
-        if errors:
+                self.report.append({"file": str(f), "id": oid, "status": "skipped", "detail": str(err)})
+        if errors and (not config.skip_bad or not self._objects):
             head = f"mesh_dir {root}: {len(errors)} of {len(by_id)} mesh files are unusable"
-            raise ObjectSetError(head + (":\n  " if len(errors) > 1 else ": ") + "\n  ".join(errors))
-        self._ids = sorted(by_id)
+            raise ObjectSetError(head + ("; first: " if len(errors) > 1 else ": ") + errors[0])
+        self._ids = sorted(self._objects)
         self._splits = self._assign_splits()
         for oid, obj in self._objects.items():
             obj.split = self._splits[oid]
@@ -131,7 +146,9 @@ class MeshDirObjectSet(ObjectSet):
         if cfg.max_faces and len(mesh.faces) > cfg.max_faces:
             mesh = _simplify(mesh, cfg.max_faces)
             mesh.apply_scale(cfg.target_size / float(np.max(mesh.extents)))
+        repair = mesh.metadata.get("g2g_repair", "")
         mesh.apply_translation(-mesh.center_mass)
+        mesh.metadata["g2g_repair"] = repair
         hull_volume = float(mesh.convex_hull.volume)
         convex = hull_volume <= float(mesh.volume) * (1.0 + cfg.convex_tolerance)
         obj = GraspObject(oid, mesh, shape="mesh", convex=convex, config=cfg, source=str(path))

@@ -88,3 +88,19 @@ def test_a_typo_in_the_object_set_writes_nothing(tmp_path):
         synthesize(cfg.data, root, ["allegro"], show_progress=False, physics=fake_physics,
                    objects=MeshDirConfig(name="mesh_dir", path=str(tmp_path / "nope")))
     assert not (root / "synth.toml").exists()
+
+
+def test_progress_is_reported_per_optimiser_chunk_and_physics_batch():
+    from g2g.data.config import SynthConfig
+    from g2g.data.synth import synthesize_pair
+    from g2g.hands import load_hand
+    from g2g.objects import load_object_set
+
+    cfg = SynthConfig(candidates=2, iterations=10, rounds=1, num_valid=1, object_points=32, hand_points=32, sdf_grid=16)
+    msgs: list[str] = []
+    rs = synthesize_pair(load_hand("allegro"), load_object_set("procedural").get("box_000"), cfg,
+                         physics=fake_physics, progress=msgs.append)
+    assert [m for m in msgs if "optimising" in m][-1] == "round 0: optimising 10/10"
+    assert len([m for m in msgs if "optimising" in m]) == 10
+    assert "round 0: physics 2/2" in msgs
+    assert rs.records["index"].tolist() == [0, 1]

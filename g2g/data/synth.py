@@ -37,6 +37,10 @@ from g2g.geometry import matrix_to_rot6d, rot6d_to_matrix
 from g2g.runtime import cpu_count as _cpu_count, resolve_device  # noqa: E402  (one place for both)
 
 
+PHYSICS_CHUNK = 64
+"""Grasps per physics-test call when progress is shown (the bar updates after each)."""
+
+
 def pair_seed(seed: int, hand: str, object_id: str, round_: int = 0) -> int:
     """A stable per-(hand, object, round) seed (crc32, not Python's salted hash)."""
     return (zlib.crc32(f"{seed}/{hand}/{object_id}/{round_}".encode()) & 0x7FFFFFFF)
@@ -258,9 +262,21 @@ def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", obje
             n_cand = int(min(cfg.candidates, max(24, math.ceil(1.5 * (cfg.num_valid - n_ok) / rate))))
         g0 = initial_grasps(hand, obj, n_cand, cfg, gen)
         ctx = make_context(hand_d, fast, cfg, device, seed=seed)
-        res = optimise(hand_d, fast, g0.to(device), cfg, gen, ctx=ctx, device=device)
+        step_every = max(1, cfg.iterations // 10)
+        on_step = None if progress is None else (
+            lambda it, r=r: progress(f"round {r}: optimising {it + 1}/{cfg.iterations}") if (it + 1) % step_every == 0 else None)
+        res = optimise(hand_d, fast, g0.to(device), cfg, gen, ctx=ctx, device=device, on_step=on_step)
         tb = time.perf_counter()
-        records = run_physics(hand, obj, res.g)
+        chunk = PHYSICS_CHUNK if progress is not None else len(res.g)
+        records = []
+        for start in range(0, len(res.g), max(1, chunk)):  # per chunk, so the bar moves during the test
+            part = list(run_physics(hand, obj, res.g[start:start + chunk]))
+            for k, rec in enumerate(part):  # row index within the round, not within the chunk
+                if hasattr(rec, "index"):
+                    rec.index = start + k
+            records.extend(part)
+            if progress is not None:
+                progress(f"round {r}: physics {min(len(res.g), start + chunk)}/{len(res.g)}")
         tc = time.perf_counter()
         timings["optimise_s"] += tb - ta
         timings["physics_s"] += tc - tb

@@ -7,6 +7,8 @@ import json
 import math
 import time
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -299,8 +301,11 @@ def test_mesh_dir_errors(tmp_path):
     keep = np.abs(tube.face_normals[:, 2]) < 0.5  # drop both caps: big open holes
     tube.update_faces(np.nonzero(keep)[0])
     tube.export(tmp_path / "tube.obj")
+    kept = load_object_set("mesh_dir", path=str(tmp_path))  # skip_bad: the usable files form the set
+    assert kept.ids() == ["good"]
+    assert sorted(Path(r["file"]).name for r in kept.report if r["status"] == "skipped") == ["garbage.stl", "tube.obj"]
     with pytest.raises(ObjectSetError) as err:
-        load_object_set("mesh_dir", path=str(tmp_path))
+        load_object_set("mesh_dir", path=str(tmp_path), skip_bad=False)
     msg = str(err.value)
     assert "2 of 3 mesh files are unusable" in msg
     assert "garbage.stl" in msg and "tube.obj" in msg and "good.obj" not in msg

@@ -132,7 +132,7 @@ class MeshDirObjectSet(ObjectSet):
                 self.report.append({"file": str(f), "id": oid, "status": "skipped", "detail": str(err)})
         if errors and (not config.skip_bad or not self._objects):
             head = f"mesh_dir {root}: {len(errors)} of {len(by_id)} mesh files are unusable"
-            raise ObjectSetError(head + ("; first: " if len(errors) > 1 else ": ") + errors[0])
+            raise ObjectSetError(head + ": " + "; ".join(errors))
         self._ids = sorted(self._objects)
         self._splits = self._assign_splits()
         for oid, obj in self._objects.items():

@@ -107,6 +107,30 @@ def cmd_hands_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_hands_init(args: argparse.Namespace) -> int:
+    from g2g.hands.init import format_link_frames, write_draft
+
+    draft = write_draft(args.urdf, args.out, name=args.name, force=args.force)
+    print(format_link_frames(draft))
+    fingers = ", ".join(f"{f} -> {links[-1]}" for f, links in draft.fingers.items())
+    print(f"palm link {draft.palm_link!r}; fingers {fingers}; a {draft.handedness} hand")
+    print(f"wrote {args.out} (hand {draft.name!r}): check the guesses, then `g2g hands check {args.out}`")
+    return 0
+
+
+def cmd_hands_check(args: argparse.Namespace) -> int:
+    from g2g.hands.check import check_hand, format_results
+
+    results = check_hand(args.spec)
+    if args.json:
+        print(json.dumps([dataclasses.asdict(r) for r in results], indent=1))
+    else:
+        print(format_results(results))
+        failed = [r.name for r in results if not r.passed]
+        print(f"{args.spec}: {'all checks pass' if not failed else 'failed: ' + ', '.join(failed)}")
+    return 0 if all(r.passed for r in results) else 1
+
+
 def cmd_objects_show(args: argparse.Namespace) -> int:
     from g2g.objects import load_object_set
 
@@ -118,6 +142,9 @@ def cmd_objects_show(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
+    for r in getattr(objects, "report", []):  # per-file report of sets read from files
+        if r["status"] != "ok":
+            print(f"{r['status']}: {r['file']}: {r['detail']}", file=sys.stderr)
     n_train = sum(1 for r in rows if r.get("split") == "train")
     print(f"object set {registry.name_of(cfg.objects, 'object_set')}: {len(rows)} objects ({n_train} train, {len(rows) - n_train} test)")
     for r in rows:
@@ -175,8 +202,8 @@ def cmd_config(args: argparse.Namespace) -> int:
     from g2g.experiment import ExperimentConfig
 
     cfg = _experiment_config(args)
-    if args.explain:
-        print("\n".join(config_help(ExperimentConfig)))
+    if args.explain:  # documents the config as loaded (--config/--set pick the components)
+        print("\n".join(config_help(ExperimentConfig, instance=cfg)))
         return 0
     sys.stdout.write(to_toml(cfg))
     return 0
@@ -332,9 +359,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     hands = sub.add_parser("hands", help="hand models").add_subparsers(dest="hands_command", metavar="ACTION", required=True)
     p = hands.add_parser("show", help="print a hand's kinematic summary")
-    p.add_argument("name", help="registered hand name (g2g list hand)")
+    p.add_argument("name", help="registered hand name (g2g list hand) or a hand spec .toml path")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=cmd_hands_show)
+    p = hands.add_parser("init", help="draft a hand spec from a URDF (guesses written as comments)")
+    p.add_argument("urdf", type=Path, help="the hand's URDF")
+    p.add_argument("--out", type=Path, required=True, help="spec file to write, e.g. my_hand.toml")
+    p.add_argument("--name", default=None, help="hand name (default: the URDF's robot name)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    p.set_defaults(func=cmd_hands_init)
+    p = hands.add_parser("check", help="run every check of a hand spec (FK, palm frame, collisions, contacts, limits)")
+    p.add_argument("spec", help="hand spec .toml path or registered hand name")
+    p.add_argument("--json", action="store_true", help="results as JSON")
+    p.set_defaults(func=cmd_hands_check)
 
     objects = sub.add_parser("objects", help="object sets").add_subparsers(dest="objects_command", metavar="ACTION", required=True)
     p = objects.add_parser("show", help="list a set's objects with sizes and split")
@@ -500,6 +537,11 @@ def _main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:  # output piped into `head` and closed: not an error
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print(f"g2g {args.command}: interrupted; every finished file was kept (re-run the same command to resume)",
               file=sys.stderr)

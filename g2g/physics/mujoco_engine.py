@@ -30,6 +30,14 @@ from g2g.physics.record import PhysicsRecord, strict_verdict
 
 __all__ = ["run_mujoco_test", "hand_mjcf"]
 
+# Contact settings (measured on 38 stored allegro grasps against SAPIEN's verdicts): MuJoCo's default
+# soft friction (impratio 1) lets held objects creep out (7 vs 20 passes, 61 % agreement); impratio
+# 10 with contacts as stiff as the step allows (solref time constant = 2 physics steps) gives 19 vs
+# 20 passes and 76 % agreement (impratio 50: 71 %). multiccd gives several contacts per convex pair.
+_IMPRATIO = 10.0
+_SOLREF_STEPS = 2.0
+_FLAGS = '<flag multiccd="enable"/>'
+
 
 def _quat(R: np.ndarray) -> np.ndarray:
     """Rotation matrix -> unit quaternion (w, x, y, z)."""
@@ -117,10 +125,10 @@ def _scene_xml(hand_xml: str, act: str, root7: np.ndarray, parts: tuple[str, ...
     density = cfg.hand_density if cfg.hand_density > 0 else 1000.0
     return f"""<mujoco model="g2g_judge">
   <compiler angle="radian" inertiafromgeom="true" boundmass="0.01" boundinertia="1e-6"/>
-  <option timestep="{cfg.timestep / cfg.substeps:.9g}" gravity="0 0 0" integrator="implicitfast" cone="elliptic" impratio="1" iterations="50"/>
+  <option timestep="{cfg.timestep / cfg.substeps:.9g}" gravity="0 0 0" integrator="implicitfast" cone="elliptic" impratio="{_IMPRATIO}" iterations="50">{_FLAGS}</option>
   <default>
-    <default class="hand"><geom contype="1" conaffinity="2" density="{density}" friction="{cfg.friction} 0.005 0.0001"/></default>
-    <default class="object"><geom contype="2" conaffinity="1" friction="{cfg.friction} 0.005 0.0001"/></default>
+    <default class="hand"><geom contype="1" conaffinity="2" density="{density}" friction="{cfg.friction} 0.005 0.0001" solref="{_SOLREF_STEPS * cfg.timestep / cfg.substeps:.9g} 1"/></default>
+    <default class="object"><geom contype="2" conaffinity="1" friction="{cfg.friction} 0.005 0.0001" solref="{_SOLREF_STEPS * cfg.timestep / cfg.substeps:.9g} 1"/></default>
   </default>
   <asset>{meshes}</asset>
   <worldbody>

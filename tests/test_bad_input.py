@@ -150,10 +150,11 @@ def test_ctrl_c_is_one_line_exit_130(monkeypatch, capsys):
     one_line_error(capsys, cli.main(["list"]), "interrupted", expect_code=130)
 
 
-def test_train_placeholder_accepts_its_future_arguments(capsys):
-    code = main(["train", "--config", "x.toml", "--set", "a=1"])
+def test_train_with_a_missing_config_is_one_line(capsys, tmp_path):
+    code = main(["train", "vae", "--config", str(tmp_path / "x.toml"), "--set", "seed=1"])
     err = capsys.readouterr().err
-    assert code == 3 and "not implemented yet" in err and "unrecognized" not in err
+    assert code == 2 and "config file not found" in err and "x.toml" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
 
 
 def test_atomic_writer_keeps_the_umask(tmp_path):

@@ -333,10 +333,12 @@ class _Inputs:
 
 
 def metric_names(cfg: EvalConfig) -> list[str]:
-    """The metrics to compute: cfg.metrics, or every registered metric."""
+    """The metrics to compute: cfg.metrics, or every registered metric class (g2g.eval.metrics.Metric)."""
     from g2g import registry
+    from g2g.eval.metrics import Metric
 
-    return list(cfg.metrics) or [e.name for e in registry.entries("metric")]
+    return list(cfg.metrics) or [e.name for e in registry.entries("metric")
+                                 if isinstance(e.cls, type) and issubclass(e.cls, Metric)]
 
 
 def build_metric(name: str, cfg: EvalConfig) -> Any:

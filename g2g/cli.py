@@ -526,12 +526,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--print-config" in argv:
+        _relax_required(parser)
     args, extra = parser.parse_known_args(argv)
     if extra and args.command not in _NOT_YET:  # placeholders accept any arguments until they land
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
-    if "--print-config" in (sys.argv[1:] if argv is None else argv):
-        _relax_required(parser)
-    args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return EXIT_USAGE

@@ -25,8 +25,8 @@ def toy():
 
 def test_builtins_registered_and_nothing_else():
     names = set(load_builtin())
-    assert BUILTIN <= names
-    assert not names & {"inference", "train_step"}  # not written yet: not listed
+    assert BUILTIN | {"inference", "train_step"} <= names  # P1/P4 (g2g.bench.method) are registered too
+    assert all(load_builtin()[n].help for n in names)
 
 
 def test_machine_info_fields():

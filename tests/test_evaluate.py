@@ -122,7 +122,7 @@ def test_eval_cli_grasps_and_source_grasps(data_root: Path, tmp_path: Path) -> N
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
     m = json.loads((tmp_path / "ev/metrics.json").read_text())
-    assert set(m["metrics"]) == {"success_rate", "seconds_per_grasp", "diversity"}
+    assert set(m["metrics"]) == {"success_rate", "strict_success_rate", "seconds_per_grasp", "diversity"}
     assert m["metrics"]["seconds_per_grasp"]["value"] == pytest.approx(0.5) and m["samples_per_grasp"] == 1
     assert "success_rate" in proc.stdout
     from g2g.viz.rerun_log import read_rrd_summary
@@ -147,5 +147,5 @@ def test_eval_stage_scores_a_translations_folder(oracle, tmp_path: Path) -> None
     cfg = load_config(ExperimentConfig, None, ["physics.workers=1", 'eval.metrics=["success_rate","diversity"]'])
     out = eval_stage(cfg, tmp_path / "stage", {"translations": {"translations": str(tmp_path / "tr")}})
     m = json.loads(Path(out["metrics_file"]).read_text())
-    assert set(m["metrics"]) == {"success_rate", "diversity"} and m["num_grasps"] == 4
+    assert set(m["metrics"]) == {"success_rate", "strict_success_rate", "diversity"} and m["num_grasps"] == 4
     assert Path(out["records_file"]).exists()

@@ -9,7 +9,11 @@ import pytest
 from g2g.config import load_config, save_config
 from g2g.experiment import ExperimentConfig
 
-PRESETS = sorted((Path(__file__).resolve().parents[1] / "conf").glob("*.toml"))
+CONF = Path(__file__).resolve().parents[1] / "conf"
+# experiment presets (conf/*.toml and conf/paper/*.toml); sweep-format files such as conf/quickstart.toml
+# (a [base] and [[rows]]) are checked by tests/test_quickstart.py and the sweep tests instead
+PRESETS = sorted(p for p in list(CONF.glob("*.toml")) + list(CONF.glob("paper/*.toml"))
+                 if "[[rows]]" not in p.read_text())
 
 
 def test_presets_exist() -> None:

@@ -44,7 +44,7 @@ def copy_spec(folder: Path, name: str = "allegro_copy") -> Path:
 def test_spec_path_hand_writes_inside_the_root_under_its_name(tmp_path):
     from g2g.data.storage import grasp_path, read_manifest
     from g2g.data.synth import synthesize
-    from tests.test_data_config import fake_physics, tiny
+    from test_data_config import fake_physics, tiny  # tests/ is on sys.path under pytest (no package)
 
     spec = copy_spec(tmp_path / "specs" / "deep")
     cfg = load_config(ExperimentConfig, None, tiny(**{"data.objects": "['box_000']"}))

@@ -73,6 +73,9 @@ class TrainConfig:
     """Grasps per VAE step (paper: 256)."""
     objects_batch_size: int = 32
     """Object clouds per object-encoder step."""
+    vae_rotate: bool = False
+    """Turn each VAE training grasp (hand points and g together) by a random rotation about the object origin, so
+    the encoder reads the palm pose from the points rather than from where grasps usually sit (surface kind)."""
     objects_per_step: int = 2
     """Objects per bridge/diffusion step; each brings loader.batch_size source and target grasps (the OT minibatch)."""
 

@@ -174,3 +174,18 @@ def test_translate_cli_and_its_one_line_errors(trained, tmp_path):
     r = _cli("translate", "--run", str(tmp_path), "--obs", str(obs), "--out", str(tmp_path / "x.npz"))
     assert r.returncode == 2 and "no trained bridge" in r.stderr
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_rotated_grasps_are_the_rotated_scene():
+    """rotate_grasps agrees with rotating the posed hand's points (FK of the turned grasp = turned FK)."""
+    from g2g.hands import load_hand
+    from g2g.method.grasp_pool import random_rotations, rotate_grasps
+
+    hand = load_hand("allegro")
+    g = hand.canonical_g(hand.open_joints())[None].float().repeat(3, 1)
+    g[:, :3] = torch.tensor([[0.05, 0.0, 0.02], [0.0, -0.07, 0.0], [0.01, 0.02, 0.08]])
+    R = random_rotations(3, np.random.default_rng(0))
+    turned = hand.surface_points(rotate_grasps(g, R))
+    expected = hand.surface_points(g) @ R.transpose(1, 2)
+    assert torch.allclose(turned, expected, atol=1e-5)
+    assert torch.allclose(R @ R.transpose(1, 2), torch.eye(3).expand(3, 3, 3), atol=1e-5)

@@ -25,6 +25,25 @@ def surface_observation(hand: Any, g: torch.Tensor, n: int, rng: np.random.Gener
     return torch.gather(surf, 1, torch.as_tensor(idx)[..., None].expand(-1, -1, 3))
 
 
+def random_rotations(n: int, rng: np.random.Generator) -> torch.Tensor:
+    """(n, 3, 3) uniform random rotations (normalised Gaussian quaternions)."""
+    from g2g.geometry import quat_wxyz_to_matrix
+
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    return quat_wxyz_to_matrix(torch.as_tensor(q, dtype=torch.float32))
+
+
+def rotate_grasps(g: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
+    """Grasps turned by R about the object origin: t -> R t, palm rotation -> R · palm rotation, joints kept."""
+    from g2g.geometry import matrix_to_rot6d, rot6d_to_matrix
+
+    g = g.float()
+    t = (R @ g[:, :3, None])[..., 0]
+    r6 = matrix_to_rot6d(R @ rot6d_to_matrix(g[:, 3:9]))
+    return torch.cat([t, r6, g[:, 9:]], -1)
+
+
 class HandGraspPool:
     """The (successful) grasps of ``hand`` on the objects of one split, flattened to (object, row) pairs."""
 
@@ -58,10 +77,21 @@ class HandGraspPool:
         """(N, 9 + dof) every grasp of the pool (for normalisation statistics)."""
         return np.concatenate([self.g[o] for o in self.object_ids], 0)
 
-    def draw(self, n: int, rng: np.random.Generator, obs_cfg: ObservationConfig) -> tuple[torch.Tensor, torch.Tensor]:
-        """``n`` random grasps, observed: (points (n, Nh, 3), g (n, 9 + dof)), rows grouped by object."""
+    def draw(self, n: int, rng: np.random.Generator, obs_cfg: ObservationConfig,
+             rotate: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """``n`` random grasps, observed: (points (n, Nh, 3), g (n, 9 + dof)), rows grouped by object.
+
+        ``rotate``: each grasp turned by a uniform random rotation about the object origin first (hand points
+        and g together), so the VAE must read the palm pose from the points (surface observations only)."""
         pick = self._pairs[rng.choice(len(self._pairs), size=n, replace=len(self._pairs) < n)]
-        return self._observe(pick, rng, obs_cfg)
+        if not rotate:
+            return self._observe(pick, rng, obs_cfg)
+        if obs_cfg.kind != "surface":
+            raise ValueError("train.vae_rotate needs loader.observation.kind = 'surface' (a depth view would need "
+                             "the object turned too)")
+        g = torch.as_tensor(np.stack([self.g[self.object_ids[int(k)]][int(r)] for k, r in pick]))
+        g = rotate_grasps(g, random_rotations(len(g), rng))
+        return surface_observation(self.hand, g, obs_cfg.hand_points, rng), g.float()
 
     def fixed(self, n: int, seed: int, obs_cfg: ObservationConfig) -> tuple[torch.Tensor, torch.Tensor]:
         """The same ``n`` grasps every call (validation)."""

@@ -113,7 +113,8 @@ def train_vae(cfg: Any, role: str, run_dir: str | Path | None = None) -> dict[st
     from g2g.models.vae import HandVAE
 
     vae = HandVAE(cfg.vae, hand, g_mean=g_all.mean(0), g_std=g_all.std(0))
-    module = VAEModule(vae, train, val, cfg.loader.observation, cfg.train.vae_batch_size, seed=cfg.seed)
+    module = VAEModule(vae, train, val, cfg.loader.observation, cfg.train.vae_batch_size, seed=cfg.seed,
+                       rotate=cfg.train.vae_rotate)
     start = time.time()
     result = _trainer(cfg.train.vae, run_dir).fit(module)
     summary = {"stage": "vae", "hand": hand.name, "train_grasps": len(train), "val_grasps": len(val) if val else 0,

@@ -33,16 +33,18 @@ class VAEModule(TrainModule):
     """Trains a :class:`g2g.models.vae.HandVAE` on one hand's grasps; validates on held-out objects."""
 
     def __init__(self, vae: torch.nn.Module, train_pool: HandGraspPool, val_pool: HandGraspPool | None,
-                 obs_cfg: ObservationConfig, batch_size: int, seed: int = 0, val_size: int = 256) -> None:
+                 obs_cfg: ObservationConfig, batch_size: int, seed: int = 0, val_size: int = 256,
+                 rotate: bool = False) -> None:
         super().__init__()
         self.vae = vae
         self.train_pool, self.val_pool = train_pool, val_pool
         self.obs_cfg, self.batch_size, self.seed, self.val_size = obs_cfg, batch_size, seed, val_size
+        self.rotate = rotate
         self._val: list[tuple[torch.Tensor, torch.Tensor]] | None = None
 
     def train_batch(self, step: int, rank: int, world_size: int, generator: Any = None) -> Any:
         rng = np.random.default_rng([self.seed, step, rank])
-        return self.train_pool.draw(self.batch_size, rng, self.obs_cfg)
+        return self.train_pool.draw(self.batch_size, rng, self.obs_cfg, rotate=self.rotate)
 
     def training_step(self, batch: Any, step: int) -> tuple[torch.Tensor, dict[str, float]]:
         points, g = batch

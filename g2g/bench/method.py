@@ -63,8 +63,7 @@ def bench_inference(batches: list[int], steps: int, device: torch.device, repeat
             def run():
                 gen = torch.Generator(device=device).manual_seed(0)
                 with ctx:
-                    v = lambda t, z: nets(t, z, cond)[0]  # noqa: E731
-                    s = lambda t, z: nets(t, z, cond)[1]  # noqa: E731
+                    v, s = nets.drift_fns(cond)
                     return sampler.sample(v, s, z0, 0.1, generator=gen)[0].float()
 
             z1 = run()

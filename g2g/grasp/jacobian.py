@@ -191,21 +191,24 @@ def grasp_jacobian_analytic(
     rcond: float = 1e-10,
 ) -> torch.Tensor:
     """J = pinv(D G^T) D J_hand in torch float64: (B, K, 3), (B, K, 3), (B, K, 3, dof) -> (B, 6, dof)."""
+    _, _, A, R = _contact_system(points, normals, J_hand, mask, contact_model)
+    return torch.linalg.pinv(A, rtol=rcond) @ R
+
+
+def _contact_system(points: torch.Tensor, normals: torch.Tensor, J_hand: torch.Tensor, mask: torch.Tensor | None,
+                    contact_model: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The float64 contact constraints A xi = R q of both solvers: (points, valid (B, K), A (B, K*C, 6),
+    R (B, K*C, dof)), rows of masked-out contacts zeroed."""
     pts = points.to(torch.float64)
     nrm = normals.to(torch.float64)
-    jh = J_hand.to(torch.float64)
     B, K = pts.shape[:2]
     rows = contact_rows(pts, nrm, contact_model)  # (B, K, C, 6)
-    d = _directions(nrm, contact_model)  # (B, K, C, 3)
-    rhs = d @ jh  # (B, K, C, dof): d . (J_hand q)
-    if mask is not None:
-        m = mask.to(torch.float64)[..., None, None]
-        rows = rows * m
-        rhs = rhs * m
+    rhs = _directions(nrm, contact_model) @ J_hand.to(torch.float64)  # (B, K, C, dof): d . (J_hand q)
+    valid = torch.ones(B, K, dtype=torch.float64) if mask is None else mask.to(torch.float64)
+    rows = rows * valid[..., None, None]
+    rhs = rhs * valid[..., None, None]
     C = rows.shape[2]
-    A = rows.reshape(B, K * C, 6)
-    R = rhs.reshape(B, K * C, -1)
-    return torch.linalg.pinv(A, rtol=rcond) @ R
+    return pts, valid, rows.reshape(B, K * C, 6), rhs.reshape(B, K * C, -1)
 
 
 def grasp_jacobian_tsvd(
@@ -219,15 +222,8 @@ def grasp_jacobian_tsvd(
     damping: float = 0.0,
 ) -> torch.Tensor:
     """J (B, 6, dof) by the scale-aware truncated SVD (module docstring); inputs as grasp_jacobian_analytic."""
-    pts = points.to(torch.float64)
-    nrm = normals.to(torch.float64)
-    jh = J_hand.to(torch.float64)
-    B, K = pts.shape[:2]
-    rows = contact_rows(pts, nrm, contact_model)  # (B, K, C, 6)
-    rhs = _directions(nrm, contact_model) @ jh  # (B, K, C, dof)
-    valid = torch.ones(B, K, dtype=torch.float64) if mask is None else mask.to(torch.float64)
-    rows = rows * valid[..., None, None]
-    rhs = rhs * valid[..., None, None]
+    pts, valid, A, R = _contact_system(points, normals, J_hand, mask, contact_model)
+    B = pts.shape[0]
     if length_scale > 0:
         L = torch.full((B,), float(length_scale), dtype=torch.float64)
     else:
@@ -235,9 +231,7 @@ def grasp_jacobian_tsvd(
         L = r2.sqrt().clamp_min(1e-6)
     scale = torch.ones(B, 6, dtype=torch.float64)
     scale[:, 3:] = 1.0 / L[:, None]
-    C = rows.shape[2]
-    A = rows.reshape(B, K * C, 6) * scale[:, None, :]  # columns for xi_s = [v; L w]
-    R = rhs.reshape(B, K * C, -1)
+    A = A * scale[:, None, :]  # columns for xi_s = [v; L w]
     U, S, Vh = torch.linalg.svd(A, full_matrices=False)  # S: (B, min(KC, 6))
     smax = S.amax(-1, keepdim=True)
     keep = (S > rtol * smax) & (smax > 0)

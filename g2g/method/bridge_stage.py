@@ -35,6 +35,20 @@ class BridgeNets(torch.nn.Module):
             return out[:, 0], out[:, 1]
         return self.v(t, z, cond)[:, 0], self.s(t, z, cond)[:, 0]
 
+    def drift_fns(self, cond: Any) -> tuple[Any, Any]:
+        """(v_fn, s_fn) for a sampler, each running only its own network; a shared trunk runs once per z
+        (Euler–Maruyama asks for v and s at the same z in turn)."""
+        if not self.shared_trunk:
+            return (lambda t, z: self.v(t, z, cond)[:, 0]), (lambda t, z: self.s(t, z, cond)[:, 0])
+        last: dict[str, Any] = {}
+
+        def both(t: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            if last.get("z") is not z:
+                last["z"], last["out"] = z, self(t, z, cond)
+            return last["out"]
+
+        return (lambda t, z: both(t, z)[0]), (lambda t, z: both(t, z)[1])
+
 
 class BridgeModule(TrainModule):
     """Frozen source/target VAEs and object encoder, trainable bridge nets; one step = a few objects' OT pairs."""

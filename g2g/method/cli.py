@@ -199,8 +199,11 @@ def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: s
     idx = np.arange(len(rs))
     if rows:
         try:
-            a, _, b = rows.partition(":")
-            idx = idx[int(a or 0): int(b) if b else None] if _ else idx[[int(r) for r in rows.split(",")]]
+            if ":" in rows:
+                start, end = rows.split(":", 1)
+                idx = idx[int(start or 0): int(end) if end else None]
+            else:
+                idx = idx[[int(r) for r in rows.split(",")]]
         except (ValueError, IndexError):
             raise TranslateError(f"--rows {rows!r}: expected START:END or a comma list of row numbers") from None
     if len(idx) == 0:

@@ -16,6 +16,9 @@ import torch
 
 from g2g.costs import index_descriptor
 
+__all__ = ["LatentStandardiser", "LatentPairs", "LatentBank", "BankPick", "encode_mean", "object_condition",
+           "couple_from_bank", "draw_objects", "draw_picks", "step_rng"]
+
 
 class LatentStandardiser(torch.nn.Module):
     """Per-dimension mean/std of a hand's VAE latents over its training grasps: the bridge works in
@@ -87,8 +90,6 @@ def step_rng(seed: int, step: int, rank: int) -> np.random.Generator:
     return np.random.default_rng([seed, step, rank])
 
 
-__all__ = ["LatentStandardiser", "LatentPairs", "LatentBank", "BankPick", "encode_mean", "object_condition",
-           "couple_from_bank", "draw_objects", "draw_picks", "step_rng"]
 
 
 class LatentBank:

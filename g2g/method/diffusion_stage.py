@@ -3,7 +3,7 @@ source grasp's contact anchors, trained on the same OT-coupled pairs as the brid
 
 from __future__ import annotations
 
-from typing import Any, Iterable
+from typing import Any
 
 import torch
 
@@ -38,6 +38,3 @@ class DiffusionModule(BridgeModule):
         metrics = {k: float(v) for k, v in metrics.items()}
         metrics["ot_cost"] = p.ot_cost
         return loss, metrics
-
-    def val_batches(self) -> Iterable[Any]:
-        return super().val_batches()

@@ -23,7 +23,7 @@ from typing import Any
 import torch
 
 from g2g.atomic import atomic_write_text
-from g2g.config import ConfigError, load_config, save_config
+from g2g.config import load_config, save_config
 
 
 class RunError(ValueError):
@@ -72,12 +72,6 @@ def _trainer(train_cfg: Any, run_dir: Path) -> Any:
     return Trainer(train_cfg, run_dir)
 
 
-def _device(train_cfg: Any) -> torch.device:
-    from g2g.runtime import resolve_device
-
-    return resolve_device(train_cfg.device)
-
-
 def _objects(cfg: Any) -> Any:
     from g2g.objects import load_object_set
 
@@ -119,12 +113,12 @@ def train_vae(cfg: Any, role: str, run_dir: str | Path | None = None) -> dict[st
     result = _trainer(cfg.train.vae, run_dir).fit(module)
     summary = {"stage": "vae", "hand": hand.name, "train_grasps": len(train), "val_grasps": len(val) if val else 0,
                "seconds": time.time() - start, "trainer": result}
-    summary["val"] = _final_val(module, vae, run_dir)
+    summary["val"] = _final_val(module, run_dir)
     write_summary(run_dir, summary)
     return summary
 
 
-def _final_val(module: Any, model: torch.nn.Module, run_dir: Path) -> dict[str, float]:
+def _final_val(module: Any, run_dir: Path) -> dict[str, float]:
     """Validation metrics of the EMA weights (what inference uses)."""
     from g2g.train.trainer import load_weights
 
@@ -172,7 +166,7 @@ def train_objects(cfg: Any, run_dir: str | Path | None = None) -> dict[str, Any]
     start = time.time()
     result = _trainer(cfg.train.objects, run_dir).fit(module)
     summary = {"stage": "objects", "train_objects": len(train.ids), "seconds": time.time() - start, "trainer": result}
-    summary["val"] = _final_val(module, module.autoencoder, run_dir)
+    summary["val"] = _final_val(module, run_dir)
     write_summary(run_dir, summary)
     return summary
 
@@ -204,7 +198,7 @@ def _stage_inputs(cfg: Any, vae_dirs: dict[str, Path] | None, objects_dir: Path 
     return vae_dirs, objects_dir
 
 
-def _latent_module_parts(cfg: Any, vae_dirs: dict[str, Path], objects_dir: Path | None, device: Any) -> dict[str, Any]:
+def _latent_module_parts(cfg: Any, vae_dirs: dict[str, Path], objects_dir: Path | None) -> dict[str, Any]:
     """What the bridge and the diffusion baseline both train from (frozen VAEs, encoder, datasets, planner)."""
     from g2g.costs.euclidean import EuclideanCost
     from g2g.data.loader import GraspDataset
@@ -280,7 +274,7 @@ def train_latent_stage(cfg: Any, stage: str, run_dir: str | Path | None = None,
         raise ValueError(f"stage must be 'bridge' or 'diffusion', got {stage!r}")
     vae_dirs, objects_dir = _stage_inputs(cfg, vae_dirs, objects_dir)
     run_dir = Path(run_dir or stage_dir(cfg, stage))
-    parts = _latent_module_parts(cfg, vae_dirs, objects_dir, "cpu")
+    parts = _latent_module_parts(cfg, vae_dirs, objects_dir)
     save_config(cfg, run_dir / "config.toml")
     atomic_write_text(run_dir / "stage.json", json.dumps({
         "stage": stage, "vae_dirs": {k: str(Path(v).resolve()) for k, v in vae_dirs.items()},
@@ -332,13 +326,3 @@ def load_latent_stage(run_dir: str | Path, device: Any = "cpu") -> dict[str, Any
     return dict(stage=stage, cfg=cfg, nets=nets.to(device).eval(), src_vae=src_vae, tgt_vae=tgt_vae,
                 src_hand=src_hand, tgt_hand=tgt_hand, src_std=stds["src_std"].to(device),
                 tgt_std=stds["tgt_std"].to(device), encoder=encoder.to(device).eval())
-
-
-def check_config_loads(path: str | Path) -> None:
-    """Raise ConfigError early for a bad preset (used by the CLI before long work starts)."""
-    from g2g.experiment import ExperimentConfig
-
-    try:
-        load_config(ExperimentConfig, path)
-    except ConfigError:
-        raise

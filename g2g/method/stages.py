@@ -5,12 +5,14 @@ stages read. Importing this module registers them in :data:`g2g.experiments.stag
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from g2g.atomic import atomic_write_text
 from g2g.experiments.stages import STAGES
 
 
@@ -30,16 +32,11 @@ def vae_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> d
 
 def vae_eval_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Table 6: held-out reconstruction error of the target hand's VAE (from its EMA weights)."""
-    from g2g.eval.evaluate import write_outputs  # noqa: F401  (same output folder conventions)
     from g2g.method.runs import read_summary
 
     val = read_summary(inputs["vae"]["vae_dir"]).get("val", {})
     metrics = {"vae_param_l2": {"value": val.get("param_l2", float("nan")), "unit": "", "n": 0},
                **{f"vae_{k}": {"value": v, "unit": "", "n": 0} for k, v in val.items() if k != "param_l2"}}
-    import json
-
-    from g2g.atomic import atomic_write_text
-
     atomic_write_text(Path(stage_dir) / "metrics.json", json.dumps({"metrics": metrics}, indent=1) + "\n")
     return {"metrics": metrics}
 

@@ -59,9 +59,7 @@ class BridgeTranslator(_LatentTranslator):
         def run() -> tuple[torch.Tensor, torch.Tensor | None]:
             pts, cond = self._condition(query, num_samples)
             z0 = self.parts["src_std"](encode_mean(self.parts["src_vae"], pts)).repeat_interleave(num_samples, 0)
-            nets = self.parts["nets"]
-            v_fn = lambda t, z: nets(t, z, cond)[0]  # noqa: E731
-            s_fn = lambda t, z: nets(t, z, cond)[1]  # noqa: E731
+            v_fn, s_fn = self.parts["nets"].drift_fns(cond)
             z1, traj = self.sampler.sample(v_fn, s_fn, z0, self.cfg.bridge.sigma, generator=generator, trajectory=trajectory)
             g = self._decode(z1)
             gt = None

@@ -23,11 +23,11 @@ def _sync() -> None:
         torch.cuda.synchronize()
 
 
-def paper_nets(device: torch.device, local_dim: int = 4):
+def paper_nets(device: torch.device, local_dim: int = 4, backbone: str = "uvit"):
     from g2g.config import make_component_config
     from g2g.method.bridge_stage import BridgeNets
 
-    cfg = make_component_config("backbone", "uvit")  # defaults are the paper's sizes
+    cfg = make_component_config("backbone", backbone)  # defaults are the paper's sizes
     nets = BridgeNets(cfg, latent_dim=768, object_global_dim=128, object_local_dim=3 + local_dim, num_anchors=5)
     return nets.to(device), cfg
 
@@ -43,16 +43,25 @@ def condition(n: int, device: torch.device, tokens: int = 512, local_dim: int = 
 
 
 @torch.no_grad()
-def bench_inference(batches: list[int], steps: int, device: torch.device, repeats: int = 3) -> dict:
+def bench_inference(batches: list[int], steps: int, device: torch.device, repeats: int = 3,
+                    backbone: str = "uvit", compile: bool = False) -> dict:
     from g2g import registry
     from g2g.config import make_component_config
 
-    nets, _ = paper_nets(device)
+    nets, _ = paper_nets(device, backbone=backbone)
     nets.eval()
+    if compile:  # whole-module compile of each net; the drift functions call the compiled modules
+        for name in ("v", "s"):
+            m = getattr(nets, name)
+            if hasattr(m, "query"):
+                m.query = torch.compile(m.query, dynamic=False)
+            else:
+                setattr(nets, name, torch.compile(m, dynamic=False))
     scfg = make_component_config("sampler", "euler_maruyama")
     scfg.steps = steps
     sampler = registry.build("sampler", scfg)
-    out = {"params_per_net": sum(p.numel() for p in nets.parameters()) // 2, "steps": steps, "rows": []}
+    out = {"backbone": backbone, "compiled": compile, "params_per_net": sum(p.numel() for p in nets.parameters()) // 2,
+           "steps": steps, "rows": []}
     for B in batches:
         cond = condition(B, device)
         z0 = torch.randn(B, 768, device=device)
@@ -79,16 +88,16 @@ def bench_inference(batches: list[int], steps: int, device: torch.device, repeat
         out["rows"].append({"batch": B, **{f"{m}_ms_per_grasp": res[m]["ms_per_grasp"] for m in ("fp32", "bf16")},
                             "bf16_vs_fp32_max_abs": float(diff.max()), "bf16_vs_fp32_mean_abs": float(diff.mean()),
                             "z1_std": float(res["fp32"]["z1"].std())})
-        print({k: v for k, v in out["rows"][-1].items()}, flush=True)
+        print({"backbone": backbone, "compiled": compile, "steps": steps, **out["rows"][-1]}, flush=True)
     return out
 
 
-def bench_train_step(batch: int, device: torch.device, repeats: int = 5) -> dict:
+def bench_train_step(batch: int, device: torch.device, repeats: int = 5, backbone: str = "uvit") -> dict:
     from g2g.bridge.sf2m import sf2m_loss, sf2m_targets
     from g2g.costs.pose import PoseCost
     from g2g.ot import OTPlanner
 
-    nets, _ = paper_nets(device)
+    nets, _ = paper_nets(device, backbone=backbone)
     nets.train()
     opt = torch.optim.Adam(nets.parameters(), lr=2e-4)
     planner = OTPlanner(PoseCost())
@@ -116,7 +125,7 @@ def bench_train_step(batch: int, device: torch.device, repeats: int = 5) -> dict
             rows.append((t1 - t0, t2 - t1, t3 - t2))
     ot, data, net = (min(r[c] for r in rows) for c in range(3))
     total = ot + data + net
-    return {"batch": batch, "s_per_step": total, "ot_s": ot, "data_s": data, "network_s": net,
+    return {"backbone": backbone, "batch": batch, "s_per_step": total, "ot_s": ot, "data_s": data, "network_s": net,
             "shares": {"ot": ot / total, "data": data / total, "network": net / total}}
 
 
@@ -145,9 +154,13 @@ def inference(argv: list[str] | None = None) -> dict:
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 512])
     ap.add_argument("--steps", type=int, nargs="+", default=[100, 10])
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--backbones", nargs="+", default=["uvit"], help="uvit (the paper's design) and/or uvit_cached")
+    ap.add_argument("--compile", action="store_true", help="also time torch.compile'd nets")
     args = ap.parse_args(argv)
     device = _device()
-    return {"device": str(device), "runs": [bench_inference(args.batches, s, device, args.repeats) for s in args.steps]}
+    runs = [bench_inference(args.batches, s, device, args.repeats, b, c)
+            for b in args.backbones for c in ((False, True) if args.compile else (False,)) for s in args.steps]
+    return {"device": str(device), "runs": runs}
 
 
 @benchmark("train_step", "P4: paper-size bridge training step (OT coupling included), seconds and shares")
@@ -156,6 +169,10 @@ def train_step(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(prog="g2g bench train_step", description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=512)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--backbones", nargs="+", default=["uvit"], help="uvit (the paper's design) and/or uvit_cached")
     args = ap.parse_args(argv)
     device = _device()
-    return {"device": str(device), **bench_train_step(args.batch, device, args.repeats)}
+    rows = [bench_train_step(args.batch, device, args.repeats, b) for b in args.backbones]
+    for r in rows:
+        print(r, flush=True)
+    return {"device": str(device), **rows[0], "rows": rows}

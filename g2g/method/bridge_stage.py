@@ -37,17 +37,27 @@ class BridgeNets(torch.nn.Module):
 
     def drift_fns(self, cond: Any) -> tuple[Any, Any]:
         """(v_fn, s_fn) for a sampler, each running only its own network; a shared trunk runs once per z
-        (Euler–Maruyama asks for v and s at the same z in turn)."""
+        (Euler–Maruyama asks for v and s at the same z in turn). A backbone with ``bind(cond)`` (the cached
+        U-ViT) does its step-independent work here, once, instead of at every step."""
         if not self.shared_trunk:
-            return (lambda t, z: self.v(t, z, cond)[:, 0]), (lambda t, z: self.s(t, z, cond)[:, 0])
+            v, s = _bound(self.v, cond), _bound(self.s, cond)
+            return (lambda t, z: v(t, z)[:, 0]), (lambda t, z: s(t, z)[:, 0])
+        trunk = _bound(self.trunk, cond)
         last: dict[str, Any] = {}
 
-        def both(t: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        def both(t: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
             if last.get("z") is not z:
-                last["z"], last["out"] = z, self(t, z, cond)
+                last["z"], last["out"] = z, trunk(t, z)
             return last["out"]
 
-        return (lambda t, z: both(t, z)[0]), (lambda t, z: both(t, z)[1])
+        return (lambda t, z: both(t, z)[:, 0]), (lambda t, z: both(t, z)[:, 1])
+
+
+def _bound(net: torch.nn.Module, cond: Any) -> Any:
+    """f(t, z) = net(t, z, cond); through ``net.bind`` where the backbone can precompute its condition."""
+    if hasattr(net, "bind"):
+        return net.bind(cond)
+    return lambda t, z: net(t, z, cond)
 
 
 class BridgeModule(TrainModule):

@@ -1,0 +1,152 @@
+"""Cached-context U-ViT: the paper's tokens, but the object and anchor tokens never see the step.
+
+Why: in the paper's U-ViT every token attends to every other, so the 518 condition tokens (global object,
+512 local object tokens, 5 anchors) are recomputed at each of the 100 sampling steps although they do not
+change. Here they run through their own stack of blocks once per sampling call (the *context stream*), and
+only the two step-dependent tokens (time, hand latent) go through the per-step *query stream*. Query block
+l attends over [its own 2 tokens; context tokens of layer l], the context's keys and values projected once
+and cached. Per step that is 2 tokens through the MLPs instead of 520, and 2 x 520 attention scores
+instead of 520 x 520.
+
+Training calls ``forward`` (context recomputed every call, gradients through both streams); samplers call
+``bind(cond)``, which runs the context stream once and returns ``f(t, z)`` that reuses its keys and values.
+Same constructor and output as :class:`g2g.models.uvit.UViT` (``backbone = {name = "uvit_cached", ...}``),
+same config fields.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from g2g.models.condition import BridgeCondition
+from g2g.models.layers import batch_times, sinusoidal_embedding
+from g2g.models.uvit import Block, UViTConfig, _init_weights
+from g2g.registry import register
+
+QUERY_TYPES = ("time", "hand")
+CONTEXT_TYPES = ("object_global", "object_local", "anchor")
+
+
+@dataclass
+class CachedUViTConfig(UViTConfig):
+    """U-ViT sizes for both streams (defaults: the paper's 12 x 512, 8 heads)."""
+
+
+class QueryBlock(nn.Module):
+    """Pre- or post-norm block whose attention reads its own tokens and a layer's cached context keys/values."""
+
+    def __init__(self, cfg: UViTConfig, skip: bool = False) -> None:
+        super().__init__()
+        D = cfg.dim
+        self.heads, self.attn_dropout = cfg.heads, cfg.attn_dropout
+        self.skip_linear = nn.Linear(2 * D, D) if skip else None
+        self.norm1 = nn.LayerNorm(D)
+        self.qkv = nn.Linear(D, 3 * D, bias=cfg.qkv_bias)
+        self.proj = nn.Linear(D, D)
+        self.proj_drop = nn.Dropout(cfg.dropout)
+        self.norm2 = nn.LayerNorm(D)
+        hidden = int(D * cfg.mlp_ratio)
+        self.mlp = nn.Sequential(nn.Linear(D, hidden), nn.GELU(), nn.Dropout(cfg.dropout), nn.Linear(hidden, D), nn.Dropout(cfg.dropout))
+        self.pre_norm = cfg.norm == "pre"
+
+    def context_kv(self, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Keys and values (B, H, T_c, D/H) of context tokens c (B, T_c, D), through this block's projection."""
+        B, T, D = c.shape
+        c = self.norm1(c) if self.pre_norm else c
+        w_kv, b_kv = self.qkv.weight[D:], None if self.qkv.bias is None else self.qkv.bias[D:]
+        k, v = F.linear(c, w_kv, b_kv).reshape(B, T, 2, self.heads, D // self.heads).permute(2, 0, 3, 1, 4)
+        return k, v
+
+    def _attend(self, x: torch.Tensor, kv: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+        B, T, D = x.shape
+        q, k, v = self.qkv(x).reshape(B, T, 3, self.heads, D // self.heads).permute(2, 0, 3, 1, 4)
+        k, v = torch.cat([k, kv[0]], dim=2), torch.cat([v, kv[1]], dim=2)
+        out = F.scaled_dot_product_attention(q, k, v, dropout_p=self.attn_dropout if self.training else 0.0)
+        return self.proj_drop(self.proj(out.transpose(1, 2).reshape(B, T, D)))
+
+    def forward(self, x: torch.Tensor, kv: tuple[torch.Tensor, torch.Tensor], skip: torch.Tensor | None = None) -> torch.Tensor:
+        if self.skip_linear is not None:
+            x = self.skip_linear(torch.cat([x, skip], dim=-1))
+        if self.pre_norm:
+            x = x + self._attend(self.norm1(x), kv)
+            return x + self.mlp(self.norm2(x))
+        x = self.norm1(x + self._attend(x, kv))
+        return self.norm2(x + self.mlp(x))
+
+
+@register("backbone", "uvit_cached", config=CachedUViTConfig)
+class CachedUViT(nn.Module):
+    """U-ViT whose condition tokens form a step-independent context stream: forward(t, z, cond) -> (B, num_outputs, Z)."""
+
+    def __init__(self, cfg: UViTConfig, latent_dim: int, object_global_dim: int, object_local_dim: int,
+                 num_anchors: int = 5, num_outputs: int = 1) -> None:
+        super().__init__()
+        if object_local_dim < 3:
+            raise ValueError("object_local_dim counts the xyz channels: it must be at least 3")
+        self.cfg = cfg
+        self.latent_dim, self.num_anchors, self.num_outputs = latent_dim, num_anchors, num_outputs
+        self.object_global_dim, self.object_local_dim = object_global_dim, object_local_dim
+        D, half = cfg.dim, cfg.depth // 2
+        self.time_embed = nn.Sequential(nn.Linear(D, 4 * D), nn.SiLU(), nn.Linear(4 * D, D))
+        self.hand_in = nn.Linear(latent_dim, D)
+        self.global_in = nn.Linear(object_global_dim, D)
+        self.local_in = nn.Linear(object_local_dim, D)
+        self.anchor_in = nn.Linear(3, D)
+        self.type_embed = nn.Parameter(torch.zeros(len(QUERY_TYPES) + len(CONTEXT_TYPES), D))
+        # context stream: a plain stack (no step input), one output per query block
+        self.context_blocks = nn.ModuleList(Block(cfg) for _ in range(2 * half + 1))
+        self.in_blocks = nn.ModuleList(QueryBlock(cfg) for _ in range(half))
+        self.mid_block = QueryBlock(cfg)
+        self.out_blocks = nn.ModuleList(QueryBlock(cfg, skip=cfg.skips) for _ in range(half))
+        self.norm = nn.LayerNorm(D)
+        self.heads = nn.ModuleList(nn.Linear(D, latent_dim) for _ in range(num_outputs))
+        self.apply(_init_weights)
+        nn.init.trunc_normal_(self.type_embed, std=0.02)
+
+    def _query_blocks(self) -> list[QueryBlock]:
+        return [*self.in_blocks, self.mid_block, *self.out_blocks]
+
+    def context(self, cond: BridgeCondition) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Per query block, the context's cached (keys, values): the whole cost that does not depend on the step."""
+        if cond.anchors.shape[1:] != (self.num_anchors, 3):
+            raise ValueError(f"U-ViT built for {self.num_anchors} anchors (B, k, 3), got {tuple(cond.anchors.shape)}")
+        s = self.cfg.xyz_scale
+        local = torch.cat([cond.object_local[..., :3] * s, cond.object_local[..., 3:]], dim=-1)
+        groups = [self.global_in(cond.object_global)[:, None], self.local_in(local), self.anchor_in(cond.anchors * s)]
+        c = torch.cat([g + self.type_embed[len(QUERY_TYPES) + i] for i, g in enumerate(groups)], dim=1)
+        kvs = []
+        for ctx_block, q_block in zip(self.context_blocks, self._query_blocks()):
+            c = ctx_block(c)
+            kvs.append(q_block.context_kv(c))
+        return kvs
+
+    def query(self, t: torch.Tensor, z: torch.Tensor, kvs: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
+        """The per-step part: time and hand tokens through the query stream -> (B, num_outputs, Z)."""
+        B = z.shape[0]
+        t = batch_times(t, B, z.device)
+        te = self.time_embed(sinusoidal_embedding(t * self.cfg.time_scale, self.cfg.dim).to(z.dtype))
+        x = torch.stack([te + self.type_embed[0], self.hand_in(z) + self.type_embed[1]], dim=1)
+        half = len(self.in_blocks)
+        skips = []
+        for i, blk in enumerate(self.in_blocks):
+            x = blk(x, kvs[i])
+            skips.append(x)
+        x = self.mid_block(x, kvs[half])
+        for i, blk in enumerate(self.out_blocks):
+            x = blk(x, kvs[half + 1 + i], skips.pop() if self.cfg.skips else None)
+        h = self.norm(x[:, 1])
+        return torch.stack([head(h) for head in self.heads], dim=1)
+
+    def forward(self, t: torch.Tensor, z: torch.Tensor, cond: BridgeCondition) -> torch.Tensor:
+        """t (B,) in [0, 1] (or a scalar), z (B, Z), cond -> (B, num_outputs, Z) read from the hand token."""
+        return self.query(t, z, self.context(cond))
+
+    def bind(self, cond: BridgeCondition) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        """f(t, z) = forward(t, z, cond), with the context stream run once, here."""
+        kvs = self.context(cond)
+        return lambda t, z: self.query(t, z, kvs)

@@ -280,9 +280,10 @@ def test_every_trial_starts_from_the_same_state(setup):
     hand, obj = setup
     g = np.stack([grasp(POWER), grasp([1.4, 1.6, 1.5, 1.7])])
     still = dict(workers=1, push_accel=0.0, early_stop=False)
-    old = run_physics_test(hand, obj, g, PhysicsTestConfig(relax_steps=0, **still))
+    legacy_solver = dict(max_depenetration_velocity=1000.0, velocity_iterations=0)  # the settings of the audit
+    old = run_physics_test(hand, obj, g, PhysicsTestConfig(relax_steps=0, **legacy_solver, **still))
     new = run_physics_test(hand, obj, g, PhysicsTestConfig(**still))
     for o, n in zip(old, new):
         assert min(o.displacement[1:]) > 5 * o.displacement[0] and min(o.displacement[1:]) > 1e-4  # the jump
         assert n.displacement == [n.displacement[0]] * 6  # identical start, identical trajectory
-        assert n.displacement[0] < 5e-5  # and no jump: < 0.05 mm in a whole push's time
+        assert n.displacement[0] < 1e-4 < min(o.displacement[1:])  # and no jump: < 0.1 mm in a whole push's time

@@ -81,8 +81,8 @@ class PhysicsTestConfig:
     position_iterations: int = 8
     """PhysX solver position iterations."""
 
-    velocity_iterations: int = 0
-    """PhysX solver velocity iterations (GenDexGrasp: 0)."""
+    velocity_iterations: int = 1
+    """PhysX solver velocity iterations (GenDexGrasp: 0; 1 halves allegro's verdict flips under solver changes, physics README)."""
 
     friction_every_iteration: bool = True
     """PhysX TGS: solve friction in every position iteration (SAPIEN's default) instead of only the last ones (PhysX's default)."""
@@ -93,8 +93,10 @@ class PhysicsTestConfig:
     contact_offset: float = 0.002
     """PhysX contact offset (m) of every shape."""
 
-    max_depenetration_velocity: float = 1000.0
-    """Cap on the speed (m/s) PhysX uses to push interpenetrating bodies apart (GenDexGrasp: 1000)."""
+    max_depenetration_velocity: float = 0.05
+    """Cap on the speed (m/s) PhysX uses to push interpenetrating bodies apart. GenDexGrasp: 1000 (instant), which kicks
+    the object out of a stored grasp's millimetres of overlap in one step, in a direction set by solver details; 0.05
+    resolves 5 mm in about 0.1 s (physics README, "Verdict flips")."""
 
     bounce_threshold: float = 0.2
     """Relative speed (m/s) below which contacts do not bounce (GenDexGrasp: 0.2)."""

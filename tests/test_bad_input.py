@@ -171,6 +171,25 @@ def test_atomic_writer_keeps_the_umask(tmp_path):
     assert (tmp_path / "b.txt").stat().st_mode & 0o777 == 0o600
 
 
+def _kill_parent_and_check_children(parent: subprocess.Popen, children: list[int]) -> None:
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    for child in children:
+        for _ in range(50):
+            try:
+                os.kill(child, 0)
+            except ProcessLookupError:
+                break
+            # a zombie (exited, not yet reaped by init) counts as gone
+            stat = Path(f"/proc/{child}/stat")
+            if stat.exists() and stat.read_text().split()[2] == "Z":
+                break
+            time.sleep(0.1)
+        else:
+            os.kill(child, signal.SIGKILL)
+            pytest.fail(f"worker {child} outlived its SIGKILLed parent")
+
+
 def test_workers_die_with_their_parent(tmp_path):
     """A parent with a spawned worker (synthesis's initializer) is SIGKILLed; the worker must exit too."""
     script = tmp_path / "parent.py"
@@ -192,21 +211,26 @@ def test_workers_die_with_their_parent(tmp_path):
     parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
     child = int(parent.stdout.readline())
     time.sleep(1.0)  # let the child reach die_with_parent
-    parent.send_signal(signal.SIGKILL)
-    parent.wait()
-    for _ in range(50):
-        try:
-            os.kill(child, 0)
-        except ProcessLookupError:
-            break
-        # a zombie (exited, not yet reaped by init) counts as gone
-        stat = Path(f"/proc/{child}/stat")
-        if stat.exists() and stat.read_text().split()[2] == "Z":
-            break
-        time.sleep(0.1)
-    else:
-        os.kill(child, signal.SIGKILL)
-        pytest.fail("worker outlived its SIGKILLed parent")
+    _kill_parent_and_check_children(parent, [child])
+
+
+def test_physics_pool_workers_die_with_their_parent(tmp_path):
+    """The physics test's worker pool (start_pool) outlived a killed parent before; now it exits with it."""
+    script = tmp_path / "parent.py"
+    script.write_text(textwrap.dedent(f"""
+        import os, sys, time
+        sys.path.insert(0, {str(ROOT)!r})
+        from g2g.physics import runner
+
+        if __name__ == "__main__":
+            runner.start_pool(2)
+            print(" ".join(str(p) for p in runner._POOL._processes), flush=True)
+            time.sleep(60)
+    """))
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    children = [int(p) for p in parent.stdout.readline().split()]
+    assert len(children) == 2
+    _kill_parent_and_check_children(parent, children)
 
 
 def test_mesh_folder_skips_bad_and_duplicate_files_with_a_report(tmp_path, capsys):

@@ -312,8 +312,18 @@ _ZERO3 = np.zeros(3)
 # ---------------------------------------------------------------------- worker side (spawn-safe)
 
 
+_WORKER_READY = False
+
+
 def worker_init() -> None:
-    """Worker-process start-up: import SAPIEN now (the first task would pay for it otherwise)."""
+    """Worker-process start-up: exit with the parent (even after its SIGKILL), import SAPIEN now (the first
+    task would pay for it otherwise)."""
+    global _WORKER_READY
+    if not _WORKER_READY:
+        from g2g.runtime import die_with_parent
+
+        die_with_parent()
+        _WORKER_READY = True
     import sapien  # noqa: F401
     import sapien.physx  # noqa: F401
 

@@ -249,7 +249,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from g2g.experiments.runner import default_root, format_plan, plan_sweep, run_sweep
     from g2g.experiments.sweep import parse_sweep
 
-    sweep = parse_sweep(args.file, smoke=args.smoke)
+    sweep = parse_sweep(args.file, smoke=args.smoke, base_preset=args.preset, extra=args.set)
     runs = sweep.only(args.only)
     root = args.out or default_root()
     if args.dry_run:
@@ -444,6 +444,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, help="stages run in parallel worker processes (default 1)")
     p.add_argument("--smoke", action="store_true", help="the file's small [smoke] variant (what CI runs)")
     p.add_argument("--out", type=Path, default=None, help="output root (default $G2G_RUNS or ./runs)")
+    p.add_argument("--preset", type=Path, default=None,
+                   help="replace the file's base preset (e.g. conf/cpu.toml: the table at CPU scale; use another --out)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override after the file's own, repeatable")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("run", help="the whole pipeline of a sweep-format file, e.g. conf/quickstart.toml")

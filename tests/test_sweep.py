@@ -99,6 +99,27 @@ def test_rows_columns_grid_and_smoke(tmp_path: Path) -> None:
         s.only(["nope"])
 
 
+def test_cli_preset_and_set_replace_the_base_and_go_last(tmp_path: Path) -> None:
+    """`g2g sweep FILE --preset P --set K=V`: the same table at another scale (conf/cpu.toml)."""
+    preset = tmp_path / "small.toml"
+    preset.write_text("[bridge]\nsigma = 0.5\n[eval]\nsamples_per_grasp = 3\n")
+    s = parse_sweep(write(tmp_path, SWEEP), base_preset=preset, extra=["eval.max_objects=2"])
+    assert all(r.preset == preset and r.overrides[-1] == "eval.max_objects=2" for r in s.runs)
+    cfgs = dict((r.name, c) for r, c in [(r, c) for r, c in validate_sweep_runs(s)])
+    assert cfgs["k8.HA"].eval.samples_per_grasp == 8  # the row's own override still wins over the preset
+    assert cfgs["sigma-0.1.HA"].eval.samples_per_grasp == 3 and cfgs["sigma-0.1.HA"].eval.max_objects == 2
+    with pytest.raises(SweepError, match="--preset: file not found"):
+        parse_sweep(tmp_path / "s.toml", base_preset=tmp_path / "nope.toml")
+    with pytest.raises(SweepError, match="--set 'eval': expected KEY=VALUE"):
+        parse_sweep(tmp_path / "s.toml", extra=["eval"])
+
+
+def validate_sweep_runs(sweep):
+    from g2g.experiments.sweep import resolve_run
+
+    return [(r, resolve_run(r, sweep.path)) for r in sweep.runs]
+
+
 @pytest.mark.parametrize("text, match", [
     ("[[rows]]\nname = 'a'\nsett = {seed = 1}\n", r"s\.toml \[\[rows\]\] entry 0 \(a\): unknown key 'sett'"),
     ("[[rows]]\nname = 'a b'\n", r"entry 0: key 'name' = 'a b'"),

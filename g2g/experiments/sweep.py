@@ -216,8 +216,12 @@ def _preset(value: Any, sweep_path: Path, where: str) -> Path | None:
 # ----------------------------------------------------------------------------- parse
 
 
-def parse_sweep(path: str | Path, smoke: bool = False) -> Sweep:
-    """Read a sweep file into its runs (the smoke variant with ``smoke``); no config validation."""
+def parse_sweep(path: str | Path, smoke: bool = False, base_preset: str | Path | None = None,
+                extra: list[str] | tuple[str, ...] = ()) -> Sweep:
+    """Read a sweep file into its runs (the smoke variant with ``smoke``); no config validation.
+
+    ``base_preset`` replaces the file's base preset (e.g. a table at CPU scale: ``conf/cpu.toml``) and ``extra``
+    KEY=VALUE overrides go after every override of the file (``g2g sweep --preset/--set``)."""
     path = Path(path)
     try:
         data = read_toml(path)
@@ -297,6 +301,15 @@ def parse_sweep(path: str | Path, smoke: bool = False) -> Sweep:
             kept = [it for it in items if it[0] in pick]
             items[:] = kept
 
+    if base_preset is not None:
+        preset = Path(base_preset)
+        if not preset.is_file():
+            raise SweepError(f"--preset: file not found: {preset}")
+    extra = list(extra)
+    for item in extra:
+        if "=" not in item:
+            raise SweepError(f"--set {item!r}: expected KEY=VALUE")
+    smoke_sets = smoke_sets + extra
     sweep = Sweep(path=path, title=title, paper=paper, metrics=list(metrics), target=target,
                   mean_column=mean_column, out=out, smoke=smoke,
                   rows=[(n, lab) for n, lab, _ in rows], columns=[(n, lab) for n, lab, _ in columns],

@@ -297,19 +297,18 @@ def test_mesh_dir_errors(tmp_path):
         load_object_set("mesh_dir", path=str(tmp_path))
     trimesh.creation.box().export(tmp_path / "good.obj")
     (tmp_path / "garbage.stl").write_bytes(b"\x00\x01 definitely not an stl" * 3)
-    tube = trimesh.creation.cylinder(radius=0.5, height=1.0, sections=16)
-    keep = np.abs(tube.face_normals[:, 2]) < 0.5  # drop both caps: big open holes
-    tube.update_faces(np.nonzero(keep)[0])
-    tube.export(tmp_path / "tube.obj")
+    sheet = trimesh.creation.box().subdivide().subdivide()
+    sheet.update_faces(np.nonzero(sheet.face_normals[:, 2] > 0.5)[0])  # an open square sheet: bounds no solid
+    sheet.export(tmp_path / "sheet.obj")
     kept = load_object_set("mesh_dir", path=str(tmp_path))  # skip_bad: the usable files form the set
     assert kept.ids() == ["good"]
-    assert sorted(Path(r["file"]).name for r in kept.report if r["status"] == "skipped") == ["garbage.stl", "tube.obj"]
+    assert sorted(Path(r["file"]).name for r in kept.report if r["status"] == "skipped") == ["garbage.stl", "sheet.obj"]
     with pytest.raises(ObjectSetError) as err:
         load_object_set("mesh_dir", path=str(tmp_path), skip_bad=False)
     msg = str(err.value)
     assert "2 of 3 mesh files are unusable" in msg
-    assert "garbage.stl" in msg and "tube.obj" in msg and "good.obj" not in msg
-    assert "not watertight" in msg and "expected a closed, manifold triangle mesh" in msg
+    assert "garbage.stl" in msg and "sheet.obj" in msg and "good.obj" not in msg
+    assert "not watertight" in msg and "voxel remesh at 64 voxels found no solid" in msg
 
 
 # ----------------------------------------------------------------------------- convex decomposition cache

@@ -56,12 +56,18 @@ class ObjectSetConfig(ComponentConfig):
 # ----------------------------------------------------------------------------- mesh preparation
 
 
-def prepare_mesh(mesh: trimesh.Trimesh, where: str, repair: bool = True) -> trimesh.Trimesh:
+def prepare_mesh(mesh: trimesh.Trimesh, where: str, repair: bool = True, remesh_resolution: int = 0) -> trimesh.Trimesh:
     """Clean ``mesh``, check it is closed with positive volume, and move its centre of mass to the origin.
 
-    ``where`` names the mesh in error messages (a file path or an object id). With ``repair``, holes
-    are filled; what was done is in ``mesh.metadata["g2g_repair"]``.
+    ``where`` names the mesh in error messages (a file path or an object id). With ``repair``, a mesh
+    that is not watertight gets its triangle and quad holes filled; if it is still open (larger holes,
+    non-manifold edges, internal sheets) and ``remesh_resolution`` > 0, it is rebuilt by a voxel
+    remesh at that many voxels across its longest side (:mod:`g2g.objects.remesh`). What was done is
+    in ``mesh.metadata["g2g_repair"]`` (text); ``mesh.metadata["g2g_volume_in"]`` is the input's
+    volume (holes closed by fans, :func:`~g2g.objects.remesh.enclosed_volume`), to report the change.
     """
+    from g2g.objects.remesh import RemeshError, enclosed_volume, voxel_remesh
+
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ObjectSetError(f"{where}: no triangles found; expected a closed triangle mesh")
     mesh = trimesh.Trimesh(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces), process=True)
@@ -72,22 +78,40 @@ def prepare_mesh(mesh: trimesh.Trimesh, where: str, repair: bool = True) -> trim
     mesh.remove_unreferenced_vertices()
     if len(mesh.faces) == 0 or not mesh.area > 0:
         raise ObjectSetError(f"{where}: every triangle has zero area (a degenerate mesh); expected a closed triangle mesh")
+    volume_in = abs(enclosed_volume(mesh))
     done = ""
+    remeshed = False
     if not mesh.is_watertight and repair:
         open_edges = _open_edge_count(mesh)
-        trimesh.repair.fill_holes(mesh)
-        mesh.merge_vertices()
-        done = f"filled holes ({open_edges} open or non-manifold edges)"
+        filled = mesh.copy()
+        trimesh.repair.fill_holes(filled)
+        filled.merge_vertices()
+        if filled.is_watertight:
+            mesh, done = filled, f"filled holes ({open_edges} open or non-manifold edges)"
+        elif remesh_resolution > 0:
+            try:
+                mesh, info = voxel_remesh(mesh, remesh_resolution)
+            except RemeshError as err:
+                raise ObjectSetError(
+                    f"{where}: mesh is not watertight ({open_edges} open or non-manifold edges) and the voxel "
+                    f"remesh at {remesh_resolution} voxels found no solid: {err}; expected a closed triangle mesh "
+                    "or one that bounds a solid"
+                ) from None
+            remeshed = True
+            done = (f"voxel remesh at {info.resolution} voxels across ({open_edges} open or non-manifold edges, "
+                    f"{info.seconds:.2f} s)")
     if not mesh.is_watertight:
         open_edges = _open_edge_count(mesh)
-        hint = "and could not be repaired" if repair else "(repair is off)"
+        hint = ("and could not be repaired" if remesh_resolution > 0 else
+                "and filling holes did not close it (remesh_resolution = 0: the voxel remesh is off)") if repair \
+            else "(repair is off)"
         raise ObjectSetError(
             f"{where}: mesh is not watertight ({open_edges} open or non-manifold edges) {hint}; "
             "expected a closed, manifold triangle mesh"
         )
     if not mesh.is_winding_consistent or mesh.volume < 0:
         trimesh.repair.fix_normals(mesh)
-    if mesh.body_count > 1:
+    if mesh.body_count > 1 and not remeshed:  # a remesh's parts are disjoint by construction
         try:  # overlapping shells -> one solid
             merged = trimesh.boolean.union(mesh.split(only_watertight=False), engine="manifold")
             if isinstance(merged, trimesh.Trimesh) and merged.is_watertight and merged.volume > 0:
@@ -99,6 +123,7 @@ def prepare_mesh(mesh: trimesh.Trimesh, where: str, repair: bool = True) -> trim
     mesh.apply_translation(-mesh.center_mass)
     if done:
         mesh.metadata["g2g_repair"] = done
+    mesh.metadata["g2g_volume_in"] = volume_in
     return mesh
 
 
@@ -137,6 +162,12 @@ class GraspObject:
         self.params = dict(params or {})
         self.split: str | None = None
         self.coacd_preprocess = "off"  # "auto" for meshes of unknown quality (mesh_dir)
+        self.repaired = False
+        """The source mesh was not watertight and was repaired (mesh_dir)."""
+        self.preparation = ""
+        """What was done to the source mesh (repair, simplification, volume change); empty if nothing."""
+        self.volume_change: float | None = None
+        """Final volume over the source mesh's (holes closed by fans), minus 1; None where not measured."""
         self._config = config or ObjectSetConfig()
         self._analytic = analytic if self._config.analytic_sdf else None
         self._mesh_sdf: MeshSDF | None = None
@@ -270,6 +301,10 @@ class GraspObject:
         }
         if self.source is not None:
             out["source"] = self.source
+        if self.preparation:
+            out["preparation"] = self.preparation
+        if self.volume_change is not None:
+            out["volume_change"] = float(f"{self.volume_change:.4g}")
         return out
 
 

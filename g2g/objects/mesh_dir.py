@@ -1,8 +1,10 @@
 """Object set from a folder of mesh files (OBJ/STL/GLB/...), each rescaled to a target size.
 
 Ids are the file stems (lower-cased; characters other than letters, digits, '-' and '_' become '_').
-Every file is loaded and checked when the set is built, and all bad files are reported in one
-:class:`ObjectSetError`. Split: an object is test when sha256(id) maps below ``test_fraction``
+Every file is loaded and checked when the set is built. A mesh that is not watertight is repaired
+(holes filled, else a voxel remesh at ``remesh_resolution``, :mod:`g2g.objects.remesh`) and the
+volume change is reported; a file that still cannot be used is skipped, its reason in ``report``
+(``skip_bad = false``: all bad files in one :class:`ObjectSetError`). Split: an object is test when sha256(id) maps below ``test_fraction``
 (fixed by the id alone); if that leaves a split empty (tiny folders) the id nearest the threshold
 moves across, so both splits are non-empty whenever there are two or more objects.
 """
@@ -12,10 +14,12 @@ from __future__ import annotations
 import dataclasses
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
 
+from g2g.config import check_ranges
 from g2g.objects.base import GraspObject, ObjectSet, ObjectSetConfig, ObjectSetError, prepare_mesh, stable_unit
 from g2g.registry import register
 
@@ -35,13 +39,23 @@ class MeshDirConfig(ObjectSetConfig):
     test_fraction: float = 0.25
     """Expected fraction of objects in the test split (by a hash of the id)."""
     repair: bool = True
-    """Try to close small holes and fix face winding of meshes that are not watertight."""
+    """Repair meshes that are not watertight: fill triangle/quad holes, else a voxel remesh (remesh_resolution)."""
+    remesh_resolution: int = 64
+    """Voxels across the longest side for the voxel remesh of open or non-manifold meshes (0: off, those files
+    are skipped); at 64 and target_size 0.1 m a voxel is 1.6 mm. Features thinner than a voxel are lost."""
+    remesh_max_volume_change: float = 0.5
+    """Skip a remeshed file whose volume changed by more than this fraction of the input's (holes closed by fans)."""
     max_faces: int = 5000
     """Simplify meshes with more faces toward this many (manifold3d); 0 keeps them as they are."""
     convex_tolerance: float = 1e-3
     """A mesh within this fraction of its hull's volume is treated as convex (one part, no CoACD)."""
     skip_bad: bool = True
     """Skip files that cannot be used (listed in the set's report) instead of failing the whole set."""
+
+    def __post_init__(self) -> None:
+        check_ranges(self, remesh_max_volume_change=">0")
+        if self.remesh_resolution != 0 and not 8 <= self.remesh_resolution <= 256:
+            raise ValueError(f"'remesh_resolution' must be 0 (off) or in [8, 256] voxels, got {self.remesh_resolution!r}")
 
 
 def _sanitize(stem: str) -> str:
@@ -108,14 +122,15 @@ class MeshDirObjectSet(ObjectSet):
 
         by_id: dict[str, Path] = {}
         by_hash: dict[str, Path] = {}
-        self.report: list[dict[str, str]] = []
-        """One row per file: file, id, status ('ok', 'repaired', 'skipped') and detail."""
+        self.report: list[dict[str, Any]] = []
+        """One row per file: file, id, status ('ok', 'repaired', 'skipped'), detail and volume_change (the
+        final mesh's volume over the input's, minus 1, after repair and simplification; None if skipped)."""
         for f in files:
             oid = _sanitize(f.stem)
             digest = hashlib.sha256(f.read_bytes()).hexdigest()
             if digest in by_hash:
                 self.report.append({"file": str(f), "id": oid, "status": "skipped",
-                                    "detail": f"byte-identical to {by_hash[digest]}"})
+                                    "detail": f"byte-identical to {by_hash[digest]}", "volume_change": None})
                 continue
             if oid in by_id:
                 raise ObjectSetError(f"mesh_dir: {by_id[oid]} and {f} both give object id {oid!r}; rename one")
@@ -124,12 +139,13 @@ class MeshDirObjectSet(ObjectSet):
         errors: list[str] = []
         for oid, f in by_id.items():
             try:
-                self._objects[oid] = self._load(oid, f)
-                repair = self._objects[oid].mesh.metadata.get("g2g_repair", "")
-                self.report.append({"file": str(f), "id": oid, "status": "repaired" if repair else "ok", "detail": repair})
+                obj = self._objects[oid] = self._load(oid, f)
+                self.report.append({"file": str(f), "id": oid, "status": "repaired" if obj.repaired else "ok",
+                                    "detail": obj.preparation, "volume_change": obj.volume_change})
             except ObjectSetError as err:
                 errors.append(str(err))
-                self.report.append({"file": str(f), "id": oid, "status": "skipped", "detail": str(err)})
+                self.report.append({"file": str(f), "id": oid, "status": "skipped", "detail": str(err),
+                                    "volume_change": None})
         if errors and (not config.skip_bad or not self._objects):
             head = f"mesh_dir {root}: {len(errors)} of {len(by_id)} mesh files are unusable"
             raise ObjectSetError(head + ": " + "; ".join(errors))
@@ -141,18 +157,36 @@ class MeshDirObjectSet(ObjectSet):
     def _load(self, oid: str, path: Path) -> GraspObject:
         cfg = self.config
         raw = _load_file(path)
-        mesh = prepare_mesh(raw, str(path), repair=cfg.repair)
-        mesh.apply_scale(cfg.target_size / float(np.max(mesh.extents)))
+        mesh = prepare_mesh(raw, str(path), repair=cfg.repair, remesh_resolution=cfg.remesh_resolution)
+        repair = mesh.metadata.get("g2g_repair", "")
+        volume_in = float(mesh.metadata["g2g_volume_in"])
+        scale = cfg.target_size / float(np.max(mesh.extents))
+        mesh.apply_scale(scale)
+        faces_before = len(mesh.faces)
         if cfg.max_faces and len(mesh.faces) > cfg.max_faces:
             mesh = _simplify(mesh, cfg.max_faces)
-            mesh.apply_scale(cfg.target_size / float(np.max(mesh.extents)))
-        repair = mesh.metadata.get("g2g_repair", "")
+            again = cfg.target_size / float(np.max(mesh.extents))
+            mesh.apply_scale(again)
+            scale *= again
+        change = float(mesh.volume) / (volume_in * scale**3) - 1.0 if volume_in > 0 else float("nan")
+        notes = [repair] if repair else []
+        if len(mesh.faces) != faces_before:
+            notes.append(f"simplified {faces_before} -> {len(mesh.faces)} faces")
+        if notes:
+            notes.append(f"volume {100 * change:+.2f} %")
+        if repair.startswith("voxel remesh") and not abs(change) <= cfg.remesh_max_volume_change:
+            raise ObjectSetError(
+                f"{path}: {'; '.join(notes)}, more than remesh_max_volume_change = {cfg.remesh_max_volume_change:g} "
+                "(walls thinner than a voxel? raise objects.remesh_resolution); expected a mesh the remesh keeps"
+            )
         mesh.apply_translation(-mesh.center_mass)
-        mesh.metadata["g2g_repair"] = repair
         hull_volume = float(mesh.convex_hull.volume)
         convex = hull_volume <= float(mesh.volume) * (1.0 + cfg.convex_tolerance)
         obj = GraspObject(oid, mesh, shape="mesh", convex=convex, config=cfg, source=str(path))
         obj.coacd_preprocess = "auto"
+        obj.repaired = bool(repair)
+        obj.preparation = "; ".join(notes)
+        obj.volume_change = change if np.isfinite(change) else None
         return obj
 
     def _assign_splits(self) -> dict[str, str]:

@@ -449,6 +449,29 @@ def test_generated_files_are_up_to_date(tmp_path):
         assert "<visual" not in (H.URDF_DIR / f"{name}.urdf").read_text()
 
 
+@pytest.mark.parametrize("name", BUILTIN)
+def test_builtin_hands_pass_hands_check(name, capsys):
+    """`g2g hands check` passes every check for every built-in hand (shadow's palm candidates were 6 mm off)."""
+    import json
+
+    import trimesh
+
+    from g2g.cli import main
+
+    assert registry.names("hand") and name in registry.names("hand")
+    code = main(["hands", "check", name, "--json"])
+    results = json.loads(capsys.readouterr().out)
+    assert code == 0 and all(r["passed"] for r in results), [r for r in results if not r["passed"]]
+    assert {r["name"] for r in results} >= {"fk_vs_sapien", "palm_frame", "self_collision", "contacts_on_surface", "joint_limits"}
+    # independently: every contact candidate lies on its link's collision surface, its normal along the face's
+    hand = H.load_hand(name, dtype=torch.float64)
+    meshes = hand.link_meshes(sections=32)
+    for c in hand.spec.contact_candidates:
+        _, dist, face = trimesh.proximity.closest_point(meshes[c.link], np.asarray([c.offset]))
+        assert dist[0] < 2e-4, (c.link, c.offset, dist[0])
+        assert np.dot(meshes[c.link].face_normals[face[0]], c.normal) > 0.9, (c.link, c.offset)
+
+
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")  # torch's own forward-AD decompositions use torch.jit
 def test_forward_mode_and_double_backward():
     import torch.autograd.forward_ad as fwAD

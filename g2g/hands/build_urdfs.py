@@ -642,7 +642,10 @@ def build_shadow():
         ("thdistal", (0, -0.0095, 0.002), (0, -1, 0), (0, -0.0095, 0.018), 3),
         ("thmiddle", (0, -0.010, 0.006), (0, -1, 0), (0, -0.010, 0.026), 2),
     ] + contacts
-    for x in (-0.025, 0.0, 0.022):
+    # palm pads: 3 columns on the palm's front face (the box at x in [-0.020, 0.016], y = -0.012), 4 mm in
+    # from its sides; beside it, the little-finger side above z = 0.029 is lfmetacarpal's and the thenar
+    # side is recessed to the thumb base (columns at x = -0.025 and 0.022 were up to 6 mm off the surface)
+    for x in (-0.016, -0.002, 0.012):
         contacts.append(("palm", (x, -0.012, 0.030), (0, -1, 0), (x, -0.012, 0.075), 3))
     keypoints += thumb_kp + finger_kp
     spec = SpecData(

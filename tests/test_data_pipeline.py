@@ -22,14 +22,85 @@ def tiny_cfg(**kw) -> SynthConfig:
     return SynthConfig(**base)
 
 
+PROGRESS: list[tuple[str, str, str]] = []
+"""(hand, object, message) as the parent received them while the module's dataset was made (jobs = 2)."""
+
+
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
     from g2g.data.synth import synthesize
 
     out = tmp_path_factory.mktemp("data")
-    summary = synthesize(tiny_cfg(), out, [HAND], show_progress=False, physics_config=TINY_PHYSICS)
+    summary = synthesize(tiny_cfg(), out, [HAND], show_progress=False, physics_config=TINY_PHYSICS,
+                         on_progress=lambda *m: PROGRESS.append(m))
     assert summary["pairs"] == 2 and len(summary["made"]) == 2
     return out
+
+
+def test_worker_progress_reaches_the_parent(root):
+    """With worker processes, each optimiser chunk and physics batch of every pair reaches the parent."""
+    for o in OBJECTS:
+        msgs = [m for h, ob, m in PROGRESS if (h, ob) == (HAND, o)]
+        assert [m for m in msgs if "optimising" in m] == [f"round 0: optimising {i}/8" for i in range(1, 9)]
+        assert "round 0: physics 8/8" in msgs
+        assert msgs[-1].startswith("round 0: ") and msgs[-1].endswith("total")
+
+
+def test_synth_workers_report_progress_and_die_with_their_parent(tmp_path):
+    """`jobs = 2`: the parent hears a worker mid-pair; after SIGKILL of the parent its workers exit."""
+    import multiprocessing as mp
+    import os
+    import signal
+    import subprocess
+    import sys
+    import textwrap
+    import time
+    from pathlib import Path
+
+    script = tmp_path / "parent.py"
+    script.write_text(textwrap.dedent(f"""
+        import multiprocessing as mp, sys, time
+        sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})
+        from g2g.data.config import SynthConfig
+        from g2g.data.synth import synthesize
+        from g2g.physics.config import PhysicsTestConfig
+
+        def heard(hand, obj, msg):
+            pids = " ".join(str(p.pid) for p in mp.active_children())
+            print(f"{{pids}}|{{obj}} {{msg}}", flush=True)
+
+        if __name__ == "__main__":
+            cfg = SynthConfig(objects=["box_000", "sphere_000"], candidates=8, iterations=4000, rounds=1, num_valid=1,
+                              object_points=64, hand_points=128, seed=3, jobs=2)
+            synthesize(cfg, {str(tmp_path / "data")!r}, ["allegro"], show_progress=False, on_progress=heard,
+                       physics_config=PhysicsTestConfig(workers=1, settle_steps=30, settle_min_steps=10, push_steps=10))
+    """))
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        line = parent.stdout.readline()  # the first progress message: a worker is mid-pair
+        assert "optimising" in line, line
+        workers = [int(p) for p in line.split("|")[0].split()]
+        assert len(workers) >= 1
+    finally:
+        parent.send_signal(signal.SIGKILL)
+        parent.wait()
+    deadline = time.time() + 10
+    alive = list(workers)
+    while alive and time.time() < deadline:
+        alive = []
+        for pid in workers:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                continue
+            stat = Path(f"/proc/{pid}/stat")  # a zombie (exited, not yet reaped) counts as gone
+            if stat.exists() and stat.read_text().split()[2] != "Z":
+                alive.append(pid)
+        time.sleep(0.1)
+    for pid in alive:
+        os.kill(pid, signal.SIGKILL)
+    assert not alive, f"synth workers {alive} outlived their SIGKILLed parent"
+    assert not mp.active_children()
 
 
 def test_files_hold_every_candidate_with_records(root):

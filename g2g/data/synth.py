@@ -40,6 +40,8 @@ from g2g.runtime import cpu_count as _cpu_count, resolve_device  # noqa: E402  (
 
 PHYSICS_CHUNK = 64
 """Grasps per physics-test call when progress is shown (the bar updates after each)."""
+PROGRESS_POLL_S = 0.25
+"""How often the parent reads the workers' progress messages (seconds)."""
 
 
 def pair_seed(seed: int, hand: str, object_id: str, round_: int = 0) -> int:
@@ -390,12 +392,31 @@ def _worker_setup(tables_toml: str) -> None:
     _WORKER["hands"], _WORKER["fast"] = {}, {}
 
 
-def _worker_init(tables_toml: str) -> None:
+def _worker_init(tables_toml: str, messages: Any = None) -> None:
+    """Worker start: exit with the parent, 1 torch thread, the dataset tables, and the progress queue
+    (a multiprocessing SimpleQueue the parent reads; its put writes straight into the pipe, so no
+    message is left in a buffer when the pair's result arrives)."""
     from g2g.runtime import die_with_parent
 
     die_with_parent()
     torch.set_num_threads(1)
     _worker_setup(tables_toml)
+    _WORKER["messages"] = messages
+
+
+def _report(h: str, o: str) -> Callable[[str], None] | None:
+    """A progress callback that sends (hand, object, message) to the parent, or None without a queue."""
+    messages = _WORKER.get("messages")
+    if messages is None:
+        return None
+
+    def send(msg: str) -> None:
+        try:
+            messages.put((h, o, msg))
+        except (OSError, ValueError):  # the parent is gone (this worker is about to be killed with it)
+            pass
+
+    return send
 
 
 def _make_pair(out_dir: str, h: str, o: str, physics: Callable[..., list[Any]] | None = None,
@@ -432,7 +453,7 @@ def _make_pair(out_dir: str, h: str, o: str, physics: Callable[..., list[Any]] |
 def _make_pair_safe(out_dir: str, h: str, o: str) -> dict[str, Any]:
     """_make_pair in a worker: an exception becomes an 'error' entry (the pair stays undone)."""
     try:
-        return _make_pair(out_dir, h, o)
+        return _make_pair(out_dir, h, o, progress=_report(h, o))
     except Exception as err:  # noqa: BLE001 - reported by the parent, the run goes on
         import traceback
 
@@ -441,7 +462,8 @@ def _make_pair_safe(out_dir: str, h: str, o: str) -> dict[str, Any]:
 
 def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[str] | None = None,
                resume: bool = True, show_progress: bool = True, physics: Callable[..., list[Any]] | None = None,
-               *, objects: Any = None, physics_config: Any = None) -> dict[str, Any]:
+               *, objects: Any = None, physics_config: Any = None,
+               on_progress: Callable[[str, str, str], None] | None = None) -> dict[str, Any]:
     """Make (or finish) a dataset: every (hand, object) pair not yet on disk. Returns a summary.
 
     ``objects``: the object-set Config (the experiment's [objects]; default: the procedural set);
@@ -449,7 +471,9 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[
     ``out_dir``/``hands`` default to ``cfg.root``/``cfg.hands``; a hand is a name or a spec path.
     Pairs run in ``cfg.jobs`` worker processes (0 = one per core); each finished pair is written
     atomically and the manifest rewritten, so an interrupted run resumes where it stopped. Everything
-    is checked (object set, ids, hands) before anything is written.
+    is checked (object set, ids, hands) before anything is written. Progress within a pair (each
+    optimiser chunk, each physics batch, each round's result) shows in the bar's postfix, from worker
+    processes too (through a queue), and goes to ``on_progress(hand, object, message)`` if given.
     """
     from tqdm import tqdm
 
@@ -500,32 +524,62 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[
         bar.update(1)
 
     tables = dataset_tables(cfg, objects, pcfg)
+
+    def show(h: str, o: str, msg: str) -> None:  # one pair's progress message, in this process
+        if on_progress is not None:
+            on_progress(names.get(h, h), o, msg)
+
     try:
         if jobs <= 1 or physics is not None:
             # torch's default counts the host's cores, not this process's: on a loaded or limited machine
             # that oversubscribes; one process gets the CPUs it may run on
             torch.set_num_threads(cfg.threads if cfg.threads > 0 else _cpu_count())
             _worker_setup(dumps_tables(tables))
+
+            def progress(msg: str, h: str, o: str) -> None:
+                bar.set_postfix_str(f"{names[h]}/{o} {msg}")
+                show(h, o, msg)
+
             for h, o in todo:
                 bar.set_postfix_str(f"{names[h]}/{o}")
                 finished(_make_pair(str(out_dir), h, o, physics=physics,
-                                    progress=lambda msg, h=names[h], o=o: bar.set_postfix_str(f"{h}/{o} {msg}")))
+                                    progress=lambda msg, h=h, o=o: progress(msg, h, o)))
         else:
             import multiprocessing as mp
             from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
             tables["physics"]["workers"] = 1
-            with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                                     initargs=(dumps_tables(tables),)) as pool:
+            ctx = mp.get_context("spawn")
+            messages = ctx.SimpleQueue()
+            live: dict[tuple[str, str], str] = {}  # running pair -> its latest message
+            shown = [""]
+
+            def drain() -> None:
+                while not messages.empty():
+                    h, o, msg = messages.get()
+                    show(h, o, msg)
+                    if (h, o) in live:  # a late message of a finished pair is not shown in the bar
+                        live[(h, o)] = msg
+                text = "; ".join(f"{names[h]}/{o} {m}" for (h, o), m in live.items())
+                if text and text != shown[0]:  # redraw only on news (a log file gets no line per poll)
+                    bar.set_postfix_str(text)
+                    shown[0] = text
+
+            with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_worker_init,
+                                     initargs=(dumps_tables(tables), messages)) as pool:
                 queue = list(todo)
-                running = set()
+                running: dict[Any, tuple[str, str]] = {}
                 while queue or running:
                     while queue and len(running) < jobs:
                         h, o = queue.pop(0)
-                        running.add(pool.submit(_make_pair_safe, str(out_dir), h, o))
-                    done, running = wait(running, return_when=FIRST_COMPLETED)
+                        running[pool.submit(_make_pair_safe, str(out_dir), h, o)] = (h, o)
+                        live[(h, o)] = "started"
+                    done, _ = wait(running, timeout=PROGRESS_POLL_S, return_when=FIRST_COMPLETED)
+                    drain()  # a pair's messages are in the pipe before its result: all of them are read here
                     for fut in done:
+                        live.pop(running.pop(fut), None)
                         finished(fut.result())
+            drain()
     finally:
         bar.close()
         write_manifest(out_dir)

@@ -138,6 +138,9 @@ def cmd_objects_show(args: argparse.Namespace) -> int:
     if _maybe_print_config(args, cfg):
         return 0
     objects = load_object_set(cfg.objects)
+    if args.decompose:  # each prints its own progress line on first use (CoACD, then cached)
+        for obj in objects:
+            obj.decomposition()
     rows = objects.describe()
     if args.json:
         print(json.dumps(rows, indent=2))
@@ -150,7 +153,13 @@ def cmd_objects_show(args: argparse.Namespace) -> int:
     for r in rows:
         extent = r.get("extent") or r.get("size")
         ext = "x".join(f"{100 * v:.1f}" for v in extent) + " cm" if isinstance(extent, (list, tuple)) else str(extent)
-        print(f"  {r['id']:<24} {str(r.get('shape', '')):<10} {ext:<22} {r.get('split', '')}")
+        parts = "convex parts: not yet" if r.get("convex_parts") is None else \
+            f"convex parts: {r['convex_parts']} ({r['decomposition_s']:.1f} s)"
+        print(f"  {r['id']:<24} {str(r.get('shape', '')):<10} {ext:<22} {r.get('split', ''):<6} {parts}")
+    missing = sum(1 for r in rows if r.get("convex_parts") is None)
+    if missing:
+        print(f"{missing} objects have no cached convex decomposition: the first physics test of each runs CoACD "
+              "(1-20 s for a non-convex mesh); --decompose does it now")
     return 0
 
 
@@ -374,9 +383,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_hands_check)
 
     objects = sub.add_parser("objects", help="object sets").add_subparsers(dest="objects_command", metavar="ACTION", required=True)
-    p = objects.add_parser("show", help="list a set's objects with sizes and split")
+    p = objects.add_parser("show", help="list a set's objects with sizes, split and convex decomposition")
     p.add_argument("set_name", metavar="SET", nargs="?", help="registered object set (default: the config's)")
     p.add_argument("--json", action="store_true", help="JSON list")
+    p.add_argument("--decompose", action="store_true", help="compute missing convex decompositions now (cached)")
     _add_config_args(p)
     p.set_defaults(func=cmd_objects_show)
 

@@ -230,7 +230,25 @@ def test_mesh_folder_skips_bad_and_duplicate_files_with_a_report(tmp_path, capsy
     assert "skipped" in err and "zero area" in err
 
 
-def test_config_explain_follows_config_and_set(capsys):
+def test_config_explain_follows_config_and_set(capsys, tmp_path):
     assert main(["config", "--explain", "--set", "objects.name=mesh_dir"]) == 0
     out = capsys.readouterr().out
     assert "objects.path" in out and "objects.count" not in out
+    conf = tmp_path / "mine.toml"
+    conf.write_text('[objects]\nname = "mesh_dir"\npath = "my_meshes"\n')
+    assert main(["config", "--explain", "--config", str(conf)]) == 0
+    out = capsys.readouterr().out
+    assert "objects.path = 'my_meshes'" in out and "objects.remesh_resolution" in out and "objects.count" not in out
+
+
+def test_sapien_libvulkan_warning_is_silenced():
+    """SAPIEN warns at import that it falls back to its own libvulkan; g2g never renders, so it hides that."""
+    pytest.importorskip("sapien")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    bare = subprocess.run([sys.executable, "-W", "default", "-c", "import sapien"], capture_output=True, text=True,
+                          env=env, timeout=120)
+    if "libvulkan" not in bare.stderr:
+        pytest.skip("this machine has a system libvulkan: SAPIEN does not warn")
+    ours = subprocess.run([sys.executable, "-W", "default", "-c", "import g2g, g2g.physics.sim, sapien"],
+                          capture_output=True, text=True, env=env, timeout=120)
+    assert ours.returncode == 0 and "libvulkan" not in ours.stderr, ours.stderr

@@ -104,3 +104,29 @@ def test_progress_is_reported_per_optimiser_chunk_and_physics_batch():
     assert len([m for m in msgs if "optimising" in m]) == 10
     assert "round 0: physics 2/2" in msgs
     assert rs.records["index"].tolist() == [0, 1]
+
+
+@pytest.mark.parametrize("threads, want", [(0, 1), (2, 2)])
+def test_jobs_1_runs_on_the_cpus_this_process_may_use(threads, want, monkeypatch, tmp_path):
+    """Issue 9: jobs = 1 with torch's host-wide default thread count ran the optimiser 3-6x slower on a loaded
+    machine; it takes data.threads, else the CPUs of this process's affinity mask (here pretended to be 1)."""
+    import torch
+
+    import g2g.data.synth as synth
+
+    seen = []
+
+    def physics(hand, obj, g):
+        seen.append(torch.get_num_threads())
+        return fake_physics(hand, obj, g)
+
+    monkeypatch.setattr(synth, "_cpu_count", lambda: 1)
+    cfg = load_config(ExperimentConfig, None, tiny(**{"data.objects": "['box_000']", "data.threads": threads}))
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(3)  # what torch's host-wide default might say
+        synth.synthesize(cfg.data, tmp_path, ["allegro"], show_progress=False,
+                         physics=physics, objects=cfg.objects)
+    finally:
+        torch.set_num_threads(before)
+    assert seen and set(seen) == {want}

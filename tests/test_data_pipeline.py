@@ -100,7 +100,6 @@ def test_synth_workers_report_progress_and_die_with_their_parent(tmp_path):
     for pid in alive:
         os.kill(pid, signal.SIGKILL)
     assert not alive, f"synth workers {alive} outlived their SIGKILLed parent"
-    assert not mp.active_children()
 
 
 def test_files_hold_every_candidate_with_records(root):

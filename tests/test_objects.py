@@ -345,3 +345,36 @@ def test_convex_decomposition_cache(tmp_path, monkeypatch):
     changed = GraspObject("x", obj.mesh.copy().apply_scale(1.01), convex=False)
     with pytest.raises(AssertionError, match="CoACD ran"):
         changed.decomposition()
+
+
+def test_objects_show_reports_the_convex_decomposition(tmp_path, monkeypatch, capsys):
+    """Issue 9: CoACD (1-22 s per object on first use) is announced as it runs, and `objects show` reports
+    each object's parts and the seconds they took, or that they are not computed yet (--decompose does it)."""
+    from g2g.cli import main
+
+    monkeypatch.setenv("G2G_CACHE", str(tmp_path / "cache"))
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    ell = trimesh.boolean.union([trimesh.creation.box(bounds=[[0, 0, 0], [0.08, 0.02, 0.02]]),
+                                 trimesh.creation.box(bounds=[[0, 0, 0], [0.02, 0.02, 0.06]])], engine="manifold")
+    ell.export(folder / "ell.obj")
+    trimesh.creation.box(extents=[0.05, 0.04, 0.03]).export(folder / "crate.obj")
+    args = ["objects", "show", "mesh_dir", "--set", f"objects.path={folder}"]
+    assert main(args + ["--json"]) == 0
+    rows = {r["id"]: r for r in json.loads(capsys.readouterr().out)}
+    assert rows["ell"]["convex_parts"] is None and rows["ell"]["decomposition_s"] is None
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "convex parts: not yet" in out and "--decompose does it now" in out
+    assert main(args + ["--decompose"]) == 0
+    out, err = capsys.readouterr()
+    assert "convex decomposition of object 'ell' (CoACD, first use" in err and "parts in" in err
+    assert "convex decomposition of object 'crate'" not in err  # convex: its own hull, no CoACD
+    assert main(args + ["--json"]) == 0
+    captured = capsys.readouterr()
+    rows = {r["id"]: r for r in json.loads(captured.out)}
+    assert rows["ell"]["convex_parts"] >= 2 and rows["ell"]["decomposition_s"] > 0 and rows["crate"]["convex_parts"] == 1
+    assert "CoACD" not in captured.err  # cached: read, not recomputed
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert f"convex parts: {rows['ell']['convex_parts']} (" in out and "not yet" not in out

@@ -18,7 +18,7 @@ import trimesh
 
 from g2g.atomic import atomic_write_text
 from g2g.config import ComponentConfig
-from g2g.objects.convex import Decomposition, DecompositionSettings, convex_decomposition
+from g2g.objects.convex import Decomposition, DecompositionSettings, cached_info, convex_decomposition
 from g2g.objects.sdf import SDF, AnalyticSDF, MeshSDF
 from g2g.registry import suggest
 
@@ -253,6 +253,12 @@ class GraspObject:
             )
         return self._decomposition
 
+    def cached_decomposition(self) -> dict[str, Any] | None:
+        """{"parts", "seconds"} if the convex decomposition is already cached (nothing is computed), else None."""
+        if self._decomposition is not None:
+            return {"parts": len(self._decomposition.parts), "seconds": float(self._decomposition.seconds)}
+        return cached_info(self.mesh, self._config.decomposition_settings(self.coacd_preprocess), convex=self.is_convex)
+
     def convex_parts(self) -> list[trimesh.Trimesh]:
         """Convex parts for collision (a convex object is its own single part), in the object frame."""
         return self.decomposition().parts
@@ -299,6 +305,9 @@ class GraspObject:
             "convex": self.is_convex,
             "sdf": self.sdf_kind,
         }
+        dec = self.cached_decomposition()  # None: CoACD runs on first use (1-20 s for a non-convex mesh)
+        out["convex_parts"] = None if dec is None else dec["parts"]
+        out["decomposition_s"] = None if dec is None else round(dec["seconds"], 2)
         if self.source is not None:
             out["source"] = self.source
         if self.preparation:

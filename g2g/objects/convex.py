@@ -17,6 +17,7 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -77,6 +78,17 @@ def _load(folder: Path) -> Decomposition | None:
     if not parts or any(len(p.faces) == 0 for p in parts):
         return None
     return Decomposition(parts, files, folder, True, float(meta.get("seconds", 0.0)))
+
+
+def cached_info(mesh: trimesh.Trimesh, settings: DecompositionSettings | None = None, convex: bool = False,
+                root: Path | None = None) -> dict[str, Any] | None:
+    """{"parts", "seconds"} of the cached decomposition of ``mesh`` (meta.json only, nothing computed), or None."""
+    folder = (root or cache_dir()) / "objects" / "convex" / cache_key(mesh, settings or DecompositionSettings(), convex)
+    try:
+        meta = json.loads((folder / "meta.json").read_text())
+        return {"parts": len(meta["parts"]), "seconds": float(meta.get("seconds", 0.0))}
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def _run_coacd(mesh: trimesh.Trimesh, s: DecompositionSettings) -> list[trimesh.Trimesh]:

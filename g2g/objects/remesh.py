@@ -130,7 +130,9 @@ def voxel_remesh(mesh: trimesh.Trimesh, resolution: int = 64) -> tuple[trimesh.T
         winding += w
         near = d <= CAP
         inv_d2[near] += 1.0 / np.maximum(d[near], 1e-3) ** 2
-    inside = winding >= 0.5 * 6
+    inside = winding / 6 >= 0.5  # the mean over the six directions
+    for a in range(3):  # the grid's border is outside, so the surface is closed whatever the votes
+        inside[(slice(None),) * a + (0,)] = inside[(slice(None),) * a + (-1,)] = False
     if not inside.any():
         raise RemeshError(f"no point of the {'x'.join(map(str, shape))} grid is inside (an open sheet, "
                           "or walls thinner than a voxel)")

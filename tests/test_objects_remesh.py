@@ -181,4 +181,4 @@ def test_remesh_that_loses_thin_walls_is_skipped_with_its_reason(tmp_path):
     assert objects.ids() == ["crate"]
     row = next(r for r in objects.report if r["id"] == "cup")
     assert row["status"] == "skipped" and "cup.obj" in row["detail"]
-    assert "remesh_max_volume_change" in row["detail"] or "found no solid" in row["detail"]
+    assert "more than remesh_max_volume_change = 0.5" in row["detail"]  # -77 % (and at 64 voxels -27 %, kept)

@@ -102,7 +102,7 @@ def test_enclosed_volume_closes_holes_with_fans():
     assert enclosed_volume(trimesh.creation.box(extents=BOX)) == pytest.approx(np.prod(BOX), rel=1e-9)
 
 
-def test_open_sheet_and_thin_walls_are_not_a_solid():
+def test_open_sheet_is_not_a_solid_and_the_remesh_can_be_off():
     sheet = trimesh.creation.box().subdivide().subdivide()
     sheet.update_faces(np.nonzero(sheet.face_normals[:, 2] > 0.5)[0])
     with pytest.raises(ObjectSetError, match="sheet.obj: mesh is not watertight .* found no solid"):

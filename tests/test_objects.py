@@ -297,19 +297,18 @@ def test_mesh_dir_errors(tmp_path):
         load_object_set("mesh_dir", path=str(tmp_path))
     trimesh.creation.box().export(tmp_path / "good.obj")
     (tmp_path / "garbage.stl").write_bytes(b"\x00\x01 definitely not an stl" * 3)
-    tube = trimesh.creation.cylinder(radius=0.5, height=1.0, sections=16)
-    keep = np.abs(tube.face_normals[:, 2]) < 0.5  # drop both caps: big open holes
-    tube.update_faces(np.nonzero(keep)[0])
-    tube.export(tmp_path / "tube.obj")
+    sheet = trimesh.creation.box().subdivide().subdivide()
+    sheet.update_faces(np.nonzero(sheet.face_normals[:, 2] > 0.5)[0])  # an open square sheet: bounds no solid
+    sheet.export(tmp_path / "sheet.obj")
     kept = load_object_set("mesh_dir", path=str(tmp_path))  # skip_bad: the usable files form the set
     assert kept.ids() == ["good"]
-    assert sorted(Path(r["file"]).name for r in kept.report if r["status"] == "skipped") == ["garbage.stl", "tube.obj"]
+    assert sorted(Path(r["file"]).name for r in kept.report if r["status"] == "skipped") == ["garbage.stl", "sheet.obj"]
     with pytest.raises(ObjectSetError) as err:
         load_object_set("mesh_dir", path=str(tmp_path), skip_bad=False)
     msg = str(err.value)
     assert "2 of 3 mesh files are unusable" in msg
-    assert "garbage.stl" in msg and "tube.obj" in msg and "good.obj" not in msg
-    assert "not watertight" in msg and "expected a closed, manifold triangle mesh" in msg
+    assert "garbage.stl" in msg and "sheet.obj" in msg and "good.obj" not in msg
+    assert "not watertight" in msg and "voxel remesh at 64 voxels found no solid" in msg
 
 
 # ----------------------------------------------------------------------------- convex decomposition cache
@@ -346,3 +345,36 @@ def test_convex_decomposition_cache(tmp_path, monkeypatch):
     changed = GraspObject("x", obj.mesh.copy().apply_scale(1.01), convex=False)
     with pytest.raises(AssertionError, match="CoACD ran"):
         changed.decomposition()
+
+
+def test_objects_show_reports_the_convex_decomposition(tmp_path, monkeypatch, capsys):
+    """Issue 9: CoACD (1-22 s per object on first use) is announced as it runs, and `objects show` reports
+    each object's parts and the seconds they took, or that they are not computed yet (--decompose does it)."""
+    from g2g.cli import main
+
+    monkeypatch.setenv("G2G_CACHE", str(tmp_path / "cache"))
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    ell = trimesh.boolean.union([trimesh.creation.box(bounds=[[0, 0, 0], [0.08, 0.02, 0.02]]),
+                                 trimesh.creation.box(bounds=[[0, 0, 0], [0.02, 0.02, 0.06]])], engine="manifold")
+    ell.export(folder / "ell.obj")
+    trimesh.creation.box(extents=[0.05, 0.04, 0.03]).export(folder / "crate.obj")
+    args = ["objects", "show", "mesh_dir", "--set", f"objects.path={folder}"]
+    assert main(args + ["--json"]) == 0
+    rows = {r["id"]: r for r in json.loads(capsys.readouterr().out)}
+    assert rows["ell"]["convex_parts"] is None and rows["ell"]["decomposition_s"] is None
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "convex parts: not yet" in out and "--decompose does it now" in out
+    assert main(args + ["--decompose"]) == 0
+    out, err = capsys.readouterr()
+    assert "convex decomposition of object 'ell' (CoACD, first use" in err and "parts in" in err
+    assert "convex decomposition of object 'crate'" not in err  # convex: its own hull, no CoACD
+    assert main(args + ["--json"]) == 0
+    captured = capsys.readouterr()
+    rows = {r["id"]: r for r in json.loads(captured.out)}
+    assert rows["ell"]["convex_parts"] >= 2 and rows["ell"]["decomposition_s"] > 0 and rows["crate"]["convex_parts"] == 1
+    assert "CoACD" not in captured.err  # cached: read, not recomputed
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert f"convex parts: {rows['ell']['convex_parts']} (" in out and "not yet" not in out

@@ -1,4 +1,4 @@
-"""Object sets: registry kind "object_set" (procedural, mesh_dir), SDFs, convex decomposition cache, splits.
+"""Object sets: registry kind "object_set" (procedural, mesh_dir, random_urdfs), SDFs, convex decomposition cache, splits.
 
     from g2g.objects import load_object_set
     objects = load_object_set("procedural")          # or a ProceduralConfig / MeshDirConfig

@@ -235,12 +235,54 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_translate(args: argparse.Namespace) -> int:
     from g2g.method.cli import TranslateError, translate_command
+    from g2g.method.pretrained import PretrainedError
+    from g2g.method.runs import RunError
+
+    if args.pretrained and args.run is not None:
+        raise CLIError("g2g translate: give --run RUN or --pretrained, not both")
+    if not args.pretrained and args.run is None:
+        raise CLIError("g2g translate: give --run RUN (a trained run) or --pretrained --source S --target T")
+    if args.pretrained and not args.target:
+        raise CLIError("g2g translate --pretrained: --target HAND is required (g2g pretrained list shows the pairs)")
+    if not args.pretrained and (args.source or args.target or args.pretrained_dir):
+        raise CLIError("g2g translate: --source, --target and --pretrained-dir go with --pretrained")
+    try:
+        return translate_command(args.run, args.obs, args.out, samples=args.samples, steps=args.steps,
+                                 physics=args.physics, device=args.device, seed=args.seed, rerun=args.rerun,
+                                 pretrained=(args.source, args.target) if args.pretrained else None,
+                                 pretrained_dir=args.pretrained_dir)
+    except (TranslateError, RunError, PretrainedError) as err:
+        raise CLIError(str(err)) from None
+
+
+def cmd_pretrained_list(args: argparse.Namespace) -> int:
+    from g2g.method.pretrained import PretrainedError, list_command
+
+    try:
+        return list_command(args.dir, json_out=args.json)
+    except PretrainedError as err:
+        raise CLIError(str(err)) from None
+
+
+def cmd_pretrained_export(args: argparse.Namespace) -> int:
+    from g2g.method.pretrained import PretrainedError, export_run
     from g2g.method.runs import RunError
 
     try:
-        return translate_command(args.run, args.obs, args.out, samples=args.samples, steps=args.steps,
-                                 physics=args.physics, device=args.device, seed=args.seed, rerun=args.rerun)
-    except (TranslateError, RunError) as err:
+        export_run(args.run, args.dir, note=args.note, fp32=args.fp32, data_root=args.data,
+                   probe_objects=args.probe_objects, probe_grasps=args.probe_grasps)
+    except (PretrainedError, RunError) as err:
+        raise CLIError(str(err)) from None
+    return 0
+
+
+def cmd_pretrained_build(args: argparse.Namespace) -> int:
+    from g2g.method.pretrained import PretrainedError, build_command
+    from g2g.method.runs import RunError
+
+    try:
+        return build_command(args.file, args.dir, smoke=args.smoke, root=args.out, workers=args.workers)
+    except (PretrainedError, RunError) as err:
         raise CLIError(str(err)) from None
 
 
@@ -250,9 +292,15 @@ def cmd_data_observe(args: argparse.Namespace) -> int:
     cfg = _experiment_config(args)
     if _maybe_print_config(args, cfg):
         return 0
+    from g2g.method.pretrained import PretrainedError
+
+    if args.pretrained and not args.target:
+        raise CLIError("g2g data observe --pretrained: --target HAND is required (the pair is --hand -> --target)")
     try:
-        return observe_command(args.hand, args.grasps, args.out, args.rows, cfg)
-    except TranslateError as err:
+        return observe_command(args.hand, args.grasps, args.out, args.rows, cfg,
+                               pretrained_target=args.target if args.pretrained else None,
+                               pretrained_dir=args.pretrained_dir)
+    except (TranslateError, PretrainedError) as err:
         raise CLIError(str(err)) from None
 def cmd_sweep(args: argparse.Namespace) -> int:
     from g2g.experiments.runner import default_root, format_plan, plan_sweep, run_sweep
@@ -426,6 +474,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--grasps", type=Path, required=True, help="a dataset grasps .npz (data/ROOT/grasps/HAND/OBJECT.npz)")
     p.add_argument("--rows", default="0:8", help="rows to observe: START:END or a comma list (default 0:8)")
     p.add_argument("--out", type=Path, required=True, help="observation .npz to write")
+    p.add_argument("--pretrained", action="store_true",
+                   help="observe with the settings of the pretrained --hand -> --target pair (for translate --pretrained)")
+    p.add_argument("--target", default=None, help="with --pretrained: the pair's target hand")
+    p.add_argument("--pretrained-dir", type=Path, default=None,
+                   help="pretrained package folder (default $G2G_PRETRAINED or g2g/pretrained/)")
     _add_config_args(p)
     p.set_defaults(func=cmd_data_observe)
 
@@ -435,8 +488,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("translate", help="translate observed source grasps with a trained bridge or diffusion run")
-    p.add_argument("--run", type=Path, required=True, help="run folder (output_dir holding bridge/, or the stage folder)")
+    p = sub.add_parser("translate", help="translate observed source grasps with a trained run or a pretrained bridge")
+    p.add_argument("--run", type=Path, default=None, help="run folder (output_dir holding bridge/, or the stage folder)")
+    p.add_argument("--pretrained", action="store_true", help="use the pretrained --source -> --target bridge instead of --run")
+    p.add_argument("--source", default=None, help="with --pretrained: source hand (default: the observation's)")
+    p.add_argument("--target", default=None, help="with --pretrained: target hand")
+    p.add_argument("--pretrained-dir", type=Path, default=None,
+                   help="pretrained package folder (default $G2G_PRETRAINED or g2g/pretrained/)")
     p.add_argument("--obs", type=Path, required=True, help="observation .npz (see `g2g data observe`)")
     p.add_argument("--out", type=Path, required=True, help="translated grasps .npz to write")
     p.add_argument("--samples", type=int, default=1, help="target grasps per source grasp (default 1)")
@@ -447,6 +505,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
                    help="also write a Rerun recording: object, source hand, each sample's bridge trajectory")
     p.set_defaults(func=cmd_translate)
+    pretrained = sub.add_parser("pretrained", help="pretrained checkpoints: list, export a run, build all").add_subparsers(
+        dest="pretrained_command", metavar="ACTION", required=True)
+    p = pretrained.add_parser("list", help="the pretrained (source, target) pairs, their files and sizes")
+    p.add_argument("--dir", type=Path, default=None, help="package folder (default $G2G_PRETRAINED or g2g/pretrained/)")
+    p.add_argument("--json", action="store_true", help="print index.json")
+    p.set_defaults(func=cmd_pretrained_list)
+    p = pretrained.add_parser("export", help="write a trained bridge run's inference weights into the package")
+    p.add_argument("--run", type=Path, required=True, help="bridge stage folder, output_dir holding bridge/, or a sweep run folder")
+    p.add_argument("--dir", type=Path, default=None, help="package folder (default $G2G_PRETRAINED or g2g/pretrained/)")
+    p.add_argument("--note", default="", help="free text stored with the pair (e.g. the cost and the training)")
+    p.add_argument("--fp32", action="store_true", help="store float32 (default: float16 matrices, checked against the run)")
+    p.add_argument("--data", type=Path, default=None, help="data root for the held-out probe grasps (default: the run's)")
+    p.add_argument("--probe-objects", type=int, default=8, help="test objects in the probe (default 8)")
+    p.add_argument("--probe-grasps", type=int, default=8, help="source grasps per probe object (default 8)")
+    p.set_defaults(func=cmd_pretrained_export)
+    p = pretrained.add_parser("build", help="train (a sweep file, resumable) and export every run: the one regeneration command")
+    p.add_argument("file", type=Path, help="sweep file (sweeps/pretrained.toml)")
+    p.add_argument("--dir", type=Path, default=None, help="package folder (default $G2G_PRETRAINED or g2g/pretrained/)")
+    p.add_argument("--smoke", action="store_true", help="the sweep's tiny [smoke] variant")
+    p.add_argument("--out", type=Path, default=None, help="runs root (default $G2G_RUNS or ./runs)")
+    p.add_argument("--workers", type=int, default=1, help="stages run in parallel worker processes (default 1)")
+    p.set_defaults(func=cmd_pretrained_build)
+
     p = sub.add_parser("sweep", help="run a sweep file (sweeps/*.toml): shared stages once, resumable")
     p.add_argument("file", type=Path, help="sweep file, e.g. sweeps/table2.toml")
     p.add_argument("--dry-run", action="store_true", help="print each run's differences and shared stages; run nothing")

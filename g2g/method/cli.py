@@ -5,10 +5,13 @@ Observation files (what ``g2g translate --obs`` reads; ``g2g data observe`` writ
     hand_points    (B, Nh, 3) or (Nh, 3) float   source-hand points, object frame (metres)
     object_points  (No, 3) or (B, No, 3) float   object points, same frame
     source_hand    str                           the observed hand's registered name
-    object_id      str, optional                 id in the run's object set (needed for --physics)
+    object_id      str, optional                 the object's id (needed for --physics and --rerun)
+    object_set     str, optional                 JSON table of the object set holding object_id (``g2g data
+                                                 observe`` writes it; without it the run's own set is used)
     source_g       (B, 9 + dof), optional        the source grasps, when known (for viewers and baselines)
 
-Nh and No must be the run's ``loader.observation.hand_points`` / ``object_points``.
+Nh and No must be the model's ``loader.observation.hand_points`` / ``object_points`` (``g2g data observe
+--pretrained --target T`` uses those of a pretrained pair).
 """
 
 from __future__ import annotations
@@ -98,18 +101,30 @@ def read_observation(path: str | Path, cfg: Any, source_hand: str) -> dict[str, 
     if hand != source_hand:
         raise TranslateError(f"--obs {path}: observes hand {hand!r}, but the run translates from {source_hand!r}")
     out = {"hand_points": torch.as_tensor(hp), "object_points": torch.as_tensor(op), "source_hand": hand,
-           "object_id": str(data["object_id"]) if "object_id" in data else ""}
+           "object_id": str(data["object_id"]) if "object_id" in data else "", "object_set": None}
+    if "object_set" in data:
+        from g2g.config import ConfigError
+        from g2g.objects import object_set_from_table
+
+        try:
+            out["object_set"] = object_set_from_table(json.loads(str(data["object_set"])), f"--obs {path} object_set")
+        except (ValueError, ConfigError) as err:
+            raise TranslateError(f"--obs {path}: unusable object_set ({err})") from None
     if "source_g" in data:
         out["source_g"] = torch.as_tensor(np.asarray(data["source_g"], np.float32))
     return out
 
 
-def translate_command(run: str | Path, obs_path: str | Path, out: str | Path, samples: int = 1, steps: int | None = None,
-                      physics: bool = False, device: str = "auto", seed: int = 0, rerun: str | Path | None = None) -> int:
-    """Translate the grasps of an observation file; write (B, K, 9 + dof) target grasps and, optionally, physics."""
+def translate_command(run: str | Path | None, obs_path: str | Path, out: str | Path, samples: int = 1,
+                      steps: int | None = None, physics: bool = False, device: str = "auto", seed: int = 0,
+                      rerun: str | Path | None = None, pretrained: tuple[str | None, str] | None = None,
+                      pretrained_dir: str | Path | None = None) -> int:
+    """Translate the grasps of an observation file; write (B, K, 9 + dof) target grasps and, optionally, physics.
+
+    The model is a trained run folder (``run``) or a pretrained pair ``(source or None, target)`` (source
+    None: the observation's hand) from the package in ``pretrained_dir`` (default: g2g/pretrained/).
+    """
     from g2g.data.observe import Observation, contact_anchors
-    from g2g.method.runs import read_run_config
-    from g2g.method.translators import load_translator
     from g2g.runtime import resolve_device
     from g2g.translator import TranslationQuery
 
@@ -117,29 +132,36 @@ def translate_command(run: str | Path, obs_path: str | Path, out: str | Path, sa
         raise TranslateError(f"--samples must be >= 1, got {samples}")
     if steps is not None and steps < 1:
         raise TranslateError(f"--steps must be >= 1, got {steps}")
-    stage = find_stage_dir(run)
-    cfg = read_run_config(stage)
-    src_name = Path(cfg.source_hand.spec_path).stem if getattr(cfg.source_hand, "spec_path", "") else cfg.source_hand.name
-    obs = read_observation(obs_path, cfg, src_name)
+    if (run is None) == (pretrained is None):
+        raise TranslateError("give either --run RUN or --pretrained --target HAND")
     dev = resolve_device(device)
-    translator = load_translator(stage, dev, steps=steps)
+    if pretrained is not None:
+        from g2g.method.pretrained import load_pretrained, pretrained_config
+
+        source = pretrained[0] or _observed_hand(obs_path)
+        cfg = pretrained_config(source, pretrained[1], pretrained_dir)
+        obs = read_observation(obs_path, cfg, source)
+        translator = load_pretrained(source, pretrained[1], pretrained_dir, dev, steps=steps)
+    else:
+        from g2g.method.runs import read_run_config
+        from g2g.method.translators import load_translator
+
+        stage = find_stage_dir(run)
+        cfg = read_run_config(stage)
+        src_name = Path(cfg.source_hand.spec_path).stem if getattr(cfg.source_hand, "spec_path", "") else cfg.source_hand.name
+        obs = read_observation(obs_path, cfg, src_name)
+        translator = load_translator(stage, dev, steps=steps)
     B = obs["hand_points"].shape[0]
     objp = obs["object_points"].expand(B, -1, -1) if obs["object_points"].shape[0] == 1 else obs["object_points"]
     ocfg = cfg.loader.observation
     anchors, counts = contact_anchors(objp, obs["hand_points"], ocfg.anchor_threshold, ocfg.num_anchors)
     observation = Observation(obs["hand_points"], obs["object_points"], anchors, counts)
-    obj = None
-    if obs["object_id"]:
-        from g2g.objects import load_object_set
-
-        objects = load_object_set(cfg.objects)
-        if obs["object_id"] in objects.ids():
-            obj = objects.get(obs["object_id"])
+    objects, obj = _observed_object(obs, cfg, obs_path, needed=physics or bool(rerun))
     if physics and obj is None:
-        raise TranslateError(f"--physics needs an object_id of the run's object set in {obs_path}")
+        raise TranslateError(f"--physics needs an object_id of the run's object set (or of the file's object_set) in {obs_path}")
     if rerun and (obj is None or "source_g" not in obs):
-        raise TranslateError(f"--rerun needs object_id (of the run's object set) and source_g in {obs_path} "
-                             "(`g2g data observe` writes both)")
+        raise TranslateError(f"--rerun needs object_id (of the run's object set or the file's object_set) and source_g "
+                             f"in {obs_path} (`g2g data observe` writes both)")
     query = TranslationQuery(obs["object_id"], obj, observation, obs.get("source_g"))
     gen = torch.Generator(device=dev).manual_seed(seed)
     result = translator.translate(query, num_samples=samples, generator=gen, trajectory=bool(rerun))
@@ -152,7 +174,7 @@ def translate_command(run: str | Path, obs_path: str | Path, out: str | Path, sa
             np.savez(fh, **arrays)
     print(f"{B * samples} {translator.target_hand.name} grasps -> {out} ({result.seconds_per_grasp * 1e3:.2f} ms per grasp on {dev})")
     if rerun:
-        _write_rerun(Path(rerun), out, obs, result, translator, cfg)
+        _write_rerun(Path(rerun), out, obs, result, translator, objects)
     if physics:
         from g2g.physics import run_physics_test
 
@@ -166,12 +188,40 @@ def translate_command(run: str | Path, obs_path: str | Path, out: str | Path, sa
     return 0
 
 
-def _write_rerun(rrd: Path, out: Path, obs: dict[str, Any], result: Any, translator: Any, cfg: Any) -> None:
+def _observed_hand(obs_path: str | Path) -> str:
+    """The source_hand an observation file names (for --pretrained without --source)."""
+    path = Path(obs_path)
+    if not path.exists():
+        raise TranslateError(f"--obs {path}: file not found")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return str(data["source_hand"])
+    except KeyError:
+        raise TranslateError(f"--obs {path}: missing key 'source_hand' (give --source HAND or write it)") from None
+    except Exception as err:  # not an npz, or pickled content
+        raise TranslateError(f"--obs {path}: not a readable .npz observation file ({type(err).__name__})") from None
+
+
+def _observed_object(obs: dict[str, Any], cfg: Any, obs_path: str | Path, needed: bool) -> tuple[Any, Any]:
+    """(object set, GraspObject) of the observation's object_id: the file's object_set, else the model's set."""
+    if not obs["object_id"]:
+        return None, None
+    from g2g.objects import ObjectSetError, load_object_set
+
+    try:
+        objects = load_object_set(obs["object_set"] if obs["object_set"] is not None else cfg.objects)
+    except ObjectSetError as err:
+        if needed:
+            raise TranslateError(f"--obs {obs_path}: cannot build the object set of object {obs['object_id']!r} ({err})") from None
+        return None, None
+    return (objects, objects.get(obs["object_id"])) if obs["object_id"] in objects.ids() else (objects, None)
+
+
+def _write_rerun(rrd: Path, out: Path, obs: dict[str, Any], result: Any, translator: Any, objects: Any) -> None:
     """The object, the source hand and every sample's decoded bridge trajectory (timeline bridge_t) in an .rrd."""
     import tempfile
 
     from g2g.eval.evaluate import ObjectTranslations, write_translations
-    from g2g.objects import load_object_set
     from g2g.viz.rerun_log import log_translations
 
     traj = result.trajectory.numpy() if result.trajectory is not None else None
@@ -180,17 +230,23 @@ def _write_rerun(rrd: Path, out: Path, obs: dict[str, Any], result: Any, transla
         tr = ObjectTranslations(obs["object_id"], obs["source_g"].numpy(), result.g.numpy(), result.seconds,
                                 trajectory=traj, bridge_t=np.linspace(0.0, 1.0, steps + 1) if traj is not None else None)
         write_translations(tmp, tr, obs["source_hand"], translator.target_hand.name)
-        log_translations(tmp, rrd, objects=load_object_set(cfg.objects), records=None,
+        log_translations(tmp, rrd, objects=objects, records=None,
                          max_sources=len(result.g), max_samples=result.g.shape[1])
     print(f"rerun recording -> {rrd} (open it with `rerun {rrd}` or `g2g view {rrd}`)")
 
 
-def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: str = "", cfg: Any = None) -> int:
-    """Write an observation file of some stored grasps (``g2g data observe``)."""
+def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: str = "", cfg: Any = None,
+                    pretrained_target: str | None = None, pretrained_dir: str | Path | None = None) -> int:
+    """Write an observation file of some stored grasps (``g2g data observe``).
+
+    The object comes from ``cfg.objects`` (any set: a ``mesh_dir`` of your own meshes too); the
+    observation settings from ``cfg.loader.observation``, or, with ``pretrained_target``, from the
+    pretrained (hand -> target) pair, so that ``g2g translate --pretrained`` accepts the file.
+    """
     from g2g.data.observe import observe
     from g2g.data.storage import load_grasps
     from g2g.hands import load_hand
-    from g2g.objects import load_object_set
+    from g2g.objects import load_object_set, object_set_table
 
     rs = load_grasps(grasps)
     hand = load_hand(hand_name)
@@ -210,11 +266,18 @@ def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: s
         raise TranslateError(f"--rows {rows!r}: selects no grasp of {grasps} ({len(rs)} rows)")
     objects = load_object_set(cfg.objects)
     obj = objects.get(rs.object_id)
-    obs = observe(hand, obj, torch.as_tensor(rs.g[idx]), cfg.loader.observation, seed=cfg.seed)
+    obs_cfg, seed = cfg.loader.observation, cfg.seed
+    if pretrained_target is not None:
+        from g2g.method.pretrained import pretrained_config
+
+        pcfg = pretrained_config(hand.name, pretrained_target, pretrained_dir)
+        obs_cfg, seed = pcfg.loader.observation, pcfg.seed
+    obs = observe(hand, obj, torch.as_tensor(rs.g[idx]), obs_cfg, seed=seed)
     with atomic_path(out) as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, hand_points=obs.hand_points.numpy(), object_points=obs.object_points[0].numpy(),
                      source_hand=np.array(hand.name), object_id=np.array(rs.object_id),
+                     object_set=np.array(json.dumps(object_set_table(cfg.objects))),
                      source_g=np.asarray(rs.g[idx], np.float32))
     print(f"{len(idx)} observed {hand.name} grasps of {rs.object_id} -> {out}")
     return 0

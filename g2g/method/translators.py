@@ -102,12 +102,18 @@ class DiffusionTranslator(_LatentTranslator):
 def load_translator(run_dir: str | Path, device: Any = "cpu", steps: int | None = None,
                     sampler_cfg: Any = None) -> Translator:
     """The translator of a trained bridge or diffusion folder (EMA weights); ``steps`` overrides the sampler's."""
+    from g2g.method.runs import load_latent_stage
+
+    return translator_from_parts(load_latent_stage(run_dir, device), device, steps=steps, sampler_cfg=sampler_cfg)
+
+
+def translator_from_parts(parts: dict[str, Any], device: Any = "cpu", steps: int | None = None,
+                          sampler_cfg: Any = None) -> Translator:
+    """A translator from loaded parts (:func:`g2g.method.runs.load_latent_stage` or a pretrained package)."""
     import dataclasses
 
     from g2g import registry
-    from g2g.method.runs import load_latent_stage
 
-    parts = load_latent_stage(run_dir, device)
     cfg = parts["cfg"]
     if parts["stage"] == "bridge":
         scfg = sampler_cfg or cfg.bridge.sampler

@@ -76,3 +76,19 @@ def test_every_run_config_validates(table: int, smoke: bool) -> None:
         if key and key.group(1) in PENDING:
             pytest.skip(f"config key {key.group(1)!r} not in ExperimentConfig yet (SCHEMA.md): {err}")
         raise
+
+
+@pytest.mark.parametrize("table", sorted(EXPECTED))
+@pytest.mark.parametrize("smoke", [False, True])
+def test_rows_of_a_column_are_different_experiments(table: int, smoke: bool, tmp_path: Path) -> None:
+    """Two rows whose final stage hashes alike would print one number twice (table 6's smoke did: its tiny
+    preset's PointNet encoder made 'Ours (Full)' the PointNet row)."""
+    from g2g.experiments.runner import plan_sweep
+
+    s = parse_sweep(SWEEPS / f"table{table}.toml", smoke=smoke)
+    finals: dict[str, dict[str, str]] = {}
+    for p in plan_sweep(s, s.runs, tmp_path):
+        final = [n for n in p.nodes if n.kind == s.target][-1]
+        seen = finals.setdefault(p.run.column, {})
+        assert final.hash not in seen, f"{p.run.name} repeats {seen.get(final.hash)}"
+        seen[final.hash] = p.run.name

@@ -23,20 +23,50 @@ def _sync() -> None:
         torch.cuda.synchronize()
 
 
-def paper_nets(device: torch.device, local_dim: int = 4, backbone: str = "uvit"):
+#: The sizes the nets are built at: the paper's unless ``--preset`` names a config (its bridge backbone,
+#: latent width, object tokens). Set by :func:`use_preset`.
+SIZES = {"latent": 768, "global": 128, "tokens": 512, "local": 4, "backbone": None}
+
+
+def use_preset(path: str | None) -> dict:
+    """Take the bridge sizes of a config file (e.g. conf/tiny.toml) instead of the paper's."""
+    if path is None:
+        return SIZES
+    from g2g.config import load_config
+    from g2g.experiment import ExperimentConfig
+
+    cfg = load_config(ExperimentConfig, path)
+    SIZES.update({"latent": cfg.vae.latent_dim, "global": cfg.object_encoder.global_dim,
+                  "tokens": cfg.object_encoder.num_tokens, "local": cfg.object_encoder.local_dim,
+                  "backbone": cfg.bridge.backbone})
+    return SIZES
+
+
+def paper_nets(device: torch.device, local_dim: int | None = None, backbone: str = "uvit"):
+    import dataclasses
+
     from g2g.config import make_component_config
     from g2g.method.bridge_stage import BridgeNets
 
+    local_dim = SIZES["local"] if local_dim is None else local_dim
     cfg = make_component_config("backbone", backbone)  # defaults are the paper's sizes
-    nets = BridgeNets(cfg, latent_dim=768, object_global_dim=128, object_local_dim=3 + local_dim, num_anchors=5)
+    preset = SIZES["backbone"]
+    if preset is not None:  # the preset's sizes, carried over to the named backbone where the field exists
+        names = {f.name for f in dataclasses.fields(cfg)}
+        cfg = dataclasses.replace(cfg, **{f.name: getattr(preset, f.name) for f in dataclasses.fields(preset)
+                                          if f.name in names and f.name != "name"})
+    nets = BridgeNets(cfg, latent_dim=SIZES["latent"], object_global_dim=SIZES["global"],
+                      object_local_dim=3 + local_dim, num_anchors=5)
     return nets.to(device), cfg
 
 
-def condition(n: int, device: torch.device, tokens: int = 512, local_dim: int = 4):
+def condition(n: int, device: torch.device, tokens: int | None = None, local_dim: int | None = None):
     from g2g.models.condition import BridgeCondition
 
+    tokens = SIZES["tokens"] if tokens is None else tokens
+    local_dim = SIZES["local"] if local_dim is None else local_dim
     g = torch.Generator(device="cpu").manual_seed(0)
-    glob = torch.randn(1, 128, generator=g).to(device).expand(n, -1)
+    glob = torch.randn(1, SIZES["global"], generator=g).to(device).expand(n, -1)
     loc = torch.randn(1, tokens, 3 + local_dim, generator=g).to(device).expand(n, -1, -1)
     anc = torch.randn(n, 5, 3, generator=g).to(device) * 0.05
     return BridgeCondition(object_global=glob, object_local=loc, anchors=anc)
@@ -64,7 +94,7 @@ def bench_inference(batches: list[int], steps: int, device: torch.device, repeat
            "steps": steps, "rows": []}
     for B in batches:
         cond = condition(B, device)
-        z0 = torch.randn(B, 768, device=device)
+        z0 = torch.randn(B, SIZES["latent"], device=device)
         res = {}
         for mode in ("fp32", "bf16"):
             ctx = torch.autocast(device.type, dtype=torch.bfloat16) if mode == "bf16" else torch.autocast(device.type, enabled=False)
@@ -105,7 +135,7 @@ def bench_train_step(batch: int, device: torch.device, repeats: int = 5, backbon
     gsrc, gtgt = torch.randn(batch, 29), torch.randn(batch, 25)  # human and allegro g; the pose cost reads g[:, :9]
     ds = planner.cost.descriptor(_Grasps(gsrc.to(device)))
     dt = planner.cost.descriptor(_Grasps(gtgt.to(device)))
-    z0, z1 = torch.randn(batch, 768, device=device), torch.randn(batch, 768, device=device)
+    z0, z1 = torch.randn(batch, SIZES["latent"], device=device), torch.randn(batch, SIZES["latent"], device=device)
     rows = []
     for k in range(repeats + 2):
         _sync(); t0 = time.perf_counter()
@@ -156,11 +186,16 @@ def inference(argv: list[str] | None = None) -> dict:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--backbones", nargs="+", default=["uvit"], help="uvit (the paper's design) and/or uvit_cached")
     ap.add_argument("--compile", action="store_true", help="also time torch.compile'd nets")
+    ap.add_argument("--preset", default=None, help="take the bridge sizes of this config (e.g. conf/tiny.toml)")
+    ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = leave)")
     args = ap.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    use_preset(args.preset)
     device = _device()
     runs = [bench_inference(args.batches, s, device, args.repeats, b, c)
             for b in args.backbones for c in ((False, True) if args.compile else (False,)) for s in args.steps]
-    return {"device": str(device), "runs": runs}
+    return {"device": str(device), "preset": args.preset, "runs": runs}
 
 
 @benchmark("train_step", "P4: paper-size bridge training step (OT coupling included), seconds and shares")
@@ -170,7 +205,9 @@ def train_step(argv: list[str] | None = None) -> dict:
     ap.add_argument("--batch", type=int, default=512)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--backbones", nargs="+", default=["uvit"], help="uvit (the paper's design) and/or uvit_cached")
+    ap.add_argument("--preset", default=None, help="take the bridge sizes of this config (e.g. conf/tiny.toml)")
     args = ap.parse_args(argv)
+    use_preset(args.preset)
     device = _device()
     rows = [bench_train_step(args.batch, device, args.repeats, b) for b in args.backbones]
     for r in rows:

@@ -14,13 +14,7 @@ from g2g.models.uvit import UViT, UViTConfig
 Z, DG, DL, M, K = 8, 7, 3 + 5, 6, 5
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Small ops on a shared 2-core machine: intra-op threads only spin against other processes."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def tiny_uvit(**kw) -> UViTConfig:

@@ -12,13 +12,7 @@ from g2g.models.pvcnn import PVCNNConfig, PVCNNEncoder, devoxelize, normalised_v
 TINY = PVCNNConfig(channels=[8, 8, 16], layers=[1, 2, 1], resolutions=[8, 4, 4], point_mlp=32, head=[16, 8])
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Small ops on a shared 2-core machine: intra-op threads only spin against other processes."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_paper_size_feature_is_1472() -> None:

@@ -14,13 +14,7 @@ TINY = ObjectEncoderConfig(num_tokens=16, neighbours=8, global_dim=16, local_dim
                            decoder_hidden=[64], points_per_token=8, coarse_points=32)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Small ops on a shared 2-core machine: intra-op threads only spin against other processes."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def shapes(n: int = 128, seed: int = 0) -> torch.Tensor:

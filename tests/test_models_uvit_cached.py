@@ -16,12 +16,7 @@ from g2g.models.uvit_cached import CachedUViT, CachedUViTConfig
 Z, DG, DL, M, K = 8, 7, 3 + 5, 6, 5
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def tiny(**kw) -> CachedUViTConfig:

@@ -16,13 +16,7 @@ from g2g.models.vae import HandVAE, VAEConfig, g_statistics
 TINY_PVCNN = PVCNNConfig(name="pvcnn", channels=[8, 16], layers=[1, 1], resolutions=[8, 4], point_mlp=32, head=[16], pooled_blocks=[0])
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Small ops on a shared 2-core machine: intra-op threads only spin against other processes."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def tiny_cfg(**kw) -> VAEConfig:

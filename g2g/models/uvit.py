@@ -113,9 +113,9 @@ class Block(nn.Module):
         return self.norm2(x + self.mlp(x))
 
 
-@register("backbone", "uvit", config=UViTConfig)
-class UViT(nn.Module):
-    """U-ViT over [time, hand latent, global object, local object tokens, anchors]: forward(t, z, cond) -> (B, num_outputs, Z)."""
+class TokenInputs(nn.Module):
+    """The U-ViTs' input projections, type embeddings and output heads (shared by :class:`UViT` and the cached
+    variant): a subclass builds its blocks between :meth:`__init__` and :meth:`finish`."""
 
     def __init__(self, cfg: UViTConfig, latent_dim: int, object_global_dim: int, object_local_dim: int,
                  num_anchors: int = 5, num_outputs: int = 1) -> None:
@@ -132,13 +132,46 @@ class UViT(nn.Module):
         self.local_in = nn.Linear(object_local_dim, D)
         self.anchor_in = nn.Linear(3, D)
         self.type_embed = nn.Parameter(torch.zeros(len(TOKEN_TYPES), D))
+
+    def finish(self) -> None:
+        """Final norm and heads, then the weight initialisation (after the subclass's blocks)."""
+        self.norm = nn.LayerNorm(self.cfg.dim)
+        self.heads = nn.ModuleList(nn.Linear(self.cfg.dim, self.latent_dim) for _ in range(self.num_outputs))
+        self.apply(_init_weights)
+        nn.init.trunc_normal_(self.type_embed, std=0.02)
+
+    def step_tokens(self, t: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """The step-dependent tokens [time, hand] (B, 2, D)."""
+        t = batch_times(t, z.shape[0], z.device)
+        te = self.time_embed(sinusoidal_embedding(t * self.cfg.time_scale, self.cfg.dim).to(z.dtype))
+        return torch.stack([te + self.type_embed[0], self.hand_in(z) + self.type_embed[1]], dim=1)
+
+    def condition_tokens(self, cond: BridgeCondition) -> torch.Tensor:
+        """The condition tokens [global object, M local object, k anchors] (B, 1 + M + k, D)."""
+        if cond.anchors.shape[1:] != (self.num_anchors, 3):
+            raise ValueError(f"U-ViT built for {self.num_anchors} anchors (B, k, 3), got {tuple(cond.anchors.shape)}")
+        s = self.cfg.xyz_scale
+        local = torch.cat([cond.object_local[..., :3] * s, cond.object_local[..., 3:]], dim=-1)
+        groups = [self.global_in(cond.object_global)[:, None], self.local_in(local), self.anchor_in(cond.anchors * s)]
+        return torch.cat([g + self.type_embed[2 + i] for i, g in enumerate(groups)], dim=1)
+
+    def readout(self, hand_token: torch.Tensor) -> torch.Tensor:
+        """(B, D) final hand token -> (B, num_outputs, Z)."""
+        h = self.norm(hand_token)
+        return torch.stack([head(h) for head in self.heads], dim=1)
+
+
+@register("backbone", "uvit", config=UViTConfig)
+class UViT(TokenInputs):
+    """U-ViT over [time, hand latent, global object, local object tokens, anchors]: forward(t, z, cond) -> (B, num_outputs, Z)."""
+
+    def __init__(self, cfg: UViTConfig, latent_dim: int, object_global_dim: int, object_local_dim: int,
+                 num_anchors: int = 5, num_outputs: int = 1) -> None:
+        super().__init__(cfg, latent_dim, object_global_dim, object_local_dim, num_anchors, num_outputs)
         self.in_blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.depth // 2))
         self.mid_block = Block(cfg)
         self.out_blocks = nn.ModuleList(Block(cfg, skip=cfg.skips) for _ in range(cfg.depth // 2))
-        self.norm = nn.LayerNorm(D)
-        self.heads = nn.ModuleList(nn.Linear(D, latent_dim) for _ in range(num_outputs))
-        self.apply(_init_weights)
-        nn.init.trunc_normal_(self.type_embed, std=0.02)
+        self.finish()
 
     def num_tokens(self, num_local: int) -> int:
         """Sequence length for ``num_local`` local object tokens: 1 + 1 + 1 + M + k."""
@@ -146,17 +179,7 @@ class UViT(nn.Module):
 
     def tokens(self, t: torch.Tensor, z: torch.Tensor, cond: BridgeCondition) -> torch.Tensor:
         """The embedded input sequence (B, num_tokens(M), D)."""
-        B = z.shape[0]
-        t = batch_times(t, B, z.device)
-        if cond.anchors.shape[1:] != (self.num_anchors, 3):
-            raise ValueError(f"U-ViT built for {self.num_anchors} anchors (B, k, 3), got {tuple(cond.anchors.shape)}")
-        s = self.cfg.xyz_scale
-        local = cond.object_local
-        local = torch.cat([local[..., :3] * s, local[..., 3:]], dim=-1)
-        te = self.time_embed(sinusoidal_embedding(t * self.cfg.time_scale, self.cfg.dim).to(z.dtype))
-        groups = [te[:, None], self.hand_in(z)[:, None], self.global_in(cond.object_global)[:, None],
-                  self.local_in(local), self.anchor_in(cond.anchors * s)]
-        return torch.cat([g + self.type_embed[i] for i, g in enumerate(groups)], dim=1)
+        return torch.cat([self.step_tokens(t, z), self.condition_tokens(cond)], dim=1)
 
     def forward(self, t: torch.Tensor, z: torch.Tensor, cond: BridgeCondition) -> torch.Tensor:
         """t (B,) in [0, 1] (or a scalar), z (B, Z), cond -> (B, num_outputs, Z) read from the hand token."""
@@ -168,8 +191,7 @@ class UViT(nn.Module):
         x = self.mid_block(x)
         for blk in self.out_blocks:
             x = blk(x, skips.pop() if self.cfg.skips else None)
-        h = self.norm(x[:, 1])
-        return torch.stack([head(h) for head in self.heads], dim=1)
+        return self.readout(x[:, 1])
 
 
 def _init_weights(m: nn.Module) -> None:

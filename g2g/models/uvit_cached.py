@@ -24,12 +24,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from g2g.models.condition import BridgeCondition
-from g2g.models.layers import batch_times, sinusoidal_embedding
-from g2g.models.uvit import Block, UViTConfig, _init_weights
+from g2g.models.uvit import Block, TokenInputs, UViTConfig
 from g2g.registry import register
-
-QUERY_TYPES = ("time", "hand")
-CONTEXT_TYPES = ("object_global", "object_local", "anchor")
 
 
 @dataclass
@@ -80,45 +76,26 @@ class QueryBlock(nn.Module):
 
 
 @register("backbone", "uvit_cached", config=CachedUViTConfig)
-class CachedUViT(nn.Module):
+class CachedUViT(TokenInputs):
     """U-ViT whose condition tokens form a step-independent context stream: forward(t, z, cond) -> (B, num_outputs, Z)."""
 
     def __init__(self, cfg: UViTConfig, latent_dim: int, object_global_dim: int, object_local_dim: int,
                  num_anchors: int = 5, num_outputs: int = 1) -> None:
-        super().__init__()
-        if object_local_dim < 3:
-            raise ValueError("object_local_dim counts the xyz channels: it must be at least 3")
-        self.cfg = cfg
-        self.latent_dim, self.num_anchors, self.num_outputs = latent_dim, num_anchors, num_outputs
-        self.object_global_dim, self.object_local_dim = object_global_dim, object_local_dim
-        D, half = cfg.dim, cfg.depth // 2
-        self.time_embed = nn.Sequential(nn.Linear(D, 4 * D), nn.SiLU(), nn.Linear(4 * D, D))
-        self.hand_in = nn.Linear(latent_dim, D)
-        self.global_in = nn.Linear(object_global_dim, D)
-        self.local_in = nn.Linear(object_local_dim, D)
-        self.anchor_in = nn.Linear(3, D)
-        self.type_embed = nn.Parameter(torch.zeros(len(QUERY_TYPES) + len(CONTEXT_TYPES), D))
+        super().__init__(cfg, latent_dim, object_global_dim, object_local_dim, num_anchors, num_outputs)
+        half = cfg.depth // 2
         # context stream: a plain stack (no step input), one output per query block
         self.context_blocks = nn.ModuleList(Block(cfg) for _ in range(2 * half + 1))
         self.in_blocks = nn.ModuleList(QueryBlock(cfg) for _ in range(half))
         self.mid_block = QueryBlock(cfg)
         self.out_blocks = nn.ModuleList(QueryBlock(cfg, skip=cfg.skips) for _ in range(half))
-        self.norm = nn.LayerNorm(D)
-        self.heads = nn.ModuleList(nn.Linear(D, latent_dim) for _ in range(num_outputs))
-        self.apply(_init_weights)
-        nn.init.trunc_normal_(self.type_embed, std=0.02)
+        self.finish()
 
     def _query_blocks(self) -> list[QueryBlock]:
         return [*self.in_blocks, self.mid_block, *self.out_blocks]
 
     def context(self, cond: BridgeCondition) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """Per query block, the context's cached (keys, values): the whole cost that does not depend on the step."""
-        if cond.anchors.shape[1:] != (self.num_anchors, 3):
-            raise ValueError(f"U-ViT built for {self.num_anchors} anchors (B, k, 3), got {tuple(cond.anchors.shape)}")
-        s = self.cfg.xyz_scale
-        local = torch.cat([cond.object_local[..., :3] * s, cond.object_local[..., 3:]], dim=-1)
-        groups = [self.global_in(cond.object_global)[:, None], self.local_in(local), self.anchor_in(cond.anchors * s)]
-        c = torch.cat([g + self.type_embed[len(QUERY_TYPES) + i] for i, g in enumerate(groups)], dim=1)
+        c = self.condition_tokens(cond)
         kvs = []
         for ctx_block, q_block in zip(self.context_blocks, self._query_blocks()):
             c = ctx_block(c)
@@ -127,10 +104,7 @@ class CachedUViT(nn.Module):
 
     def query(self, t: torch.Tensor, z: torch.Tensor, kvs: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
         """The per-step part: time and hand tokens through the query stream -> (B, num_outputs, Z)."""
-        B = z.shape[0]
-        t = batch_times(t, B, z.device)
-        te = self.time_embed(sinusoidal_embedding(t * self.cfg.time_scale, self.cfg.dim).to(z.dtype))
-        x = torch.stack([te + self.type_embed[0], self.hand_in(z) + self.type_embed[1]], dim=1)
+        x = self.step_tokens(t, z)
         half = len(self.in_blocks)
         skips = []
         for i, blk in enumerate(self.in_blocks):
@@ -139,8 +113,7 @@ class CachedUViT(nn.Module):
         x = self.mid_block(x, kvs[half])
         for i, blk in enumerate(self.out_blocks):
             x = blk(x, kvs[half + 1 + i], skips.pop() if self.cfg.skips else None)
-        h = self.norm(x[:, 1])
-        return torch.stack([head(h) for head in self.heads], dim=1)
+        return self.readout(x[:, 1])
 
     def forward(self, t: torch.Tensor, z: torch.Tensor, cond: BridgeCondition) -> torch.Tensor:
         """t (B,) in [0, 1] (or a scalar), z (B, Z), cond -> (B, num_outputs, Z) read from the hand token."""

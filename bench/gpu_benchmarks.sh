@@ -11,8 +11,8 @@ export PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/g2g-gpu-bench}; mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 b() { local name=$1 limit=$2; shift 2; echo "== $name"; timeout "$limit" python3 -m g2g bench --out "$OUT/$name.json" "$@" || echo "!! $name exited $?"; }
-b inference 240 inference -- --batches 1 64 512 --steps 100 10 --repeats 2 --backbones uvit uvit_cached
-b train_step 90 train_step -- --batch 512 --repeats 5 --backbones uvit uvit_cached
-b costs 60 costs -- --device cuda --batch 256 --reps 5
-b iou6 60 iou6 -- --device cuda --root data/g2g-default --objects box_000 cylinder_000 sphere_000 torus_000 bottle_000 cone_000 --pairs 6
-b inference_compiled 150 inference -- --batches 512 --steps 100 --repeats 2 --backbones uvit uvit_cached --compile
+b inference 200 inference -- --batches 1 64 512 --steps 100 10 --repeats 1 --backbones uvit uvit_cached
+b train_step 70 train_step -- --batch 512 --repeats 3 --backbones uvit uvit_cached
+b costs 45 costs -- --device cuda --batch 256 --reps 5
+b iou6 45 iou6 -- --device cuda --root data/g2g-default --objects box_000 cylinder_000 sphere_000 torus_000 bottle_000 cone_000 --pairs 6
+b inference_compiled 100 inference -- --batches 512 --steps 100 --repeats 1 --backbones uvit uvit_cached --compile

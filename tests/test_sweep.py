@@ -208,6 +208,25 @@ def test_runner_reuses_shared_stages_and_skips_done(tmp_path: Path) -> None:
     assert "k8.HA" in plan and "eval.samples_per_grasp=8" in plan and "done" in plan and "shared with" in plan
 
 
+def test_a_run_folder_is_written_when_its_stages_are_done(tmp_path: Path) -> None:
+    """A user watching a long sweep (or one that is killed) sees each finished row at once, not at the end."""
+    sweep = parse_sweep(write(tmp_path, SWEEP))
+    log = tmp_path / "calls.log"
+    stages = fake_stages(log)
+    seen: list[bool] = []
+    first_run = sweep.runs[0].name
+    plain_eval = stages["eval"]
+
+    def eval_and_look(cfg, stage_dir, inputs):  # each later eval looks for the first run's metrics.json
+        seen.append((tmp_path / "runs" / "s" / first_run / "metrics.json").exists())
+        return plain_eval(cfg, stage_dir, inputs)
+
+    stages["eval"] = eval_and_look
+    out = run_sweep(sweep, sweep.runs, tmp_path / "runs", stages=stages, log=lambda s: None)
+    assert out.ok and len(out.runs_done) == 6 and sorted(set(out.runs_done)) == sorted(out.runs_done)
+    assert seen[0] is False and any(seen[1:]), seen
+
+
 def test_runner_parallel_workers_and_failures(tmp_path: Path) -> None:
     sweep = parse_sweep(write(tmp_path, SWEEP))
     log = tmp_path / "calls.log"

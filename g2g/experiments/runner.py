@@ -233,11 +233,17 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
     def blocked(i: str) -> bool:
         return any(c.id in outcome.failed or blocked(c.id) for c in nodes[i].inputs.values())
 
+    written: set[str] = set()
+
     def finish(i: str, err: BaseException | None, result: dict[str, Any] | None) -> None:
         if err is None:
             results[i] = result or {}
             outcome.ran.append(i)
             log(f"  done  {i}")
+            for p in planned:  # a run's folder (metrics.json) as soon as all its stages are done, not at the end
+                if p.run.name not in written and all(n.id in results for n in p.nodes):
+                    _write_run(sweep, p, results, store, outcome)
+                    written.add(p.run.name)
         else:
             outcome.failed[i] = f"{type(err).__name__}: {err}"
             log(f"  FAIL  {i}: {outcome.failed[i]} (log: {store / i / 'log.txt'})")
@@ -283,7 +289,8 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
                     finish(i, err, None if err else fut.result())
 
     for p in planned:
-        _write_run(sweep, p, results, store, outcome)
+        if p.run.name not in written:
+            _write_run(sweep, p, results, store, outcome)
     return outcome
 
 

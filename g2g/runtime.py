@@ -75,8 +75,9 @@ def dist_info() -> DistInfo:
 def die_with_parent() -> None:
     """Make this (worker) process exit when its parent dies, even by SIGKILL.
 
-    Linux: prctl(PR_SET_PDEATHSIG, SIGTERM). Elsewhere (or if prctl is unavailable) a daemon thread
-    polls the parent's pid and exits the process once it has changed.
+    Linux: prctl(PR_SET_PDEATHSIG, SIGTERM). Always also a daemon thread that polls the parent's pid every
+    second and exits the process once it has changed: the only guard where prctl is unavailable, and the
+    backstop where a library imported later (SAPIEN, torch) handles or blocks SIGTERM.
     """
     import signal
     import threading
@@ -87,10 +88,8 @@ def die_with_parent() -> None:
 
         libc = ctypes.CDLL(None, use_errno=True)
         PR_SET_PDEATHSIG = 1
-        if libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0:
-            if os.getppid() != parent:  # the parent died before prctl took effect
-                os._exit(1)
-            return
+        if libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0 and os.getppid() != parent:
+            os._exit(1)  # the parent died before prctl took effect
     except (OSError, AttributeError):
         pass
 

@@ -175,7 +175,7 @@ def _kill_parent_and_check_children(parent: subprocess.Popen, children: list[int
     parent.send_signal(signal.SIGKILL)
     parent.wait()
     for child in children:
-        for _ in range(50):
+        for _ in range(100):  # 10 s: SIGTERM at once, or the watch thread within ~1 s on a loaded machine
             try:
                 os.kill(child, 0)
             except ProcessLookupError:

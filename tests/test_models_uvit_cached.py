@@ -12,8 +12,7 @@ from g2g.config import make_component_config
 from g2g.method.bridge_stage import BridgeNets
 from g2g.models.condition import BridgeCondition
 from g2g.models.uvit_cached import CachedUViT, CachedUViTConfig
-
-Z, DG, DL, M, K = 8, 7, 3 + 5, 6, 5
+from test_models_bridge import DG, DL, K, Z, inputs  # tests/ is on sys.path under pytest
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -21,13 +20,6 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 def tiny(**kw) -> CachedUViTConfig:
     return CachedUViTConfig(**{"depth": 2, "dim": 32, "heads": 4, "attn_dropout": 0.0, **kw})
-
-
-def inputs(B: int = 3, seed: int = 0):
-    gen = torch.Generator().manual_seed(seed)
-    cond = BridgeCondition(torch.randn(B, DG, generator=gen), torch.randn(B, M, DL, generator=gen) * 0.1,
-                           torch.randn(B, K, 3, generator=gen) * 0.05)
-    return torch.rand(B, generator=gen), torch.randn(B, Z, generator=gen), cond
 
 
 def test_bind_equals_forward_at_every_step() -> None:

@@ -11,7 +11,10 @@ forward + backward of both nets; shares of OT, data (bridge sampling) and networ
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
+from dataclasses import dataclass
+from typing import Any
 
 import torch
 
@@ -23,62 +26,62 @@ def _sync() -> None:
         torch.cuda.synchronize()
 
 
-#: The sizes the nets are built at: the paper's unless ``--preset`` names a config (its bridge backbone,
-#: latent width, object tokens). Set by :func:`use_preset`.
-SIZES = {"latent": 768, "global": 128, "tokens": 512, "local": 4, "backbone": None}
+@dataclass(frozen=True)
+class NetSizes:
+    """What the benchmarked nets are built at: the paper's by default, a config's with :func:`preset_sizes`."""
+
+    latent: int = 768
+    global_dim: int = 128
+    tokens: int = 512
+    local_dim: int = 4
+    backbone: Any = None
+    """A backbone config whose fields override the named backbone's defaults where the field exists."""
 
 
-def use_preset(path: str | None) -> dict:
-    """Take the bridge sizes of a config file (e.g. conf/tiny.toml) instead of the paper's."""
+def preset_sizes(path: str | None) -> NetSizes:
+    """The bridge sizes of a config file (e.g. conf/tiny.toml); the paper's without one."""
     if path is None:
-        return SIZES
+        return NetSizes()
     from g2g.config import load_config
     from g2g.experiment import ExperimentConfig
 
     cfg = load_config(ExperimentConfig, path)
-    SIZES.update({"latent": cfg.vae.latent_dim, "global": cfg.object_encoder.global_dim,
-                  "tokens": cfg.object_encoder.num_tokens, "local": cfg.object_encoder.local_dim,
-                  "backbone": cfg.bridge.backbone})
-    return SIZES
+    return NetSizes(latent=cfg.vae.latent_dim, global_dim=cfg.object_encoder.global_dim,
+                    tokens=cfg.object_encoder.num_tokens, local_dim=cfg.object_encoder.local_dim,
+                    backbone=cfg.bridge.backbone)
 
 
-def paper_nets(device: torch.device, local_dim: int | None = None, backbone: str = "uvit"):
-    import dataclasses
-
+def paper_nets(device: torch.device, sizes: NetSizes = NetSizes(), backbone: str = "uvit"):
     from g2g.config import make_component_config
     from g2g.method.bridge_stage import BridgeNets
 
-    local_dim = SIZES["local"] if local_dim is None else local_dim
     cfg = make_component_config("backbone", backbone)  # defaults are the paper's sizes
-    preset = SIZES["backbone"]
-    if preset is not None:  # the preset's sizes, carried over to the named backbone where the field exists
-        names = {f.name for f in dataclasses.fields(cfg)}
-        cfg = dataclasses.replace(cfg, **{f.name: getattr(preset, f.name) for f in dataclasses.fields(preset)
-                                          if f.name in names and f.name != "name"})
-    nets = BridgeNets(cfg, latent_dim=SIZES["latent"], object_global_dim=SIZES["global"],
-                      object_local_dim=3 + local_dim, num_anchors=5)
+    if sizes.backbone is not None:  # the preset's sizes, carried over to the named backbone where the field exists
+        names = {f.name for f in dataclasses.fields(cfg)} - {"name"}
+        cfg = dataclasses.replace(cfg, **{f.name: getattr(sizes.backbone, f.name)
+                                          for f in dataclasses.fields(sizes.backbone) if f.name in names})
+    nets = BridgeNets(cfg, latent_dim=sizes.latent, object_global_dim=sizes.global_dim,
+                      object_local_dim=3 + sizes.local_dim, num_anchors=5)
     return nets.to(device), cfg
 
 
-def condition(n: int, device: torch.device, tokens: int | None = None, local_dim: int | None = None):
+def condition(n: int, device: torch.device, sizes: NetSizes = NetSizes()):
     from g2g.models.condition import BridgeCondition
 
-    tokens = SIZES["tokens"] if tokens is None else tokens
-    local_dim = SIZES["local"] if local_dim is None else local_dim
     g = torch.Generator(device="cpu").manual_seed(0)
-    glob = torch.randn(1, SIZES["global"], generator=g).to(device).expand(n, -1)
-    loc = torch.randn(1, tokens, 3 + local_dim, generator=g).to(device).expand(n, -1, -1)
+    glob = torch.randn(1, sizes.global_dim, generator=g).to(device).expand(n, -1)
+    loc = torch.randn(1, sizes.tokens, 3 + sizes.local_dim, generator=g).to(device).expand(n, -1, -1)
     anc = torch.randn(n, 5, 3, generator=g).to(device) * 0.05
     return BridgeCondition(object_global=glob, object_local=loc, anchors=anc)
 
 
 @torch.no_grad()
 def bench_inference(batches: list[int], steps: int, device: torch.device, repeats: int = 3,
-                    backbone: str = "uvit", compile: bool = False) -> dict:
+                    backbone: str = "uvit", compile: bool = False, sizes: NetSizes = NetSizes()) -> dict:
     from g2g import registry
     from g2g.config import make_component_config
 
-    nets, _ = paper_nets(device, backbone=backbone)
+    nets, _ = paper_nets(device, sizes, backbone)
     nets.eval()
     if compile:  # whole-module compile of each net; the drift functions call the compiled modules
         for name in ("v", "s"):
@@ -93,8 +96,8 @@ def bench_inference(batches: list[int], steps: int, device: torch.device, repeat
     out = {"backbone": backbone, "compiled": compile, "params_per_net": sum(p.numel() for p in nets.parameters()) // 2,
            "steps": steps, "rows": []}
     for B in batches:
-        cond = condition(B, device)
-        z0 = torch.randn(B, SIZES["latent"], device=device)
+        cond = condition(B, device, sizes)
+        z0 = torch.randn(B, sizes.latent, device=device)
         res = {}
         for mode in ("fp32", "bf16"):
             ctx = torch.autocast(device.type, dtype=torch.bfloat16) if mode == "bf16" else torch.autocast(device.type, enabled=False)
@@ -122,20 +125,21 @@ def bench_inference(batches: list[int], steps: int, device: torch.device, repeat
     return out
 
 
-def bench_train_step(batch: int, device: torch.device, repeats: int = 5, backbone: str = "uvit") -> dict:
+def bench_train_step(batch: int, device: torch.device, repeats: int = 5, backbone: str = "uvit",
+                     sizes: NetSizes = NetSizes()) -> dict:
     from g2g.bridge.sf2m import sf2m_loss, sf2m_targets
     from g2g.costs.pose import PoseCost
     from g2g.ot import OTPlanner
 
-    nets, _ = paper_nets(device, backbone=backbone)
+    nets, _ = paper_nets(device, sizes, backbone)
     nets.train()
     opt = torch.optim.Adam(nets.parameters(), lr=2e-4)
     planner = OTPlanner(PoseCost())
-    cond = condition(batch, device)
+    cond = condition(batch, device, sizes)
     gsrc, gtgt = torch.randn(batch, 29), torch.randn(batch, 25)  # human and allegro g; the pose cost reads g[:, :9]
     ds = planner.cost.descriptor(_Grasps(gsrc.to(device)))
     dt = planner.cost.descriptor(_Grasps(gtgt.to(device)))
-    z0, z1 = torch.randn(batch, SIZES["latent"], device=device), torch.randn(batch, SIZES["latent"], device=device)
+    z0, z1 = torch.randn(batch, sizes.latent, device=device), torch.randn(batch, sizes.latent, device=device)
     rows = []
     for k in range(repeats + 2):
         _sync(); t0 = time.perf_counter()
@@ -170,8 +174,6 @@ class _Grasps:
         return int(self.g.shape[0])
 
 
-
-
 def _device() -> torch.device:
     torch.backends.cuda.matmul.allow_tf32 = True
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -191,9 +193,9 @@ def inference(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
-    use_preset(args.preset)
+    sizes = preset_sizes(args.preset)
     device = _device()
-    runs = [bench_inference(args.batches, s, device, args.repeats, b, c)
+    runs = [bench_inference(args.batches, s, device, args.repeats, b, c, sizes)
             for b in args.backbones for c in ((False, True) if args.compile else (False,)) for s in args.steps]
     return {"device": str(device), "preset": args.preset, "runs": runs}
 
@@ -207,9 +209,9 @@ def train_step(argv: list[str] | None = None) -> dict:
     ap.add_argument("--backbones", nargs="+", default=["uvit"], help="uvit (the paper's design) and/or uvit_cached")
     ap.add_argument("--preset", default=None, help="take the bridge sizes of this config (e.g. conf/tiny.toml)")
     args = ap.parse_args(argv)
-    use_preset(args.preset)
+    sizes = preset_sizes(args.preset)
     device = _device()
-    rows = [bench_train_step(args.batch, device, args.repeats, b) for b in args.backbones]
+    rows = [bench_train_step(args.batch, device, args.repeats, b, sizes) for b in args.backbones]
     for r in rows:
         print(r, flush=True)
     return {"device": str(device), **rows[0], "rows": rows}

@@ -40,16 +40,16 @@ def test_query_attention_against_explicit_softmax() -> None:
     blk = net.mid_block
     x, c = torch.randn(2, 2, 32), torch.randn(2, 9, 32)
     D, H = 32, 4
-    W, bias = blk.qkv.weight, blk.qkv.bias
+    W, bias = blk.attn.qkv.weight, blk.attn.qkv.bias
     xn, cn = blk.norm1(x), blk.norm1(c)
     q = (xn @ W[:D].T).reshape(2, 2, H, D // H).transpose(1, 2)
     keys = torch.cat([xn @ W[D:2 * D].T, cn @ W[D:2 * D].T], 1).reshape(2, 11, H, D // H).transpose(1, 2)
     vals = torch.cat([xn @ W[2 * D:].T, cn @ W[2 * D:].T], 1).reshape(2, 11, H, D // H).transpose(1, 2)
     att = torch.softmax(q @ keys.transpose(-1, -2) / math.sqrt(D // H), -1) @ vals
-    x1 = x + blk.proj(att.transpose(1, 2).reshape(2, 2, D))
+    x1 = x + blk.attn.proj(att.transpose(1, 2).reshape(2, 2, D))
     expected = x1 + blk.mlp(blk.norm2(x1))
     assert bias is None
-    assert torch.allclose(blk(x, blk.context_kv(c)), expected, atol=1e-5)
+    assert torch.allclose(blk(x, kv=blk.context_kv(c)), expected, atol=1e-5)
 
 
 def test_depends_on_every_input_and_trains_every_parameter() -> None:

@@ -69,8 +69,12 @@ class UViTConfig(ComponentConfig):
     """Anchor and local-token coordinates (metres) are multiplied by this before their projection."""
 
 
+KV = tuple[torch.Tensor, torch.Tensor]
+
+
 class Attention(nn.Module):
-    """Multi-head self-attention through F.scaled_dot_product_attention."""
+    """Multi-head self-attention through F.scaled_dot_product_attention; with ``kv`` the queries also attend to
+    extra keys and values (the cached context of :mod:`g2g.models.uvit_cached`)."""
 
     def __init__(self, dim: int, heads: int, qkv_bias: bool, attn_dropout: float, dropout: float) -> None:
         super().__init__()
@@ -82,15 +86,25 @@ class Attention(nn.Module):
         self.proj = nn.Linear(dim, dim)
         self.proj_drop = nn.Dropout(dropout)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def kv(self, c: torch.Tensor) -> KV:
+        """Keys and values (B, H, T_c, D/H) of tokens c (B, T_c, D), through this layer's projection."""
+        B, T, D = c.shape
+        w, b = self.qkv.weight[D:], None if self.qkv.bias is None else self.qkv.bias[D:]
+        k, v = F.linear(c, w, b).reshape(B, T, 2, self.heads, D // self.heads).permute(2, 0, 3, 1, 4)
+        return k, v
+
+    def forward(self, x: torch.Tensor, kv: KV | None = None) -> torch.Tensor:
         B, T, D = x.shape
         q, k, v = self.qkv(x).reshape(B, T, 3, self.heads, D // self.heads).permute(2, 0, 3, 1, 4)
+        if kv is not None:
+            k, v = torch.cat([k, kv[0]], dim=2), torch.cat([v, kv[1]], dim=2)
         out = F.scaled_dot_product_attention(q, k, v, dropout_p=self.attn_dropout if self.training else 0.0)
         return self.proj_drop(self.proj(out.transpose(1, 2).reshape(B, T, D)))
 
 
 class Block(nn.Module):
-    """Transformer block; with ``skip`` it first fuses a long-skip input: Linear(cat[x, skip])."""
+    """Transformer block; with ``skip`` it first fuses a long-skip input: Linear(cat[x, skip]); with ``kv`` its
+    attention also reads those keys and values (from :meth:`context_kv`)."""
 
     def __init__(self, cfg: UViTConfig, skip: bool = False) -> None:
         super().__init__()
@@ -103,13 +117,17 @@ class Block(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(D, hidden), nn.GELU(), nn.Dropout(cfg.dropout), nn.Linear(hidden, D), nn.Dropout(cfg.dropout))
         self.pre_norm = cfg.norm == "pre"
 
-    def forward(self, x: torch.Tensor, skip: torch.Tensor | None = None) -> torch.Tensor:
+    def context_kv(self, c: torch.Tensor) -> KV:
+        """Keys and values of context tokens c as this block's attention sees them (normed first if pre-norm)."""
+        return self.attn.kv(self.norm1(c) if self.pre_norm else c)
+
+    def forward(self, x: torch.Tensor, skip: torch.Tensor | None = None, kv: KV | None = None) -> torch.Tensor:
         if self.skip_linear is not None:
             x = self.skip_linear(torch.cat([x, skip], dim=-1))
         if self.pre_norm:
-            x = x + self.attn(self.norm1(x))
+            x = x + self.attn(self.norm1(x), kv)
             return x + self.mlp(self.norm2(x))
-        x = self.norm1(x + self.attn(x))
+        x = self.norm1(x + self.attn(x, kv))
         return self.norm2(x + self.mlp(x))
 
 

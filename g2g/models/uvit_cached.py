@@ -20,59 +20,16 @@ from dataclasses import dataclass
 from typing import Callable
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from g2g.models.condition import BridgeCondition
-from g2g.models.uvit import Block, TokenInputs, UViTConfig
+from g2g.models.uvit import KV, Block, TokenInputs, UViTConfig
 from g2g.registry import register
 
 
 @dataclass
 class CachedUViTConfig(UViTConfig):
     """U-ViT sizes for both streams (defaults: the paper's 12 x 512, 8 heads)."""
-
-
-class QueryBlock(nn.Module):
-    """Pre- or post-norm block whose attention reads its own tokens and a layer's cached context keys/values."""
-
-    def __init__(self, cfg: UViTConfig, skip: bool = False) -> None:
-        super().__init__()
-        D = cfg.dim
-        self.heads, self.attn_dropout = cfg.heads, cfg.attn_dropout
-        self.skip_linear = nn.Linear(2 * D, D) if skip else None
-        self.norm1 = nn.LayerNorm(D)
-        self.qkv = nn.Linear(D, 3 * D, bias=cfg.qkv_bias)
-        self.proj = nn.Linear(D, D)
-        self.proj_drop = nn.Dropout(cfg.dropout)
-        self.norm2 = nn.LayerNorm(D)
-        hidden = int(D * cfg.mlp_ratio)
-        self.mlp = nn.Sequential(nn.Linear(D, hidden), nn.GELU(), nn.Dropout(cfg.dropout), nn.Linear(hidden, D), nn.Dropout(cfg.dropout))
-        self.pre_norm = cfg.norm == "pre"
-
-    def context_kv(self, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Keys and values (B, H, T_c, D/H) of context tokens c (B, T_c, D), through this block's projection."""
-        B, T, D = c.shape
-        c = self.norm1(c) if self.pre_norm else c
-        w_kv, b_kv = self.qkv.weight[D:], None if self.qkv.bias is None else self.qkv.bias[D:]
-        k, v = F.linear(c, w_kv, b_kv).reshape(B, T, 2, self.heads, D // self.heads).permute(2, 0, 3, 1, 4)
-        return k, v
-
-    def _attend(self, x: torch.Tensor, kv: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
-        B, T, D = x.shape
-        q, k, v = self.qkv(x).reshape(B, T, 3, self.heads, D // self.heads).permute(2, 0, 3, 1, 4)
-        k, v = torch.cat([k, kv[0]], dim=2), torch.cat([v, kv[1]], dim=2)
-        out = F.scaled_dot_product_attention(q, k, v, dropout_p=self.attn_dropout if self.training else 0.0)
-        return self.proj_drop(self.proj(out.transpose(1, 2).reshape(B, T, D)))
-
-    def forward(self, x: torch.Tensor, kv: tuple[torch.Tensor, torch.Tensor], skip: torch.Tensor | None = None) -> torch.Tensor:
-        if self.skip_linear is not None:
-            x = self.skip_linear(torch.cat([x, skip], dim=-1))
-        if self.pre_norm:
-            x = x + self._attend(self.norm1(x), kv)
-            return x + self.mlp(self.norm2(x))
-        x = self.norm1(x + self._attend(x, kv))
-        return self.norm2(x + self.mlp(x))
 
 
 @register("backbone", "uvit_cached", config=CachedUViTConfig)
@@ -85,15 +42,16 @@ class CachedUViT(TokenInputs):
         half = cfg.depth // 2
         # context stream: a plain stack (no step input), one output per query block
         self.context_blocks = nn.ModuleList(Block(cfg) for _ in range(2 * half + 1))
-        self.in_blocks = nn.ModuleList(QueryBlock(cfg) for _ in range(half))
-        self.mid_block = QueryBlock(cfg)
-        self.out_blocks = nn.ModuleList(QueryBlock(cfg, skip=cfg.skips) for _ in range(half))
+        # query stream: the same blocks, whose attention also reads the context's cached keys/values
+        self.in_blocks = nn.ModuleList(Block(cfg) for _ in range(half))
+        self.mid_block = Block(cfg)
+        self.out_blocks = nn.ModuleList(Block(cfg, skip=cfg.skips) for _ in range(half))
         self.finish()
 
-    def _query_blocks(self) -> list[QueryBlock]:
+    def _query_blocks(self) -> list[Block]:
         return [*self.in_blocks, self.mid_block, *self.out_blocks]
 
-    def context(self, cond: BridgeCondition) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    def context(self, cond: BridgeCondition) -> list[KV]:
         """Per query block, the context's cached (keys, values): the whole cost that does not depend on the step."""
         c = self.condition_tokens(cond)
         kvs = []
@@ -102,17 +60,17 @@ class CachedUViT(TokenInputs):
             kvs.append(q_block.context_kv(c))
         return kvs
 
-    def query(self, t: torch.Tensor, z: torch.Tensor, kvs: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
+    def query(self, t: torch.Tensor, z: torch.Tensor, kvs: list[KV]) -> torch.Tensor:
         """The per-step part: time and hand tokens through the query stream -> (B, num_outputs, Z)."""
         x = self.step_tokens(t, z)
         half = len(self.in_blocks)
         skips = []
         for i, blk in enumerate(self.in_blocks):
-            x = blk(x, kvs[i])
+            x = blk(x, kv=kvs[i])
             skips.append(x)
-        x = self.mid_block(x, kvs[half])
+        x = self.mid_block(x, kv=kvs[half])
         for i, blk in enumerate(self.out_blocks):
-            x = blk(x, kvs[half + 1 + i], skips.pop() if self.cfg.skips else None)
+            x = blk(x, skips.pop() if self.cfg.skips else None, kv=kvs[half + 1 + i])
         return self.readout(x[:, 1])
 
     def forward(self, t: torch.Tensor, z: torch.Tensor, cond: BridgeCondition) -> torch.Tensor:

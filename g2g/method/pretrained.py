@@ -309,7 +309,7 @@ def export_run(run: str | os.PathLike, folder: str | os.PathLike | None = None, 
     from g2g.method.translators import translator_from_parts
 
     stage, run_folder = find_bridge_run(run)
-    read_summary(stage)
+    summary = read_summary(stage)  # also: a finished stage
     meta = json.loads((stage / "stage.json").read_text())
     if meta.get("stage") != "bridge":
         raise PretrainedError(f"--run {run}: a {meta.get('stage')} run; pretrained packages hold bridges")
@@ -359,7 +359,6 @@ def export_run(run: str | os.PathLike, folder: str | os.PathLike | None = None, 
         diff = compare_translators(reference, load_pretrained(src, tgt, root), cfg)
     probe = _write_probe(root / f"probe-{src}-{tgt}.npz", cfg, Path(data_root or stage_cfg.data.root),
                          probe_objects, probe_grasps)
-    summary = read_summary(stage)
     entry.update({
         "probe": f"probe-{src}-{tgt}.npz" if probe else None, "probe_size": probe,
         "max_abs_diff": diff, "tolerance": tolerance, "run": str(Path(run).resolve()), "note": note,

@@ -95,6 +95,21 @@ def _simplify(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
     return best
 
 
+def fit_mesh(mesh: trimesh.Trimesh, size: float, max_faces: int, convex_tolerance: float) -> tuple[trimesh.Trimesh, float, bool]:
+    """Scale to ``size`` (largest extent, m), simplify past ``max_faces`` (then re-scale), centre the centre of
+    mass at the origin: (mesh, total scale, whether it is convex within ``convex_tolerance`` of its hull)."""
+    scale = size / float(np.max(mesh.extents))
+    mesh.apply_scale(scale)
+    if max_faces and len(mesh.faces) > max_faces:
+        mesh = _simplify(mesh, max_faces)
+        again = size / float(np.max(mesh.extents))
+        mesh.apply_scale(again)
+        scale *= again
+    mesh.apply_translation(-mesh.center_mass)
+    convex = float(mesh.convex_hull.volume) <= float(mesh.volume) * (1.0 + convex_tolerance)
+    return mesh, scale, convex
+
+
 @register("object_set", "mesh_dir", config=MeshDirConfig)
 class MeshDirObjectSet(ObjectSet):
     """Meshes from a folder, rescaled to a target size."""
@@ -160,14 +175,8 @@ class MeshDirObjectSet(ObjectSet):
         mesh = prepare_mesh(raw, str(path), repair=cfg.repair, remesh_resolution=cfg.remesh_resolution)
         repair = mesh.metadata.get("g2g_repair", "")
         volume_in = float(mesh.metadata["g2g_volume_in"])
-        scale = cfg.target_size / float(np.max(mesh.extents))
-        mesh.apply_scale(scale)
         faces_before = len(mesh.faces)
-        if cfg.max_faces and len(mesh.faces) > cfg.max_faces:
-            mesh = _simplify(mesh, cfg.max_faces)
-            again = cfg.target_size / float(np.max(mesh.extents))
-            mesh.apply_scale(again)
-            scale *= again
+        mesh, scale, convex = fit_mesh(mesh, cfg.target_size, cfg.max_faces, cfg.convex_tolerance)
         change = float(mesh.volume) / (volume_in * scale**3) - 1.0 if volume_in > 0 else float("nan")
         notes = [repair] if repair else []
         if len(mesh.faces) != faces_before:
@@ -179,9 +188,6 @@ class MeshDirObjectSet(ObjectSet):
                 f"{path}: {'; '.join(notes)}, more than remesh_max_volume_change = {cfg.remesh_max_volume_change:g} "
                 "(walls thinner than a voxel? raise objects.remesh_resolution); expected a mesh the remesh keeps"
             )
-        mesh.apply_translation(-mesh.center_mass)
-        hull_volume = float(mesh.convex_hull.volume)
-        convex = hull_volume <= float(mesh.volume) * (1.0 + cfg.convex_tolerance)
         obj = GraspObject(oid, mesh, shape="mesh", convex=convex, config=cfg, source=str(path))
         obj.coacd_preprocess = "auto"
         obj.repaired = bool(repair)

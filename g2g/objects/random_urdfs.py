@@ -250,7 +250,7 @@ class RandomURDFsObjectSet(ObjectSet):
         return "test" if self._numbers[id] % self.config.test_every == 1 else "train"
 
     def _build(self, id: str) -> GraspObject:
-        from g2g.objects.mesh_dir import _simplify
+        from g2g.objects.mesh_dir import fit_mesh
 
         cfg = self.config
         n = self._numbers[id]
@@ -260,11 +260,6 @@ class RandomURDFsObjectSet(ObjectSet):
         mesh = prepare_mesh(fuse_pieces(pieces, f"random_urdfs {id} ({obj_path})"), f"random_urdfs {id}", repair=False)
         size = float(np.max(mesh.extents))
         want = cfg.target_size if cfg.target_size > 0 else float(np.clip(size, cfg.min_size, cfg.max_size))
-        mesh.apply_scale(want / size)
-        if cfg.max_faces and len(mesh.faces) > cfg.max_faces:
-            mesh = _simplify(mesh, cfg.max_faces)
-            mesh.apply_scale(want / float(np.max(mesh.extents)))
-        mesh.apply_translation(-mesh.center_mass)
-        convex = float(mesh.convex_hull.volume) <= float(mesh.volume) * (1.0 + cfg.convex_tolerance)
+        mesh, _, convex = fit_mesh(mesh, want, cfg.max_faces, cfg.convex_tolerance)
         params = {"number": n, "urdf_scale": scale.tolist(), "urdf_size": size, "scale": want / size}
         return GraspObject(id, mesh, shape="blob", convex=convex, config=cfg, source=str(urdf), params=params)

@@ -3,6 +3,7 @@
     python bench/bench_flips.py --root data/g2g-default --n 100            # the default protocol
     python bench/bench_flips.py --set relax_steps=0                          # the old protocol (before)
     python bench/bench_flips.py --set substeps=4 --set position_iterations=16
+    python bench/bench_flips.py --ensemble 5                                 # majority verdicts of 1, 3, 5 runs
 
 Takes ``--n`` stored grasps per hand (uniformly at random over the dataset's grasp files, seed
 ``--seed``; passing and failing ones alike), judges them with the base config (the defaults plus
@@ -10,7 +11,9 @@ Takes ``--n`` stored grasps per hand (uniformly at random over the dataset's gra
 base: the paper's success and the strict success. Variants: twice the substeps; half the control
 step at the same physical time (all step counts doubled); twice the solver position iterations;
 object density x0.5 and x2 (the push is mass x accel, so it scales along). Prints a markdown table
-and, with ``--out``, writes the verdicts as JSON.
+and, with ``--out``, writes the verdicts as JSON. ``--ensemble K`` judges every grasp with K runs
+(PhysicsTestConfig.ensemble) and reports the flips of the majority verdict of the first k runs for
+every odd k <= K (the runs of a smaller ensemble are the first runs of a larger one).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from g2g.physics import PhysicsTestConfig, run_physics_tests, start_pool
+from g2g.physics.record import majority_verdict
 
 
 def variants(b: PhysicsTestConfig) -> dict[str, PhysicsTestConfig]:
@@ -80,33 +84,37 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--set", action="append", default=[], help="base-config override key=value")
+    ap.add_argument("--ensemble", type=int, default=1, help="runs per grasp (odd); flips reported for every odd k <= this")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
 
     from g2g.hands import load_hand
     from g2g.objects import load_object_set
 
-    base = dataclasses.replace(PhysicsTestConfig(workers=args.workers), **_parse_set(args.set))
+    base = dataclasses.replace(PhysicsTestConfig(workers=args.workers), **_parse_set(args.set), ensemble=args.ensemble)
     objs = load_object_set(json.loads((args.root / "manifest.json").read_text()).get("object_set", "procedural"))
     start_pool(args.workers)
     result = {"base": dataclasses.asdict(base), "hands": {}}
     print(f"base: {' '.join(args.set) or 'defaults'}; {args.n} grasps per hand from {args.root}")
-    print("| hand | variant | success % | strict % | flips (paper) | flips (strict) | CPU s |")
+    print("| hand | variant | success % | strict % | flips (paper) | flips (strict) | time |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for h in args.hands:
         hand = load_hand(h)
         jobs = [(objs.get(o), g) for o, g in sample(args.root, h, args.n, args.seed)]
         verdicts = {}
         for name, cfg in variants(base).items():
-            t = time.process_time()
             w = time.perf_counter()
             recs = [r for rs in run_physics_tests(hand, jobs, cfg) for r in rs]
-            verdicts[name] = (np.array([r.success for r in recs]), np.array([r.strict_success for r in recs]))
-            s0, t0 = verdicts["base"]
-            s, st = verdicts[name]
-            print(f"| {h} | {name} | {100 * s.mean():.0f} | {100 * st.mean():.0f} | {int((s != s0).sum())} | "
-                  f"{int((st != t0).sum())} | wall {time.perf_counter() - w:.0f} s |", flush=True)
-            result["hands"].setdefault(h, {})[name] = {"success": s.tolist(), "strict": st.tolist()}
+            for k in range(1, args.ensemble + 1, 2):
+                key = name if args.ensemble == 1 else f"{name} (k={k})"
+                v = np.array([majority_verdict(r.runs[:k]) if r.runs else (False, False) for r in recs])
+                verdicts[key] = (v[:, 0], v[:, 1])
+                s0, t0 = verdicts["base" if args.ensemble == 1 else f"base (k={k})"]
+                s, st = verdicts[key]
+                print(f"| {h} | {key} | {100 * s.mean():.0f} | {100 * st.mean():.0f} | {int((s != s0).sum())} | "
+                      f"{int((st != t0).sum())} | wall {time.perf_counter() - w:.0f} s |", flush=True)
+                result["hands"].setdefault(h, {})[key] = {"success": s.tolist(), "strict": st.tolist()}
+            result["hands"][h][f"{name} runs"] = [r.runs for r in recs]
     if args.out:
         args.out.write_text(json.dumps(result))
 

@@ -7,6 +7,13 @@ from dataclasses import dataclass
 #: Push directions, in this order everywhere (records, displacement vectors).
 DIRECTIONS: tuple[str, ...] = ("+x", "-x", "+y", "-y", "+z", "-z")
 
+#: Hand root shift directions of ensemble runs 1, 2, ... (the same for every ensemble size, so a
+#: larger ensemble extends a smaller one): the six axes in opposite pairs, then the cube diagonals.
+ENSEMBLE_DIRECTIONS: tuple[tuple[float, float, float], ...] = (
+    (1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1),
+    (1, 1, 1), (-1, -1, -1), (1, -1, 1), (-1, 1, -1), (1, 1, -1), (-1, -1, 1), (-1, 1, 1), (1, -1, -1),
+)
+
 
 @dataclass
 class PhysicsTestConfig:
@@ -125,6 +132,12 @@ class PhysicsTestConfig:
     early_pass: bool = False
     """Opt-in speed-up, NOT the paper's protocol: end a push after >= 20 steps once displacement + 3 x speed x remaining time < threshold/4."""
 
+    ensemble: int = 1
+    """Verdict by majority over this many runs of each grasp (odd): run 0 is the grasp as stored, run m >= 1 has the hand root shifted by `ensemble_jitter` along a fixed direction (ENSEMBLE_DIRECTIONS). 1 = the paper's single run. Settling picks one of several nearby contact configurations for grasps that need it to find their contacts, so one run's verdict on such a grasp is a coin toss that any solver change re-tosses; the majority is the verdict's mode (k x the cost; physics README, "Verdict flips")."""
+
+    ensemble_jitter: float = 0.0005
+    """Hand root shift (m) of ensemble runs m >= 1: well below the stored grasps' own millimetres of overlap."""
+
     batch_size: int = 16
     """Grasps per task sent to a worker process (each grasp still gets its own fresh scene)."""
 
@@ -141,4 +154,8 @@ class PhysicsTestConfig:
             friction=">=0", density=">0", object_linear_damping=">=0", object_angular_damping=">=0",
             position_iterations=">=1", velocity_iterations=">=0", contact_offset=">=0",
             max_depenetration_velocity=">0", bounce_threshold=">=0", flung_distance=">0", batch_size=">=1", workers=">=0",
+            ensemble=">=1", ensemble_jitter=">=0",
         )
+        if self.ensemble % 2 == 0 or self.ensemble > len(ENSEMBLE_DIRECTIONS) + 1:
+            raise ValueError(f"'ensemble' must be an odd number from 1 to {len(ENSEMBLE_DIRECTIONS) + 1}, "
+                             f"got {self.ensemble!r}")

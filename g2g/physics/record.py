@@ -61,6 +61,8 @@ class PhysicsRecord:
     """Hand name."""
     settle_steps: int = 0
     """Control steps the settling took."""
+    runs: str = ""
+    """One letter per run of the ensemble (cfg.ensemble; 1 = the paper's single run), run 0 first: S = strictly successful, P = passed the six pushes only, F = failed ('' = never simulated). success = a majority passed (S or P), strict_success = a majority S; the other fields come from the first run that agrees with both verdicts."""
     detail: str = ""
     """Extra information for 'invalid_grasp' / 'sim_error' (the error message)."""
 
@@ -83,6 +85,18 @@ class PhysicsRecord:
             if k in kw and kw[k] is None:
                 kw[k] = math.nan
         return cls(**kw)
+
+
+def run_letter(success: bool, strict_success: bool) -> str:
+    """A run's letter in PhysicsRecord.runs."""
+    return "S" if strict_success else ("P" if success else "F")
+
+
+def majority_verdict(runs: str) -> tuple[bool, bool]:
+    """(success, strict_success) of an ensemble from its run letters: a strict majority of passes / of S."""
+    passed = sum(c in "SP" for c in runs)
+    strict = runs.count("S")
+    return 2 * passed > len(runs), 2 * strict > len(runs)
 
 
 def success_rate(records: Iterable[PhysicsRecord]) -> float:

@@ -16,6 +16,7 @@ default to 0.1 rad. Joints that touch nothing keep their grasp value as target.
 from __future__ import annotations
 
 import atexit
+import dataclasses
 import hashlib
 import math
 import os
@@ -28,9 +29,9 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from g2g.physics.config import PhysicsTestConfig
+from g2g.physics.config import ENSEMBLE_DIRECTIONS, PhysicsTestConfig
 from g2g.runtime import cache_dir, cpu_count
-from g2g.physics.record import PhysicsRecord, strict_verdict
+from g2g.physics.record import PhysicsRecord, majority_verdict, run_letter, strict_verdict
 from g2g.physics.sim import HandSpec, ObjectSpec, run_chunk, worker_init
 
 # ---------------------------------------------------------------------- specs from models
@@ -293,15 +294,17 @@ def run_physics_tests(hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTe
         if len(idx) == 0:
             continue
         ospec = object_spec(obj, cfg)
-        for s in range(0, len(idx), bs):
-            rows = idx[s:s + bs]
-            args = (hspec, ospec, cfg, prep.root7[rows], prep.q_init[rows], prep.q_target[rows])
-            # submit at once: workers simulate while the next object's torch prep runs here
-            tasks.append((j, rows, pool.submit(run_chunk, *args) if pool is not None else args))
+        for m in range(cfg.ensemble):
+            root7 = ensemble_roots(prep.root7, m, cfg.ensemble_jitter)
+            for s in range(0, len(idx), bs):
+                rows = idx[s:s + bs]
+                args = (hspec, ospec, cfg, root7[rows], prep.q_init[rows], prep.q_target[rows])
+                # submit at once: workers simulate while the next object's torch prep runs here
+                tasks.append((j, rows, m, pool.submit(run_chunk, *args) if pool is not None else args))
 
     results = []
     broken = False
-    for _, rows, item in tasks:
+    for _, rows, _, item in tasks:
         if pool is None:
             results.append(run_chunk(*item))
             continue
@@ -315,20 +318,50 @@ def run_physics_tests(hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTe
     if broken:
         shutdown_pool()
 
-    for (j, rows, _), res in zip(tasks, results):
+    runs: dict[tuple[int, int], list[PhysicsRecord]] = {}  # (job, row) -> one record per ensemble run
+    for (j, rows, _, _), res in zip(tasks, results):
         for i, r in zip(rows, res):
-            rec = out[j][i]
-            rec.reason = r.get("reason", "sim_error")
-            rec.success = rec.reason == "ok"
-            rec.detail = r.get("detail", "")
-            rec.displacement = [float(x) for x in r.get("displacement", [math.nan] * 6)]
-            for k in ("settle_displacement", "settle_rotation", "joint_error"):
-                setattr(rec, k, float(r.get(k, math.nan)))
-            rec.num_contacts = int(r.get("num_contacts", 0))
-            rec.settle_steps = int(r.get("settle_steps", 0))
-            rec.strict_success, rec.strict_reason = strict_verdict(
-                rec.success, rec.penetration, rec.settle_displacement, rec.settle_rotation, cfg)
+            runs.setdefault((j, int(i)), []).append(_run_record(out[j][i], r, cfg))
+    for (j, i), recs in runs.items():
+        out[j][i] = majority(recs)
     return out
+
+
+def ensemble_roots(root7: np.ndarray, run: int, jitter: float) -> np.ndarray:
+    """Hand root poses of ensemble run ``run``: run 0 as stored, run m >= 1 shifted by ``jitter`` along direction m."""
+    if run == 0:
+        return root7
+    d = np.asarray(ENSEMBLE_DIRECTIONS[run - 1], dtype=np.float64)
+    shifted = root7.copy()
+    shifted[:, :3] += jitter * d / np.linalg.norm(d)
+    return shifted
+
+
+def _run_record(base: PhysicsRecord, r: dict, cfg: PhysicsTestConfig) -> PhysicsRecord:
+    """One simulated run's record: the measurements made outside the simulator (base) plus the worker's result."""
+    rec = dataclasses.replace(base)
+    rec.reason = r.get("reason", "sim_error")
+    rec.success = rec.reason == "ok"
+    rec.detail = r.get("detail", "")
+    rec.displacement = [float(x) for x in r.get("displacement", [math.nan] * 6)]
+    for k in ("settle_displacement", "settle_rotation", "joint_error"):
+        setattr(rec, k, float(r.get(k, math.nan)))
+    rec.num_contacts = int(r.get("num_contacts", 0))
+    rec.settle_steps = int(r.get("settle_steps", 0))
+    rec.strict_success, rec.strict_reason = strict_verdict(
+        rec.success, rec.penetration, rec.settle_displacement, rec.settle_rotation, cfg)
+    rec.runs = run_letter(rec.success, rec.strict_success)
+    return rec
+
+
+def majority(runs: list[PhysicsRecord]) -> PhysicsRecord:
+    """The ensemble's record: success and strict success by majority of the runs, the measurements and
+    reasons of the first run that agrees with both verdicts (one always does: more passes than S runs
+    means a P run, and so on)."""
+    letters = "".join(r.runs for r in runs)
+    success, strict_success = majority_verdict(letters)
+    rep = next(r for r in runs if r.success == success and r.strict_success == strict_success)
+    return dataclasses.replace(rep, runs=letters)
 
 
 def run_physics_test(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig | None = None,

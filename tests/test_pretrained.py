@@ -24,11 +24,12 @@ from test_method_pipeline import fake_dataset, tiny_overrides  # tests/ is on sy
 SMALL_BRIDGE = ["bridge.backbone.hidden=64", "bridge.backbone.blocks=2", "bridge.backbone.time_dim=32"]
 
 # Physics success (fraction of translated held-out probe grasps passing the six-push test) that each committed
-# pair must reach. Measured on the committed human -> allegro pair: 33 / 64 = 51.6 % (8 test objects x 8
-# grasps, one sample each; docs/RESULTS.md); the bound leaves room for floating-point differences between
-# machines. H -> S and S -> A join REQUIRED_PAIRS when they are trained (issue 14).
-MIN_SUCCESS: float | None = 0.40
-REQUIRED_PAIRS = {("human", "allegro")}
+# pair must reach. Measured on the committed checkpoints (8 test objects x 8 grasps, one sample each;
+# docs/RESULTS.md): human -> allegro 33 / 64 = 51.6 %, human -> shadow 15 / 64 = 23.4 %, shadow -> allegro
+# 29 / 64 = 45.3 %; the bounds leave room for floating-point differences between machines.
+MIN_SUCCESS: dict[tuple[str, str], float] = {("human", "allegro"): 0.40, ("human", "shadow"): 0.15,
+                                             ("shadow", "allegro"): 0.35}
+REQUIRED_PAIRS = set(MIN_SUCCESS)
 
 
 @pytest.fixture(scope="module")
@@ -240,7 +241,7 @@ def test_committed_checkpoints_translate_held_out_objects_that_pass_physics():
     assert pt.package_bytes(COMMITTED) <= pt.BUDGET_MB * 1e6, pt.size_report(COMMITTED)
     pairs = set(pt.available_pairs(COMMITTED))
     assert REQUIRED_PAIRS <= pairs, pairs
-    assert MIN_SUCCESS is not None, "set MIN_SUCCESS to the measured success rate of the committed checkpoints"
+    assert pairs <= set(MIN_SUCCESS), f"set MIN_SUCCESS for {pairs - set(MIN_SUCCESS)} to its measured success rate"
     for source, target in sorted(pairs):
         entry = pt.resolve(source, target, COMMITTED)
         assert entry["probe"], f"{source} -> {target}: exported without held-out probe grasps"
@@ -260,4 +261,5 @@ def test_committed_checkpoints_translate_held_out_objects_that_pass_physics():
             records = run_physics_test(tr.target_hand, obj, out, cfg.physics)
             passed += sum(bool(r.success) for r in records)
             total += len(records)
-        assert passed / total >= MIN_SUCCESS, f"{source} -> {target}: {passed}/{total} passed, want >= {MIN_SUCCESS:.0%}"
+        want = MIN_SUCCESS[(source, target)]
+        assert passed / total >= want, f"{source} -> {target}: {passed}/{total} passed, want >= {want:.0%}"

@@ -175,6 +175,16 @@ def test_hashes_share_what_is_equal() -> None:
     assert e["data_source"].id == a["data_target"].id and e["vae_target"].id == a["vae_source"].id
     # worker counts do not change results
     assert {n.label: n.id for n in run_graph(cfg("physics.workers=7"))} == {k: v.id for k, v in a.items()}
+    # fields added later hash as before they existed at their neutral value (HASH_NEUTRAL), and count otherwise
+    from g2g.experiments.stages import SPECS as specs, config_view, stage_hash
+    from g2g.config import to_dict
+    tree = to_dict(cfg())
+    old_tree = dict(tree, physics={k: v for k, v in tree["physics"].items() if not k.startswith("ensemble")})
+    assert stage_hash("eval", config_view(tree, specs["eval"]), {}) == stage_hash("eval", config_view(old_tree, specs["eval"]), {})
+    ids = lambda *s: {n.label: n.id for n in run_graph(cfg(*s))}  # noqa: E731
+    assert ids("physics.ensemble_jitter=0.001") == ids()
+    assert ids("physics.ensemble=3")["eval"] != ids()["eval"]
+    assert ids("physics.ensemble=3", "physics.ensemble_jitter=0.001")["eval"] != ids("physics.ensemble=3")["eval"]
     vae_only = run_graph(cfg(), target="vae_eval")
     assert [n.kind for n in vae_only] == ["data", "vae", "vae_eval"]
 

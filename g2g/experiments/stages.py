@@ -66,6 +66,14 @@ SPECS: dict[str, StageSpec] = {
                         exclude=("eval.oracle", "eval.physics_workers", "physics.workers")),
 }
 
+#: Fields added after stage stores existed, at the value that reproduces what ran before they existed:
+#: dotted path -> neutral value. At that value the field is left out of stage hashes, so adding it does not
+#: orphan the stages already computed. A neutral value must never change; a new behaviour gets a new value.
+HASH_NEUTRAL: dict[str, Any] = {"physics.ensemble": 1}
+
+#: Fields that cannot matter while other fields have given values: dotted path -> {path: value}.
+HASH_IRRELEVANT: dict[str, dict[str, Any]] = {"physics.ensemble_jitter": {"physics.ensemble": 1}}
+
 #: Stage kind -> function. Real ones: data (g2g.data synthesis), eval and oracle (g2g.eval.evaluate).
 #: The method stages (vae, vae_eval, object_encoder, fit_*, translate) are filled in by the method.
 STAGES: dict[str, StageFn] = {}
@@ -121,6 +129,12 @@ def config_view(cfg_tree: dict[str, Any], spec: StageSpec, hand: Any = None) -> 
             if path == key:
                 view[key] = None
             elif path.startswith(key + ".") and isinstance(view[key], dict):
+                _drop(view[key], path[len(key) + 1:])
+    unhashed = [p for p, v in HASH_NEUTRAL.items() if get_path(cfg_tree, p) == v]
+    unhashed += [p for p, when in HASH_IRRELEVANT.items() if all(get_path(cfg_tree, g) == v for g, v in when.items())]
+    for path in unhashed:
+        for key in list(view):
+            if path.startswith(key + ".") and isinstance(view[key], dict):
                 _drop(view[key], path[len(key) + 1:])
     return view
 

@@ -299,6 +299,15 @@ def _write_probe(path: Path, cfg: Any, data_root: Path, objects: int, grasps: in
     return {"objects": len(set(ids)), "grasps": len(ids)}
 
 
+def _portable(path: str | os.PathLike) -> str:
+    """A run's path for the index: relative to the working directory when inside it (no machine paths in the package)."""
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(p)
+
+
 def export_run(run: str | os.PathLike, folder: str | os.PathLike | None = None, note: str = "", fp32: bool = False,
                data_root: str | os.PathLike | None = None, probe_objects: int = 8, probe_grasps: int = 8,
                tolerance: float = FP16_TOLERANCE, log: Callable[[str], None] = print) -> dict[str, Any]:
@@ -361,7 +370,7 @@ def export_run(run: str | os.PathLike, folder: str | os.PathLike | None = None, 
                          probe_objects, probe_grasps)
     entry.update({
         "probe": f"probe-{src}-{tgt}.npz" if probe else None, "probe_size": probe,
-        "max_abs_diff": diff, "tolerance": tolerance, "run": str(Path(run).resolve()), "note": note,
+        "max_abs_diff": diff, "tolerance": tolerance, "run": _portable(run), "note": note,
         "exported": time.strftime("%Y-%m-%d %H:%M:%S"), "train_steps": summary.get("trainer", {}).get("step"),
         "params": {"bridge": _numel(parts["nets"]), "source_vae": _numel(parts["src_vae"]),
                    "target_vae": _numel(parts["tgt_vae"]), "encoder": _numel(parts["encoder"])},

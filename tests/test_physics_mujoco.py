@@ -26,3 +26,13 @@ def test_mujoco_agrees_on_constructed_cases(tmp_path):
     assert [r.strict_reason for r in mj] == ["ok", "failed", "penetration"] == [r.strict_reason for r in sp]
     assert mj[1].reason == "no_contact" and max(mj[0].displacement) < cfg.threshold
     assert [r.to_dict() for r in mj] == [r.to_dict() for r in run_mujoco_test(hand, obj, g, cfg)]  # deterministic
+
+
+def test_mujoco_ensemble(tmp_path):
+    hand, obj = TinyHand(tmp_path), Cylinder(tmp_path)
+    g = np.stack([grasp(POWER), grasp(POWER, t=(0.11, 0.0, -R))])
+    one = run_mujoco_test(hand, obj, g, PhysicsTestConfig(workers=1))
+    three = run_mujoco_test(hand, obj, g, PhysicsTestConfig(workers=1, ensemble=3))
+    assert [r.runs for r in one] == ["S", "F"] and [r.runs for r in three] == ["SSS", "FFF"]
+    assert [r.success for r in three] == [True, False]
+    assert three[0].displacement == one[0].displacement  # a unanimous ensemble reports run 0

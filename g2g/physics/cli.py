@@ -23,7 +23,7 @@ import numpy as np
 
 from g2g.atomic import atomic_write_text
 from g2g.physics.config import PhysicsTestConfig
-from g2g.physics.record import PhysicsRecord, success_rate
+from g2g.physics.record import PhysicsRecord, strict_success_rate, success_rate
 
 
 class GraspFileError(ValueError):
@@ -128,13 +128,19 @@ def physics_test_command(hand: str, object_set_cfg: Any, grasps_file: Path, cfg:
     if json_out:
         print(json.dumps({
             "hand": hand, "grasps_file": str(grasps_file), "records_file": str(out),
-            "num_grasps": len(records), "success_rate": rate, "per_object": per_object,
+            "num_grasps": len(records), "success_rate": rate,
+            "strict_success_rate": strict_success_rate(records), "per_object": per_object,
             "records": [r.to_dict() for r in records],
         }))
     else:
         for oid, row in per_object.items():
             print(f"  {oid:<24} {row['num_grasps']:6d} grasps  success {100 * row['success_rate']:6.2f}%")
-        print(f"{hand}: {len(records)} grasps, success rate {100 * rate:.2f}%  -> {out}")
+        strict = strict_success_rate(records)
+        print(f"{hand}: {len(records)} grasps, success rate {100 * rate:.2f}%, strict {100 * strict:.2f}%  -> {out}")
+        if cfg.ensemble > 1:
+            mixed = sum(1 for r in records if len(set(c in "SP" for c in r.runs)) > 1)
+            print(f"  ensemble of {cfg.ensemble} runs: {mixed} grasps with mixed verdicts (a coin toss under "
+                  f"{1000 * cfg.ensemble_jitter:g} mm shifts)")
         if n_err:
             print(f"warning: {n_err} grasps hit a simulator error (reason 'sim_error')", file=sys.stderr)
     return 3 if n_err else 0

@@ -26,7 +26,7 @@ import numpy as np
 
 from g2g.frames import rpy_to_matrix
 from g2g.physics.config import PhysicsTestConfig
-from g2g.physics.record import PhysicsRecord, strict_verdict
+from g2g.physics.record import PhysicsRecord
 
 __all__ = ["run_mujoco_test", "hand_mjcf"]
 
@@ -213,7 +213,7 @@ def _run_one(model_xml: str, joint_names: list[str], grasp_joints: list[str], q_
 
 def run_mujoco_test(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig | None = None) -> list[PhysicsRecord]:
     """The six-push test of grasps (N, 9 + dof) in MuJoCo, in this process; records as run_physics_test's."""
-    from g2g.physics.runner import object_spec, prepare
+    from g2g.physics.runner import record_from_run, ensemble_roots, majority, object_spec, prepare
 
     cfg = cfg or PhysicsTestConfig()
     if isinstance(hand, str):
@@ -230,22 +230,17 @@ def run_mujoco_test(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig | N
                             penetration_volume=math.nan if prep.penetration_volume is None else float(prep.penetration_volume[i]),
                             detail=prep.detail[i], strict_reason="failed")
         if prep.valid[i]:
-            try:
-                xml = _scene_xml(hand_xml, act, prep.root7[i], ospec.part_files, ospec.mass, np.asarray(ospec.com),
+            runs = []
+            for m in range(cfg.ensemble):  # the same ensemble as the SAPIEN judge (runner.ensemble_roots)
+                root7 = ensemble_roots(prep.root7[i:i + 1], m, cfg.ensemble_jitter)[0]
+                try:
+                    xml = _scene_xml(hand_xml, act, root7, ospec.part_files, ospec.mass, np.asarray(ospec.com),
+                                     np.asarray(ospec.inertia), cfg)
+                    r = _run_one(xml, jnames, list(hand.joint_names), prep.q_init[i], prep.q_target[i], ospec.mass,
                                  np.asarray(ospec.inertia), cfg)
-                r = _run_one(xml, jnames, list(hand.joint_names), prep.q_init[i], prep.q_target[i], ospec.mass,
-                             np.asarray(ospec.inertia), cfg)
-            except Exception as err:  # noqa: BLE001 - a grasp never raises
-                r = dict(reason="sim_error", detail=f"{type(err).__name__}: {err}")
-            rec.reason = r["reason"]
-            rec.success = rec.reason == "ok"
-            rec.detail = r.get("detail", "")
-            rec.displacement = [float(x) for x in r.get("displacement", [math.nan] * 6)]
-            rec.settle_displacement = float(r.get("settle_displacement", math.nan))
-            rec.settle_rotation = float(r.get("settle_rotation", math.nan))
-            rec.num_contacts = int(r.get("num_contacts", 0))
-            rec.settle_steps = cfg.settle_steps
-            rec.strict_success, rec.strict_reason = strict_verdict(
-                rec.success, rec.penetration, rec.settle_displacement, rec.settle_rotation, cfg)
+                except Exception as err:  # noqa: BLE001 - a grasp never raises
+                    r = dict(reason="sim_error", detail=f"{type(err).__name__}: {err}")
+                runs.append(record_from_run(rec, dict(r, settle_steps=r.get("settle_steps", cfg.settle_steps)), cfg))
+            rec = majority(runs)
         out.append(rec)
     return out

@@ -321,7 +321,7 @@ def run_physics_tests(hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTe
     runs: dict[tuple[int, int], list[PhysicsRecord]] = {}  # (job, row) -> one record per ensemble run
     for (j, rows, _, _), res in zip(tasks, results):
         for i, r in zip(rows, res):
-            runs.setdefault((j, int(i)), []).append(_run_record(out[j][i], r, cfg))
+            runs.setdefault((j, int(i)), []).append(record_from_run(out[j][i], r, cfg))
     for (j, i), recs in runs.items():
         out[j][i] = majority(recs)
     return out
@@ -337,7 +337,7 @@ def ensemble_roots(root7: np.ndarray, run: int, jitter: float) -> np.ndarray:
     return shifted
 
 
-def _run_record(base: PhysicsRecord, r: dict, cfg: PhysicsTestConfig) -> PhysicsRecord:
+def record_from_run(base: PhysicsRecord, r: dict, cfg: PhysicsTestConfig) -> PhysicsRecord:
     """One simulated run's record: the measurements made outside the simulator (base) plus the worker's result."""
     rec = dataclasses.replace(base)
     rec.reason = r.get("reason", "sim_error")

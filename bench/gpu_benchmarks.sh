@@ -15,7 +15,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT
 WANT=" ${*:-inference_uvit inference_cached train_step iou6 costs inference_compiled} "
 b() { local name=$1 limit=$2; shift 2; [[ $WANT == *" $name "* ]] || return 0; echo "== $name"; timeout "$limit" python3 -m g2g bench --out "$OUT/$name.json" "$@" || echo "!! $name exited $?"; }
 # limits from the 2026-12-15 H100 run (docs/PERFORMANCE.md): the paper's U-ViT takes ~150 s for all six
-# shapes, the cached one ~60 s; fp32 at batch 512 does not fit the training step in 80 GB, so P4 runs at 128
+# shapes, the cached one ~60 s; the training step at batch 512 does not fit in 80 GB (bf16 autocast), so P4 runs at 128
 b inference_uvit 240 inference -- --batches 1 64 512 --steps 100 10 --repeats 1 --backbones uvit
 b inference_cached 120 inference -- --batches 1 64 512 --steps 100 10 --repeats 1 --backbones uvit_cached
 b train_step 90 train_step -- --batch 128 --repeats 2 --backbones uvit uvit_cached

@@ -106,10 +106,13 @@ def main() -> None:
             w = time.perf_counter()
             recs = [r for rs in run_physics_tests(hand, jobs, cfg) for r in rs]
             for k in range(1, args.ensemble + 1, 2):
-                key = name if args.ensemble == 1 else f"{name} (k={k})"
+                def label(n: str, k: int = k) -> str:
+                    return n if args.ensemble == 1 else f"{n} (k={k})"
+
+                key = label(name)
                 v = np.array([majority_verdict(r.runs[:k]) if r.runs else (False, False) for r in recs])
                 verdicts[key] = (v[:, 0], v[:, 1])
-                s0, t0 = verdicts["base" if args.ensemble == 1 else f"base (k={k})"]
+                s0, t0 = verdicts[label("base")]
                 s, st = verdicts[key]
                 print(f"| {h} | {key} | {100 * s.mean():.0f} | {100 * st.mean():.0f} | {int((s != s0).sum())} | "
                       f"{int((st != t0).sum())} | wall {time.perf_counter() - w:.0f} s |", flush=True)

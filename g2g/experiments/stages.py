@@ -123,18 +123,13 @@ def config_view(cfg_tree: dict[str, Any], spec: StageSpec, hand: Any = None) -> 
     view: dict[str, Any] = {}
     for path in spec.include:
         view[path] = copy.deepcopy(hand if path == "hand" else get_path(cfg_tree, path))
-    for path in spec.exclude:
-        head, _, rest = path.partition(".")
+    unhashed = [p for p, v in HASH_NEUTRAL.items() if get_path(cfg_tree, p) == v]
+    unhashed += [p for p, when in HASH_IRRELEVANT.items() if all(get_path(cfg_tree, g) == v for g, v in when.items())]
+    for path in (*spec.exclude, *unhashed):
         for key in list(view):
             if path == key:
                 view[key] = None
             elif path.startswith(key + ".") and isinstance(view[key], dict):
-                _drop(view[key], path[len(key) + 1:])
-    unhashed = [p for p, v in HASH_NEUTRAL.items() if get_path(cfg_tree, p) == v]
-    unhashed += [p for p, when in HASH_IRRELEVANT.items() if all(get_path(cfg_tree, g) == v for g, v in when.items())]
-    for path in unhashed:
-        for key in list(view):
-            if path.startswith(key + ".") and isinstance(view[key], dict):
                 _drop(view[key], path[len(key) + 1:])
     return view
 

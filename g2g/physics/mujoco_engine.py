@@ -213,7 +213,7 @@ def _run_one(model_xml: str, joint_names: list[str], grasp_joints: list[str], q_
 
 def run_mujoco_test(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig | None = None) -> list[PhysicsRecord]:
     """The six-push test of grasps (N, 9 + dof) in MuJoCo, in this process; records as run_physics_test's."""
-    from g2g.physics.runner import record_from_run, ensemble_roots, majority, object_spec, prepare
+    from g2g.physics.runner import ensemble_roots, majority, object_spec, prepare, record_from_run
 
     cfg = cfg or PhysicsTestConfig()
     if isinstance(hand, str):
@@ -240,7 +240,8 @@ def run_mujoco_test(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig | N
                                  np.asarray(ospec.inertia), cfg)
                 except Exception as err:  # noqa: BLE001 - a grasp never raises
                     r = dict(reason="sim_error", detail=f"{type(err).__name__}: {err}")
-                runs.append(record_from_run(rec, dict(r, settle_steps=r.get("settle_steps", cfg.settle_steps)), cfg))
+                r.setdefault("settle_steps", cfg.settle_steps)  # MuJoCo always settles the full count
+                runs.append(record_from_run(rec, r, cfg))
             rec = majority(runs)
         out.append(rec)
     return out

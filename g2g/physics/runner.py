@@ -300,11 +300,11 @@ def run_physics_tests(hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTe
                 rows = idx[s:s + bs]
                 args = (hspec, ospec, cfg, root7[rows], prep.q_init[rows], prep.q_target[rows])
                 # submit at once: workers simulate while the next object's torch prep runs here
-                tasks.append((j, rows, m, pool.submit(run_chunk, *args) if pool is not None else args))
+                tasks.append((j, rows, pool.submit(run_chunk, *args) if pool is not None else args))
 
     results = []
     broken = False
-    for _, rows, _, item in tasks:
+    for _, rows, item in tasks:
         if pool is None:
             results.append(run_chunk(*item))
             continue
@@ -318,8 +318,8 @@ def run_physics_tests(hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTe
     if broken:
         shutdown_pool()
 
-    runs: dict[tuple[int, int], list[PhysicsRecord]] = {}  # (job, row) -> one record per ensemble run
-    for (j, rows, _, _), res in zip(tasks, results):
+    runs: dict[tuple[int, int], list[PhysicsRecord]] = {}  # (job, row) -> its runs, in task order = run order
+    for (j, rows, _), res in zip(tasks, results):
         for i, r in zip(rows, res):
             runs.setdefault((j, int(i)), []).append(record_from_run(out[j][i], r, cfg))
     for (j, i), recs in runs.items():

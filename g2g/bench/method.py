@@ -65,14 +65,32 @@ def paper_nets(device: torch.device, sizes: NetSizes = NetSizes(), backbone: str
     return nets.to(device), cfg
 
 
-def condition(n: int, device: torch.device, sizes: NetSizes = NetSizes()):
+def condition(n: int, device: torch.device, sizes: NetSizes = NetSizes(), objects: int = 1):
+    """n samples' conditions over ``objects`` objects (n / objects grasps each, one after another, each object's
+    tokens expanded over its grasps as the loader builds them), anchors per sample."""
     from g2g.models.condition import BridgeCondition
 
+    if objects < 1 or n % objects:
+        raise ValueError(f"--objects must divide the batch {n}, got {objects}")
     g = torch.Generator(device="cpu").manual_seed(0)
-    glob = torch.randn(1, sizes.global_dim, generator=g).to(device).expand(n, -1)
-    loc = torch.randn(1, sizes.tokens, 3 + sizes.local_dim, generator=g).to(device).expand(n, -1, -1)
+    glob = torch.randn(objects, sizes.global_dim, generator=g).to(device)
+    loc = torch.randn(objects, sizes.tokens, 3 + sizes.local_dim, generator=g).to(device)
     anc = torch.randn(n, 5, 3, generator=g).to(device) * 0.05
+    if objects == 1:
+        glob, loc = glob.expand(n, -1), loc.expand(n, -1, -1)
+    else:
+        glob, loc = glob.repeat_interleave(n // objects, 0), loc.repeat_interleave(n // objects, 0)
     return BridgeCondition(object_global=glob, object_local=loc, anchors=anc)
+
+
+def _compile_nets(nets: torch.nn.Module) -> None:
+    """torch.compile each net; the cached U-ViTs' per-step part (``run_query``), which the drift functions call."""
+    for name in ("v", "s"):
+        m = getattr(nets, name)
+        if hasattr(m, "run_query"):
+            m.run_query = torch.compile(m.run_query, dynamic=False)
+        else:
+            setattr(nets, name, torch.compile(m, dynamic=False))
 
 
 @torch.no_grad()
@@ -83,13 +101,8 @@ def bench_inference(batches: list[int], steps: int, device: torch.device, repeat
 
     nets, _ = paper_nets(device, sizes, backbone)
     nets.eval()
-    if compile:  # whole-module compile of each net; the drift functions call the compiled modules
-        for name in ("v", "s"):
-            m = getattr(nets, name)
-            if hasattr(m, "query"):
-                m.query = torch.compile(m.query, dynamic=False)
-            else:
-                setattr(nets, name, torch.compile(m, dynamic=False))
+    if compile:
+        _compile_nets(nets)
     scfg = make_component_config("sampler", "euler_maruyama")
     scfg.steps = steps
     sampler = registry.build("sampler", scfg)
@@ -126,24 +139,37 @@ def bench_inference(batches: list[int], steps: int, device: torch.device, repeat
 
 
 def bench_train_step(batch: int, device: torch.device, repeats: int = 5, backbone: str = "uvit",
-                     sizes: NetSizes = NetSizes()) -> dict:
+                     sizes: NetSizes = NetSizes(), objects: int = 1, checkpoint: bool = False,
+                     compile: bool = False) -> dict:
     from g2g.bridge.sf2m import sf2m_loss, sf2m_targets
+    from g2g.config import make_component_config
     from g2g.costs.pose import PoseCost
     from g2g.ot import OTPlanner
 
+    if checkpoint:
+        sizes = dataclasses.replace(sizes, backbone=dataclasses.replace(
+            sizes.backbone or make_component_config("backbone", backbone), checkpoint=True))
     nets, _ = paper_nets(device, sizes, backbone)
     nets.train()
     opt = torch.optim.Adam(nets.parameters(), lr=2e-4)
+    if compile:
+        _compile_nets(nets)
     planner = OTPlanner(PoseCost())
-    cond = condition(batch, device, sizes)
-    gsrc, gtgt = torch.randn(batch, 29), torch.randn(batch, 25)  # human and allegro g; the pose cost reads g[:, :9]
-    ds = planner.cost.descriptor(_Grasps(gsrc.to(device)))
-    dt = planner.cost.descriptor(_Grasps(gtgt.to(device)))
+    cond = condition(batch, device, sizes, objects)
+    per = batch // objects
+    descs = []
+    for o in range(objects):  # OT per object, as training couples each object's minibatch on its own
+        gsrc, gtgt = torch.randn(per, 29), torch.randn(per, 25)  # human and allegro g; the pose cost reads g[:, :9]
+        descs.append((planner.cost.descriptor(_Grasps(gsrc.to(device))), planner.cost.descriptor(_Grasps(gtgt.to(device)))))
     z0, z1 = torch.randn(batch, sizes.latent, device=device), torch.randn(batch, sizes.latent, device=device)
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats()
     rows = []
     for k in range(repeats + 2):
         _sync(); t0 = time.perf_counter()
-        i, j, _ = planner.pairs(ds, dt)
+        pairs = [planner.pairs(ds, dt)[:2] for ds, dt in descs]
+        i = torch.cat([a.cpu() + o * per for o, (a, _) in enumerate(pairs)])
+        j = torch.cat([b.cpu() + o * per for o, (_, b) in enumerate(pairs)])
         _sync(); t1 = time.perf_counter()
         t, zt, u, noise, lam = sf2m_targets(z0[i.to(device)], z1[j.to(device)], 0.1, None)
         _sync(); t2 = time.perf_counter()
@@ -159,7 +185,9 @@ def bench_train_step(batch: int, device: torch.device, repeats: int = 5, backbon
             rows.append((t1 - t0, t2 - t1, t3 - t2))
     ot, data, net = (min(r[c] for r in rows) for c in range(3))
     total = ot + data + net
-    return {"backbone": backbone, "batch": batch, "s_per_step": total, "ot_s": ot, "data_s": data, "network_s": net,
+    peak = torch.cuda.max_memory_allocated() / 2**30 if device.type == "cuda" else None
+    return {"backbone": backbone, "batch": batch, "objects": objects, "checkpoint": checkpoint, "compiled": compile,
+            "s_per_step": total, "ot_s": ot, "data_s": data, "network_s": net, "peak_gib": peak,
             "shares": {"ot": ot / total, "data": data / total, "network": net / total}}
 
 
@@ -186,7 +214,7 @@ def inference(argv: list[str] | None = None) -> dict:
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 512])
     ap.add_argument("--steps", type=int, nargs="+", default=[100, 10])
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--backbones", nargs="+", default=["uvit"], help="uvit (the paper's design) and/or uvit_cached")
+    ap.add_argument("--backbones", nargs="+", default=["uvit"], help="uvit (the paper's design), uvit_cached, uvit_shared")
     ap.add_argument("--compile", action="store_true", help="also time torch.compile'd nets")
     ap.add_argument("--preset", default=None, help="take the bridge sizes of this config (e.g. conf/tiny.toml)")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = leave)")
@@ -206,12 +234,24 @@ def train_step(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(prog="g2g bench train_step", description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=512)
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--backbones", nargs="+", default=["uvit"], help="uvit (the paper's design) and/or uvit_cached")
+    ap.add_argument("--backbones", nargs="+", default=["uvit"], help="uvit (the paper's design), uvit_cached, uvit_shared")
+    ap.add_argument("--objects", type=int, default=2, help="distinct objects in the batch (the paper's config: 2 x 256)")
+    ap.add_argument("--checkpoint", nargs="+", type=int, default=[0], choices=[0, 1],
+                    help="activation checkpointing off (0) and/or on (1); each backbone is run with each")
+    ap.add_argument("--compile", action="store_true", help="torch.compile the nets (default: eager)")
     ap.add_argument("--preset", default=None, help="take the bridge sizes of this config (e.g. conf/tiny.toml)")
     args = ap.parse_args(argv)
     sizes = preset_sizes(args.preset)
     device = _device()
-    rows = [bench_train_step(args.batch, device, args.repeats, b, sizes) for b in args.backbones]
-    for r in rows:
-        print(r, flush=True)
-    return {"device": str(device), **rows[0], "rows": rows}
+    rows = []
+    for b in args.backbones:
+        for ck in args.checkpoint:
+            try:
+                rows.append(bench_train_step(args.batch, device, args.repeats, b, sizes, args.objects, bool(ck),
+                                             args.compile))
+            except torch.cuda.OutOfMemoryError:  # a figure in itself: this batch does not fit this card
+                rows.append({"backbone": b, "batch": args.batch, "checkpoint": bool(ck), "error": "out of memory"})
+            if device.type == "cuda":
+                torch.cuda.empty_cache()
+            print(rows[-1], flush=True)
+    return {"device": str(device), "rows": rows}

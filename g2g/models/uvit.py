@@ -68,6 +68,11 @@ class UViTConfig(ComponentConfig):
     xyz_scale: float = 10.0
     """Anchor and local-token coordinates (metres) are multiplied by this before their projection."""
 
+    checkpoint: bool = False
+    """Activation checkpointing in training: keep only each block's input and recompute the block in the backward
+    pass (torch.utils.checkpoint). Same gradients, about a third more compute, a fraction of the memory: the
+    paper's batch of 512 at 520 tokens needs ~170 GB of activations without it (docs/PERFORMANCE.md, P4)."""
+
 
 KV = tuple[torch.Tensor, torch.Tensor]
 
@@ -131,6 +136,16 @@ class Block(nn.Module):
         return self.norm2(x + self.mlp(x))
 
 
+def run_block(blk: Block, x: torch.Tensor, skip: torch.Tensor | None = None, kv: KV | None = None,
+              checkpoint: bool = False) -> torch.Tensor:
+    """blk(x, skip, kv), under activation checkpointing when asked and gradients are being recorded."""
+    if checkpoint and torch.is_grad_enabled() and blk.training:
+        from torch.utils.checkpoint import checkpoint as recompute
+
+        return recompute(blk, x, skip, kv, use_reentrant=False)
+    return blk(x, skip, kv)
+
+
 class TokenInputs(nn.Module):
     """The U-ViTs' input projections, type embeddings and output heads (shared by :class:`UViT` and the cached
     variant): a subclass builds its blocks between :meth:`__init__` and :meth:`finish`."""
@@ -166,12 +181,20 @@ class TokenInputs(nn.Module):
 
     def condition_tokens(self, cond: BridgeCondition) -> torch.Tensor:
         """The condition tokens [global object, M local object, k anchors] (B, 1 + M + k, D)."""
-        if cond.anchors.shape[1:] != (self.num_anchors, 3):
-            raise ValueError(f"U-ViT built for {self.num_anchors} anchors (B, k, 3), got {tuple(cond.anchors.shape)}")
+        return torch.cat([self.object_tokens(cond.object_global, cond.object_local), self.anchor_tokens(cond.anchors)], 1)
+
+    def object_tokens(self, object_global: torch.Tensor, object_local: torch.Tensor) -> torch.Tensor:
+        """[global object, M local object] tokens (B, 1 + M, D) of (B, Dg) and (B, M, Dl) object features."""
         s = self.cfg.xyz_scale
-        local = torch.cat([cond.object_local[..., :3] * s, cond.object_local[..., 3:]], dim=-1)
-        groups = [self.global_in(cond.object_global)[:, None], self.local_in(local), self.anchor_in(cond.anchors * s)]
-        return torch.cat([g + self.type_embed[2 + i] for i, g in enumerate(groups)], dim=1)
+        local = torch.cat([object_local[..., :3] * s, object_local[..., 3:]], dim=-1)
+        return torch.cat([self.global_in(object_global)[:, None] + self.type_embed[2],
+                          self.local_in(local) + self.type_embed[3]], dim=1)
+
+    def anchor_tokens(self, anchors: torch.Tensor) -> torch.Tensor:
+        """Contact-anchor tokens (B, k, D) of (B, k, 3) anchors (metres)."""
+        if anchors.shape[1:] != (self.num_anchors, 3):
+            raise ValueError(f"U-ViT built for {self.num_anchors} anchors (B, k, 3), got {tuple(anchors.shape)}")
+        return self.anchor_in(anchors * self.cfg.xyz_scale) + self.type_embed[4]
 
     def readout(self, hand_token: torch.Tensor) -> torch.Tensor:
         """(B, D) final hand token -> (B, num_outputs, Z)."""
@@ -202,13 +225,14 @@ class UViT(TokenInputs):
     def forward(self, t: torch.Tensor, z: torch.Tensor, cond: BridgeCondition) -> torch.Tensor:
         """t (B,) in [0, 1] (or a scalar), z (B, Z), cond -> (B, num_outputs, Z) read from the hand token."""
         x = self.tokens(t, z, cond)
+        ckpt = self.cfg.checkpoint
         skips = []
         for blk in self.in_blocks:
-            x = blk(x)
+            x = run_block(blk, x, checkpoint=ckpt)
             skips.append(x)
-        x = self.mid_block(x)
+        x = run_block(self.mid_block, x, checkpoint=ckpt)
         for blk in self.out_blocks:
-            x = blk(x, skips.pop() if self.cfg.skips else None)
+            x = run_block(blk, x, skips.pop() if self.cfg.skips else None, checkpoint=ckpt)
         return self.readout(x[:, 1])
 
 

@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from g2g.models.condition import BridgeCondition
-from g2g.models.uvit import KV, Block, TokenInputs, UViTConfig
+from g2g.models.uvit import KV, Block, TokenInputs, UViTConfig, run_block
 from g2g.registry import register
 
 
@@ -56,21 +56,24 @@ class CachedUViT(TokenInputs):
         c = self.condition_tokens(cond)
         kvs = []
         for ctx_block, q_block in zip(self.context_blocks, self._query_blocks()):
-            c = ctx_block(c)
+            c = run_block(ctx_block, c, checkpoint=self.cfg.checkpoint)
             kvs.append(q_block.context_kv(c))
         return kvs
 
     def query(self, t: torch.Tensor, z: torch.Tensor, kvs: list[KV]) -> torch.Tensor:
         """The per-step part: time and hand tokens through the query stream -> (B, num_outputs, Z)."""
-        x = self.step_tokens(t, z)
-        half = len(self.in_blocks)
+        return self.run_query(self.step_tokens(t, z), kvs)
+
+    def run_query(self, x: torch.Tensor, kvs: list[KV]) -> torch.Tensor:
+        """Query tokens x (B, T_q, D; the hand token second) through the query stream -> (B, num_outputs, Z)."""
+        half, ckpt = len(self.in_blocks), self.cfg.checkpoint
         skips = []
         for i, blk in enumerate(self.in_blocks):
-            x = blk(x, kv=kvs[i])
+            x = run_block(blk, x, kv=kvs[i], checkpoint=ckpt)
             skips.append(x)
-        x = self.mid_block(x, kv=kvs[half])
+        x = run_block(self.mid_block, x, kv=kvs[half], checkpoint=ckpt)
         for i, blk in enumerate(self.out_blocks):
-            x = blk(x, skips.pop() if self.cfg.skips else None, kv=kvs[half + 1 + i])
+            x = run_block(blk, x, skips.pop() if self.cfg.skips else None, kv=kvs[half + 1 + i], checkpoint=ckpt)
         return self.readout(x[:, 1])
 
     def forward(self, t: torch.Tensor, z: torch.Tensor, cond: BridgeCondition) -> torch.Tensor:

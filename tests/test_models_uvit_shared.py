@@ -1,0 +1,131 @@
+"""The object-shared U-ViT (object tokens once per distinct object) and activation checkpointing of every U-ViT."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from g2g import registry
+from g2g.config import make_component_config
+from g2g.method.bridge_stage import BridgeNets
+from g2g.models.condition import BridgeCondition
+from g2g.models.uvit import UViT, UViTConfig
+from g2g.models.uvit_cached import CachedUViT, CachedUViTConfig
+from g2g.models.uvit_shared import SharedUViT, SharedUViTConfig, distinct_objects
+from test_models_bridge import DG, DL, K, M, Z  # tests/ is on sys.path under pytest
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def tiny(cls=SharedUViTConfig, **kw):
+    return cls(**{"depth": 4, "dim": 32, "heads": 4, "attn_dropout": 0.0, **kw})
+
+
+def grouped_inputs(per_object=(3, 2, 4), seed: int = 0):
+    """Conditions as object_condition builds them: one object's tokens expanded over its grasps, objects in turn."""
+    gen = torch.Generator().manual_seed(seed)
+    globs, locs = [], []
+    for n in per_object:
+        globs.append(torch.randn(1, DG, generator=gen).expand(n, -1))
+        locs.append((torch.randn(1, M, DL, generator=gen) * 0.1).expand(n, -1, -1))
+    B = sum(per_object)
+    cond = BridgeCondition(torch.cat(globs), torch.cat(locs), torch.randn(B, K, 3, generator=gen) * 0.05)
+    return torch.rand(B, generator=gen), torch.randn(B, Z, generator=gen), cond
+
+
+def test_distinct_objects_groups_runs_of_equal_rows() -> None:
+    g = torch.tensor([[1.0], [1.0], [2.0], [2.0], [2.0], [1.0]])
+    loc = torch.zeros(6, 2, 1)
+    first, which = distinct_objects(g, loc)
+    assert first.tolist() == [0, 2, 5] and which.tolist() == [0, 0, 1, 1, 1, 2]
+    loc[1] = 1.0  # same global features, different local ones: not the same object
+    first, which = distinct_objects(g, loc)
+    assert first.tolist() == [0, 1, 2, 5] and which.tolist() == [0, 1, 2, 2, 2, 3]
+    first, which = distinct_objects(g[:0], loc[:0])
+    assert first.numel() == 0 and which.numel() == 0
+
+
+def test_sharing_changes_neither_outputs_nor_gradients() -> None:
+    """Independent computation: every sample alone (a batch of one shares nothing) gives the same outputs, and the
+    summed per-sample losses the same parameter gradients."""
+    torch.manual_seed(0)
+    t, z, cond = grouped_inputs()
+    net = SharedUViT(tiny(), Z, DG, DL, num_anchors=K, num_outputs=2)
+    out = net(t, z, cond)
+    out.square().sum().backward()
+    shared_grads = {n: p.grad.clone() for n, p in net.named_parameters()}
+    net.zero_grad()
+    alone = torch.cat([net(t[b:b + 1], z[b:b + 1], cond.select(slice(b, b + 1))) for b in range(len(t))])
+    alone.square().sum().backward()
+    assert out.shape == (len(t), 2, Z)
+    assert torch.allclose(out, alone, atol=1e-5)
+    for n, p in net.named_parameters():
+        assert torch.allclose(shared_grads[n], p.grad, atol=1e-5, rtol=1e-4), n
+
+
+def test_context_runs_once_per_object() -> None:
+    t, z, cond = grouped_inputs((3, 2, 4))
+    net = SharedUViT(tiny(), Z, DG, DL, num_anchors=K).eval()
+    seen = []
+    net.context_blocks[0].register_forward_hook(lambda m, args, out: seen.append(args[0].shape))
+    query_rows = []
+    net.mid_block.register_forward_hook(lambda m, args, out: query_rows.append(args[0].shape))
+    net(t, z, cond)
+    assert seen == [torch.Size([3, 1 + M, 32])]      # 3 objects, global + M local tokens
+    assert query_rows == [torch.Size([9, 2 + K, 32])]  # 9 samples: time, hand, K anchors
+
+
+def test_depends_on_every_input_and_trains_every_parameter() -> None:
+    torch.manual_seed(0)
+    t, z, cond = grouped_inputs()
+    net = SharedUViT(tiny(), Z, DG, DL, num_anchors=K)
+    ref = net.eval()(t, z, cond)
+    for name, out in {
+        "t": net(t * 0.5, z, cond), "z": net(t, z + 1, cond),
+        "global": net(t, z, BridgeCondition(cond.object_global + 1, cond.object_local, cond.anchors)),
+        "local": net(t, z, BridgeCondition(cond.object_global, cond.object_local + 0.1, cond.anchors)),
+        "anchors": net(t, z, BridgeCondition(cond.object_global, cond.object_local, cond.anchors + 0.02)),
+    }.items():
+        assert not torch.allclose(out, ref, atol=1e-6), name
+    net.train()(t, z, cond).square().sum().backward()
+    dead = [n for n, p in net.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    assert not dead, dead
+
+
+@pytest.mark.parametrize("cls,cfg_cls", [(UViT, UViTConfig), (CachedUViT, CachedUViTConfig), (SharedUViT, SharedUViTConfig)])
+def test_activation_checkpointing_gives_the_same_gradients(cls, cfg_cls) -> None:
+    torch.manual_seed(0)
+    t, z, cond = grouped_inputs()
+    plain = cls(tiny(cfg_cls), Z, DG, DL, num_anchors=K).train()
+    ckpt = cls(tiny(cfg_cls, checkpoint=True), Z, DG, DL, num_anchors=K).train()
+    ckpt.load_state_dict(plain.state_dict())
+    grads = []
+    for net in (plain, ckpt):
+        out = net(t, z, cond)
+        out.square().sum().backward()
+        grads.append({n: p.grad for n, p in net.named_parameters()})
+    assert torch.allclose(plain(t, z, cond), ckpt(t, z, cond))
+    for n in grads[0]:
+        assert torch.allclose(grads[0][n], grads[1][n], atol=1e-6, rtol=1e-5), n
+    with torch.no_grad():  # no recording: no checkpointing either
+        assert torch.allclose(ckpt(t, z, cond), plain(t, z, cond))
+
+
+def test_registered_and_samples_through_bridge_nets() -> None:
+    torch.manual_seed(0)
+    _, _, cond = grouped_inputs((4,))
+    assert isinstance(make_component_config("backbone", "uvit_shared"), SharedUViTConfig)
+    cfg = tiny(depth=2)
+    nets = BridgeNets(cfg, latent_dim=Z, object_global_dim=DG, object_local_dim=DL, num_anchors=K).eval()
+    scfg = make_component_config("sampler", "euler_maruyama")
+    scfg.steps = 5
+    sampler = registry.build("sampler", scfg)
+    z0 = torch.randn(4, Z)
+    v_fn, s_fn = nets.drift_fns(cond)
+    plain_v = lambda t, z: nets(t, z, cond)[0]  # noqa: E731
+    plain_s = lambda t, z: nets(t, z, cond)[1]  # noqa: E731
+    gen = [torch.Generator().manual_seed(1) for _ in range(2)]
+    with torch.no_grad():
+        a = sampler.sample(v_fn, s_fn, z0, 0.1, generator=gen[0])[0]
+        b = sampler.sample(plain_v, plain_s, z0, 0.1, generator=gen[1])[0]
+    assert torch.allclose(a, b, atol=1e-5)

@@ -185,6 +185,10 @@ def test_hashes_share_what_is_equal() -> None:
     assert ids("physics.ensemble_jitter=0.001") == ids()
     assert ids("physics.ensemble=3")["eval"] != ids()["eval"]
     assert ids("physics.ensemble=3", "physics.ensemble_jitter=0.001")["eval"] != ids("physics.ensemble=3")["eval"]
+    # activation checkpointing changes memory and time, never results
+    assert cfg().bridge.backbone.name == "uvit"
+    assert ids("bridge.backbone.checkpoint=true") == ids()
+    assert ids("bridge.backbone.depth=4")["fit"] != ids()["fit"]
     vae_only = run_graph(cfg(), target="vae_eval")
     assert [n.kind for n in vae_only] == ["data", "vae", "vae_eval"]
 

@@ -71,8 +71,13 @@ SPECS: dict[str, StageSpec] = {
 #: orphan the stages already computed. A neutral value must never change; a new behaviour gets a new value.
 HASH_NEUTRAL: dict[str, Any] = {"physics.ensemble": 1}
 
-#: Fields that cannot matter while other fields have given values: dotted path -> {path: value}.
-HASH_IRRELEVANT: dict[str, dict[str, Any]] = {"physics.ensemble_jitter": {"physics.ensemble": 1}}
+#: Fields that cannot matter while other fields have given values: dotted path -> {path: value}; {} = never
+#: (activation checkpointing recomputes the same activations: it changes memory and time, not results).
+HASH_IRRELEVANT: dict[str, dict[str, Any]] = {
+    "physics.ensemble_jitter": {"physics.ensemble": 1},
+    "bridge.backbone.checkpoint": {},
+    "diffusion.backbone.checkpoint": {},
+}
 
 #: Stage kind -> function. Real ones: data (g2g.data synthesis), eval and oracle (g2g.eval.evaluate).
 #: The method stages (vae, vae_eval, object_encoder, fit_*, translate) are filled in by the method.

@@ -51,6 +51,34 @@ def preset_sizes(path: str | None) -> NetSizes:
                     backbone=cfg.bridge.backbone)
 
 
+def add_size_args(ap: argparse.ArgumentParser) -> None:
+    """--preset, and --tokens / --depth / --dim / --latent over it (e.g. the paper's 512 tokens at a CPU width)."""
+    ap.add_argument("--preset", default=None, help="take the bridge sizes of this config (e.g. conf/tiny.toml)")
+    ap.add_argument("--tokens", type=int, default=None, help="local object tokens M (paper: 512)")
+    ap.add_argument("--depth", type=int, default=None, help="U-ViT depth (paper: 12)")
+    ap.add_argument("--dim", type=int, default=None, help="U-ViT width (paper: 512; heads = dim / 64, at least 1)")
+    ap.add_argument("--latent", type=int, default=None, help="latent width (paper: 768)")
+
+
+def sizes_from_args(args: argparse.Namespace, backbones: list[str]) -> NetSizes:
+    """The NetSizes of --preset with the size flags applied (U-ViT fields only where a flag is given)."""
+    sizes = preset_sizes(args.preset)
+    if args.tokens is not None:
+        sizes = dataclasses.replace(sizes, tokens=args.tokens)
+    if args.latent is not None:
+        sizes = dataclasses.replace(sizes, latent=args.latent)
+    fields = {k: v for k, v in (("depth", args.depth), ("dim", args.dim)) if v is not None}
+    if args.dim is not None:
+        fields["heads"] = max(1, args.dim // 64)
+    if fields:
+        from g2g.config import make_component_config
+
+        base = sizes.backbone if sizes.backbone is not None and hasattr(sizes.backbone, "depth") else \
+            make_component_config("backbone", backbones[0])
+        sizes = dataclasses.replace(sizes, backbone=dataclasses.replace(base, **fields))
+    return sizes
+
+
 def paper_nets(device: torch.device, sizes: NetSizes = NetSizes(), backbone: str = "uvit"):
     from g2g.config import make_component_config
     from g2g.method.bridge_stage import BridgeNets
@@ -216,12 +244,12 @@ def inference(argv: list[str] | None = None) -> dict:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--backbones", nargs="+", default=["uvit"], help="uvit (the paper's design), uvit_cached, uvit_shared")
     ap.add_argument("--compile", action="store_true", help="also time torch.compile'd nets")
-    ap.add_argument("--preset", default=None, help="take the bridge sizes of this config (e.g. conf/tiny.toml)")
+    add_size_args(ap)
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = leave)")
     args = ap.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
-    sizes = preset_sizes(args.preset)
+    sizes = sizes_from_args(args, args.backbones)
     device = _device()
     runs = [bench_inference(args.batches, s, device, args.repeats, b, c, sizes)
             for b in args.backbones for c in ((False, True) if args.compile else (False,)) for s in args.steps]
@@ -239,9 +267,12 @@ def train_step(argv: list[str] | None = None) -> dict:
     ap.add_argument("--checkpoint", nargs="+", type=int, default=[0], choices=[0, 1],
                     help="activation checkpointing off (0) and/or on (1); each backbone is run with each")
     ap.add_argument("--compile", action="store_true", help="torch.compile the nets (default: eager)")
-    ap.add_argument("--preset", default=None, help="take the bridge sizes of this config (e.g. conf/tiny.toml)")
+    add_size_args(ap)
+    ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = leave)")
     args = ap.parse_args(argv)
-    sizes = preset_sizes(args.preset)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    sizes = sizes_from_args(args, args.backbones)
     device = _device()
     rows = []
     for b in args.backbones:

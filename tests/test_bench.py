@@ -60,3 +60,19 @@ def test_bad_names_and_list(toy, capsys):
     listed = {line.split()[0] for line in capsys.readouterr().out.splitlines() if line.strip()}
     assert BUILTIN | {"toy_for_test"} <= listed
     assert main(["bench", "iou6", "--no-such-option"]) == 2  # the benchmark's own parser rejects it
+
+
+def test_train_step_sizes_and_bad_objects(capsys):
+    """The P4 bench at a tiny size: every backbone gives a row with its shares; a batch that --objects does not
+    divide is one line of usage error (exit 2), not a traceback."""
+    load_builtin()
+    res = run_benchmark("train_step", ["--preset", "conf/tiny.toml", "--batch", "4", "--objects", "2", "--repeats", "1",
+                                       "--backbones", "uvit", "uvit_shared", "--checkpoint", "0", "1"], quiet=True)
+    rows = res["results"]["rows"]
+    assert [(r["backbone"], r["checkpoint"]) for r in rows] == [("uvit", False), ("uvit", True),
+                                                               ("uvit_shared", False), ("uvit_shared", True)]
+    assert all(r["s_per_step"] > 0 and abs(sum(r["shares"].values()) - 1) < 1e-9 for r in rows)
+    with pytest.raises(SystemExit) as err:
+        run_benchmark("train_step", ["--batch", "8", "--objects", "3"], quiet=True)
+    assert err.value.code == 2
+    assert "--objects must be a positive divisor of --batch 8" in capsys.readouterr().err

@@ -270,6 +270,8 @@ def train_step(argv: list[str] | None = None) -> dict:
     add_size_args(ap)
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = leave)")
     args = ap.parse_args(argv)
+    if args.batch < 1 or args.objects < 1 or args.batch % args.objects:
+        ap.error(f"--objects must be a positive divisor of --batch {args.batch}, got {args.objects}")
     if args.threads:
         torch.set_num_threads(args.threads)
     sizes = sizes_from_args(args, args.backbones)

@@ -45,11 +45,12 @@ def test_distinct_objects_groups_runs_of_equal_rows() -> None:
     assert first.numel() == 0 and which.numel() == 0
 
 
-def test_sharing_changes_neither_outputs_nor_gradients() -> None:
+@pytest.mark.parametrize("per_object", [(3, 2, 4), (3, 3, 3), (5,)])  # a copy per row; GroupKV; one object
+def test_sharing_changes_neither_outputs_nor_gradients(per_object) -> None:
     """Independent computation: every sample alone (a batch of one shares nothing) gives the same outputs, and the
     summed per-sample losses the same parameter gradients."""
     torch.manual_seed(0)
-    t, z, cond = grouped_inputs()
+    t, z, cond = grouped_inputs(per_object)
     net = SharedUViT(tiny(), Z, DG, DL, num_anchors=K, num_outputs=2)
     out = net(t, z, cond)
     out.square().sum().backward()
@@ -61,6 +62,24 @@ def test_sharing_changes_neither_outputs_nor_gradients() -> None:
     assert torch.allclose(out, alone, atol=1e-5)
     for n, p in net.named_parameters():
         assert torch.allclose(shared_grads[n], p.grad, atol=1e-5, rtol=1e-4), n
+
+
+def test_group_attention_against_sdpa_over_copied_keys() -> None:
+    """GroupKV.attend = softmax attention over [own keys; the object's keys copied to every row] (SDPA)."""
+    import torch.nn.functional as F
+
+    from g2g.models.uvit_shared import GroupKV
+
+    torch.manual_seed(0)
+    U, n, H, T, C, d = 3, 4, 2, 7, 11, 8
+    q, k, v = (torch.randn(U * n, H, T, d) for _ in range(3))
+    kc, vc = torch.randn(U, H, C, d), torch.randn(U, H, C, d)
+    which = torch.arange(U).repeat_interleave(n)
+    expected = F.scaled_dot_product_attention(q, torch.cat([k, kc[which]], 2), torch.cat([v, vc[which]], 2))
+    assert torch.allclose(GroupKV(kc, vc, n).attend(q, k, v), expected, atol=1e-5)
+    torch.manual_seed(1)  # dropout keeps the expectation: mean over draws -> the plain output
+    drops = torch.stack([GroupKV(kc, vc, n).attend(q, k, v, 0.5) for _ in range(400)]).mean(0)
+    assert (drops - expected).abs().mean() < 0.1 * expected.abs().mean()
 
 
 def test_context_runs_once_per_object() -> None:

@@ -79,7 +79,8 @@ KV = tuple[torch.Tensor, torch.Tensor]
 
 class Attention(nn.Module):
     """Multi-head self-attention through F.scaled_dot_product_attention; with ``kv`` the queries also attend to
-    extra keys and values (the cached context of :mod:`g2g.models.uvit_cached`)."""
+    extra keys and values (the cached context of :mod:`g2g.models.uvit_cached`), or, when ``kv`` has an
+    ``attend(q, k, v, dropout_p)`` method (:class:`g2g.models.uvit_shared.GroupKV`), that method attends."""
 
     def __init__(self, dim: int, heads: int, qkv_bias: bool, attn_dropout: float, dropout: float) -> None:
         super().__init__()
@@ -101,9 +102,13 @@ class Attention(nn.Module):
     def forward(self, x: torch.Tensor, kv: KV | None = None) -> torch.Tensor:
         B, T, D = x.shape
         q, k, v = self.qkv(x).reshape(B, T, 3, self.heads, D // self.heads).permute(2, 0, 3, 1, 4)
-        if kv is not None:
-            k, v = torch.cat([k, kv[0]], dim=2), torch.cat([v, kv[1]], dim=2)
-        out = F.scaled_dot_product_attention(q, k, v, dropout_p=self.attn_dropout if self.training else 0.0)
+        p = self.attn_dropout if self.training else 0.0
+        if kv is not None and hasattr(kv, "attend"):  # keys/values shared by groups of rows (uvit_shared)
+            out = kv.attend(q, k, v, p)
+        else:
+            if kv is not None:
+                k, v = torch.cat([k, kv[0]], dim=2), torch.cat([v, kv[1]], dim=2)
+            out = F.scaled_dot_product_attention(q, k, v, dropout_p=p)
         return self.proj_drop(self.proj(out.transpose(1, 2).reshape(B, T, D)))
 
 

@@ -49,10 +49,41 @@ def distinct_objects(object_global: torch.Tensor, object_local: torch.Tensor) ->
     return first, which
 
 
-def _per_sample(kv: KV, which: torch.Tensor, num_objects: int) -> KV:
-    """Per-object keys and values (U, H, T, d) -> per sample (B, H, T, d); a view when there is one object."""
-    if num_objects == 1:
-        return kv[0].expand(which.shape[0], -1, -1, -1), kv[1].expand(which.shape[0], -1, -1, -1)
+@dataclass
+class GroupKV:
+    """Keys and values (U, H, C, d) of U objects, each shared by ``group`` consecutive rows of the batch.
+
+    ``attend`` computes softmax attention of every row's queries over [its own keys; its object's keys] without a
+    per-row copy of the object's keys and values (the copy is what bounds the training step: 2 x B x H x C x d
+    per block): the object part is one batched product per object, and the two parts are joined through
+    their log-sum-exp."""
+
+    k: torch.Tensor
+    v: torch.Tensor
+    group: int
+
+    def attend(self, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, dropout_p: float = 0.0) -> torch.Tensor:
+        """q, k, v (B, H, T, d) of the rows' own tokens -> (B, H, T, d)."""
+        B, H, T, d = q.shape
+        U, n = self.k.shape[0], self.group
+        scale = d ** -0.5
+        qg = q.reshape(U, n, H, T, d)
+        s_obj = torch.einsum("unhtd,uhcd->unhtc", qg, self.k).reshape(B, H, T, -1) * scale
+        s_own = (q @ k.transpose(-1, -2)) * scale
+        w = torch.softmax(torch.cat([s_own, s_obj], dim=-1), dim=-1)
+        if dropout_p > 0:
+            w = torch.nn.functional.dropout(w, dropout_p)
+        w_own, w_obj = w[..., :T], w[..., T:]
+        out_obj = torch.einsum("unhtc,uhcd->unhtd", w_obj.reshape(U, n, H, T, -1), self.v).reshape(B, H, T, d)
+        return w_own @ v + out_obj
+
+
+def _per_sample(kv: KV, first: torch.Tensor, which: torch.Tensor) -> KV | GroupKV:
+    """Per-object keys and values (U, H, C, d) as the query blocks read them: a GroupKV when every object has the
+    same number of consecutive rows (training batches, one object per sampling call), else a copy per row."""
+    B, U = which.shape[0], first.shape[0]
+    if B % U == 0 and torch.equal(first, torch.arange(0, B, B // U, device=first.device)):
+        return GroupKV(kv[0], kv[1], B // U)
     return kv[0][which], kv[1][which]
 
 
@@ -68,7 +99,7 @@ class SharedUViT(CachedUViT):
         kvs = []
         for ctx_block, q_block in zip(self.context_blocks, self._query_blocks()):
             c = run_block(ctx_block, c, checkpoint=self.cfg.checkpoint)
-            kvs.append(_per_sample(q_block.context_kv(c), which, first.shape[0]))
+            kvs.append(_per_sample(q_block.context_kv(c), first, which))
         return kvs
 
     def forward(self, t: torch.Tensor, z: torch.Tensor, cond: BridgeCondition) -> torch.Tensor:

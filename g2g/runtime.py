@@ -72,17 +72,22 @@ def dist_info() -> DistInfo:
     return DistInfo(rank=read("RANK", 0), local_rank=read("LOCAL_RANK", 0), world_size=read("WORLD_SIZE", 1))
 
 
-def die_with_parent() -> None:
+def die_with_parent(parent: int | None = None) -> None:
     """Make this (worker) process exit when its parent dies, even by SIGKILL.
 
     Linux: prctl(PR_SET_PDEATHSIG, SIGTERM). Always also a daemon thread that polls the parent's pid every
     second and exits the process once it has changed: the only guard where prctl is unavailable, and the
-    backstop where a library imported later (SAPIEN, torch) handles or blocks SIGTERM.
+    backstop where a library imported later (SAPIEN, torch) handles or blocks SIGTERM. ``parent``: the pid the
+    parent passed in (``initargs=(os.getpid(),)``); without it a worker whose parent died while it was still
+    starting would take its new parent (init) for the real one and never exit.
     """
     import signal
     import threading
 
-    parent = os.getppid()
+    if parent is None:
+        parent = os.getppid()
+    elif os.getppid() != parent:
+        os._exit(1)  # the parent died while this worker was starting
     try:
         import ctypes
 

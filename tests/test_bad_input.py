@@ -276,3 +276,15 @@ def test_sapien_libvulkan_warning_is_silenced():
     ours = subprocess.run([sys.executable, "-W", "default", "-c", "import g2g, g2g.physics.sim, sapien"],
                           capture_output=True, text=True, env=env, timeout=120)
     assert ours.returncode == 0 and "libvulkan" not in ours.stderr, ours.stderr
+
+
+def test_worker_whose_parent_died_while_it_started_exits():
+    """A worker told its parent's pid exits at once when its parent is already another process (the parent died
+    while the worker was starting: without the pid it would take init for its parent and live on)."""
+    code = f"import sys; sys.path.insert(0, {str(ROOT)!r}); from g2g.runtime import die_with_parent; " \
+           "die_with_parent(2 ** 22 + 12345); print('alive')"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1 and "alive" not in done.stdout
+    code_ok = code.replace("2 ** 22 + 12345", "__import__('os').getppid()")
+    done = subprocess.run([sys.executable, "-c", code_ok], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and "alive" in done.stdout

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 import weakref
 import zlib
@@ -392,13 +393,13 @@ def _worker_setup(tables_toml: str) -> None:
     _WORKER["hands"], _WORKER["fast"] = {}, {}
 
 
-def _worker_init(tables_toml: str, messages: Any = None) -> None:
+def _worker_init(tables_toml: str, messages: Any = None, parent: int | None = None) -> None:
     """Worker start: exit with the parent, 1 torch thread, the dataset tables, and the progress queue
     (a multiprocessing SimpleQueue the parent reads; its put writes straight into the pipe, so no
     message is left in a buffer when the pair's result arrives)."""
     from g2g.runtime import die_with_parent
 
-    die_with_parent()
+    die_with_parent(parent)
     torch.set_num_threads(1)
     _worker_setup(tables_toml)
     _WORKER["messages"] = messages
@@ -566,7 +567,7 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[
                     shown[0] = text
 
             with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_worker_init,
-                                     initargs=(dumps_tables(tables), messages)) as pool:
+                                     initargs=(dumps_tables(tables), messages, os.getpid())) as pool:
                 queue = list(todo)
                 running: dict[Any, tuple[str, str]] = {}
                 while queue or running:

@@ -123,8 +123,11 @@ def format_plan(sweep: Sweep, planned: list[PlannedRun], root: Path, stages: dic
 # ----------------------------------------------------------------------------- execution
 
 
-def _die_with_parent() -> None:
-    """Worker initializer: the kernel kills this process when the runner dies."""
+def _die_with_parent(parent: int | None = None) -> None:
+    """Worker initializer: the kernel kills this process when the runner (pid ``parent``) dies; a worker that
+    finds its runner already gone (it died while the worker was starting) exits at once."""
+    if parent is not None and os.getppid() != parent:
+        os._exit(1)
     try:
         import ctypes
         import signal
@@ -132,6 +135,8 @@ def _die_with_parent() -> None:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except Exception:  # noqa: BLE001 - not Linux: workers are still shut down on normal exit
         pass
+    if parent is not None and os.getppid() != parent:  # died between the check and prctl
+        os._exit(1)
 
 
 _ACTIVE: dict[str, StageFn] = {}
@@ -269,7 +274,8 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
         _ACTIVE.update(stages)
         todo = list(pending)
         running: dict[Any, str] = {}
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent,
+                                 initargs=(os.getpid(),)) as pool:
             while todo or running:
                 for i in [i for i in todo if ready(i) and len(running) < workers]:
                     if len(running) >= workers:

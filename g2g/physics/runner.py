@@ -233,7 +233,8 @@ def _get_pool(n: int) -> ProcessPoolExecutor:
         shutdown_pool()
         import multiprocessing as mp
 
-        _POOL = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=worker_init)
+        _POOL = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=worker_init,
+                                    initargs=(os.getpid(),))
         _POOL_SIZE = n
     return _POOL
 

@@ -315,14 +315,14 @@ _ZERO3 = np.zeros(3)
 _WORKER_READY = False
 
 
-def worker_init() -> None:
-    """Worker-process start-up: exit with the parent (even after its SIGKILL), import SAPIEN now (the first
-    task would pay for it otherwise)."""
+def worker_init(parent: int | None = None) -> None:
+    """Worker-process start-up: exit with the parent (even after its SIGKILL; ``parent`` = its pid), import
+    SAPIEN now (the first task would pay for it otherwise)."""
     global _WORKER_READY
     if not _WORKER_READY:
         from g2g.runtime import die_with_parent
 
-        die_with_parent()
+        die_with_parent(parent)
         _WORKER_READY = True
     import sapien  # noqa: F401
     import sapien.physx  # noqa: F401

@@ -72,10 +72,10 @@ def dist_info() -> DistInfo:
     return DistInfo(rank=read("RANK", 0), local_rank=read("LOCAL_RANK", 0), world_size=read("WORLD_SIZE", 1))
 
 
-def die_with_parent(parent: int | None = None) -> None:
+def die_with_parent(parent: int | None = None, sig: int | None = None) -> None:
     """Make this (worker) process exit when its parent dies, even by SIGKILL.
 
-    Linux: prctl(PR_SET_PDEATHSIG, SIGTERM). Always also a daemon thread that polls the parent's pid every
+    Linux: prctl(PR_SET_PDEATHSIG, sig) (default SIGTERM; the sweep runner's workers take SIGKILL). Always also a daemon thread that polls the parent's pid every
     second and exits the process once it has changed: the only guard where prctl is unavailable, and the
     backstop where a library imported later (SAPIEN, torch) handles or blocks SIGTERM. ``parent``: the pid the
     parent passed in (``initargs=(os.getpid(),)``); without it a worker whose parent died while it was still
@@ -93,7 +93,8 @@ def die_with_parent(parent: int | None = None) -> None:
 
         libc = ctypes.CDLL(None, use_errno=True)
         PR_SET_PDEATHSIG = 1
-        if libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0 and os.getppid() != parent:
+        death = int(signal.SIGTERM if sig is None else sig)
+        if libc.prctl(PR_SET_PDEATHSIG, death, 0, 0, 0) == 0 and os.getppid() != parent:
             os._exit(1)  # the parent died before prctl took effect
     except (OSError, AttributeError):
         pass

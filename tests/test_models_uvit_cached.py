@@ -52,10 +52,8 @@ def test_query_attention_against_explicit_softmax() -> None:
     assert torch.allclose(blk(x, kv=blk.context_kv(c)), expected, atol=1e-5)
 
 
-def test_depends_on_every_input_and_trains_every_parameter() -> None:
-    torch.manual_seed(0)
-    t, z, cond = inputs()
-    net = CachedUViT(tiny(), Z, DG, DL, num_anchors=K)
+def assert_depends_on_every_input_and_trains_every_parameter(net, t, z, cond) -> None:
+    """Changing t, z or any condition tensor changes the output; one backward pass reaches every parameter."""
     ref = net.eval()(t, z, cond)
     for name, out in {
         "t": net(t * 0.5, z, cond), "z": net(t, z + 1, cond),
@@ -67,6 +65,12 @@ def test_depends_on_every_input_and_trains_every_parameter() -> None:
     net.train()(t, z, cond).square().sum().backward()
     dead = [n for n, p in net.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
     assert not dead, dead
+
+
+def test_depends_on_every_input_and_trains_every_parameter() -> None:
+    torch.manual_seed(0)
+    t, z, cond = inputs()
+    assert_depends_on_every_input_and_trains_every_parameter(CachedUViT(tiny(), Z, DG, DL, num_anchors=K), t, z, cond)
 
 
 def test_sampler_through_drift_fns_runs_context_once_and_matches_plain_calls() -> None:

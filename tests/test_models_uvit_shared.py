@@ -13,6 +13,7 @@ from g2g.models.uvit import UViT, UViTConfig
 from g2g.models.uvit_cached import CachedUViT, CachedUViTConfig
 from g2g.models.uvit_shared import SharedUViT, SharedUViTConfig, distinct_objects
 from test_models_bridge import DG, DL, K, M, Z  # tests/ is on sys.path under pytest
+from test_models_uvit_cached import assert_depends_on_every_input_and_trains_every_parameter
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -97,18 +98,7 @@ def test_context_runs_once_per_object() -> None:
 def test_depends_on_every_input_and_trains_every_parameter() -> None:
     torch.manual_seed(0)
     t, z, cond = grouped_inputs()
-    net = SharedUViT(tiny(), Z, DG, DL, num_anchors=K)
-    ref = net.eval()(t, z, cond)
-    for name, out in {
-        "t": net(t * 0.5, z, cond), "z": net(t, z + 1, cond),
-        "global": net(t, z, BridgeCondition(cond.object_global + 1, cond.object_local, cond.anchors)),
-        "local": net(t, z, BridgeCondition(cond.object_global, cond.object_local + 0.1, cond.anchors)),
-        "anchors": net(t, z, BridgeCondition(cond.object_global, cond.object_local, cond.anchors + 0.02)),
-    }.items():
-        assert not torch.allclose(out, ref, atol=1e-6), name
-    net.train()(t, z, cond).square().sum().backward()
-    dead = [n for n, p in net.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
-    assert not dead, dead
+    assert_depends_on_every_input_and_trains_every_parameter(SharedUViT(tiny(), Z, DG, DL, num_anchors=K), t, z, cond)
 
 
 @pytest.mark.parametrize("cls,cfg_cls", [(UViT, UViTConfig), (CachedUViT, CachedUViTConfig), (SharedUViT, SharedUViTConfig)])

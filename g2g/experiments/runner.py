@@ -124,19 +124,13 @@ def format_plan(sweep: Sweep, planned: list[PlannedRun], root: Path, stages: dic
 
 
 def _die_with_parent(parent: int | None = None) -> None:
-    """Worker initializer: the kernel kills this process when the runner (pid ``parent``) dies; a worker that
-    finds its runner already gone (it died while the worker was starting) exits at once."""
-    if parent is not None and os.getppid() != parent:
-        os._exit(1)
-    try:
-        import ctypes
-        import signal
+    """Worker initializer: the kernel kills this process when the runner (pid ``parent``) dies, and a worker that
+    finds its runner already gone exits at once (g2g.runtime.die_with_parent, with SIGKILL)."""
+    import signal
 
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except Exception:  # noqa: BLE001 - not Linux: workers are still shut down on normal exit
-        pass
-    if parent is not None and os.getppid() != parent:  # died between the check and prctl
-        os._exit(1)
+    from g2g.runtime import die_with_parent
+
+    die_with_parent(parent, signal.SIGKILL)
 
 
 _ACTIVE: dict[str, StageFn] = {}

@@ -56,7 +56,7 @@ class GroupKV:
     ``attend`` computes softmax attention of every row's queries over [its own keys; its object's keys] without a
     per-row copy of the object's keys and values (the copy is what bounds the training step: 2 x B x H x C x d
     per block): the object part is one batched product per object, and the two parts are joined through
-    their log-sum-exp."""
+    one softmax over both."""
 
     k: torch.Tensor
     v: torch.Tensor
@@ -78,12 +78,20 @@ class GroupKV:
         return w_own @ v + out_obj
 
 
-def _per_sample(kv: KV, first: torch.Tensor, which: torch.Tensor) -> KV | GroupKV:
-    """Per-object keys and values (U, H, C, d) as the query blocks read them: a GroupKV when every object has the
-    same number of consecutive rows (training batches, one object per sampling call), else a copy per row."""
+def _group_size(first: torch.Tensor, which: torch.Tensor) -> int:
+    """Rows per object when every object has the same number of consecutive rows (training batches, one object
+    per sampling call), else 0."""
     B, U = which.shape[0], first.shape[0]
-    if B % U == 0 and torch.equal(first, torch.arange(0, B, B // U, device=first.device)):
-        return GroupKV(kv[0], kv[1], B // U)
+    if U and B % U == 0 and torch.equal(first, torch.arange(0, B, B // U, device=first.device)):
+        return B // U
+    return 0
+
+
+def _per_row(kv: KV, which: torch.Tensor, group: int) -> KV | GroupKV:
+    """Per-object keys and values (U, H, C, d) as the query blocks read them: a GroupKV for equal groups, else a
+    copy per row."""
+    if group:
+        return GroupKV(kv[0], kv[1], group)
     return kv[0][which], kv[1][which]
 
 
@@ -95,11 +103,12 @@ class SharedUViT(CachedUViT):
     def context(self, cond: BridgeCondition) -> list[KV]:
         """Per query block, the keys and values (B, H, 1 + M, d) of each sample's object, computed per object."""
         first, which = distinct_objects(cond.object_global, cond.object_local)
+        group = _group_size(first, which)
         c = self.object_tokens(cond.object_global[first], cond.object_local[first])
         kvs = []
         for ctx_block, q_block in zip(self.context_blocks, self._query_blocks()):
             c = run_block(ctx_block, c, checkpoint=self.cfg.checkpoint)
-            kvs.append(_per_sample(q_block.context_kv(c), first, which))
+            kvs.append(_per_row(q_block.context_kv(c), which, group))
         return kvs
 
     def forward(self, t: torch.Tensor, z: torch.Tensor, cond: BridgeCondition) -> torch.Tensor:

@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# Grasp synthesis on the GPU machine's CPU cores (one pair per core, the physics test in each worker), for a
+# data root too big for a laptop (conf/tables_data.toml: 768 pairs). The machine has no network and no
+# SAPIEN: carry the wheels g2g needs beyond torch/numpy/scipy/matplotlib/yaml (.whl-slim, with SAPIEN's
+# slimmed tarball from bench/slim_sapien.sh) and the inputs tarball made by
+#   bash bench/device_synth.sh --pack        # here: pybullet's random_urdfs meshes + the CoACD cache, 2 MB
+# then, on the device, from the repo root:
+#   OUT=/tmp/out LIMIT=480 ROOT=data/g2g-tables bash bench/device_synth.sh [CONFIG]
+# It resumes the root (carry the merged root as .devcarry/synth/root.tar.xz to skip pairs made elsewhere),
+# stops after LIMIT seconds (finished pairs are written atomically; the pairs then running are lost), and
+# writes the pairs finished in this call to $OUT/new-pairs.tar.xz (untar into the root here: the next
+# `g2g data synth` on the same root picks them up and rewrites the manifest).
+set -u
+CONFIG=conf/tables_data.toml
+if [ "${1:-}" = "--pack" ]; then
+  python3 - <<'PY' || exit 1
+import shutil, subprocess
+from pathlib import Path
+from g2g.objects.random_urdfs import data_root, usable_numbers
+from g2g.runtime import cache_dir
+stage = Path(".devcarry/synth/stage"); shutil.rmtree(stage, ignore_errors=True)
+(stage / "pybullet_data/random_urdfs").mkdir(parents=True)
+for n in usable_numbers():  # the meshes are 28 KB each: all of them, whatever count the config uses
+    shutil.copytree(data_root() / f"{n:03d}", stage / f"pybullet_data/random_urdfs/{n:03d}")
+(stage / "pybullet_data/__init__.py").write_text(
+    "import os\n\n\ndef getDataPath():\n    return os.path.dirname(os.path.abspath(__file__))\n")
+shutil.copytree(cache_dir() / "objects", stage / "cache/objects")
+subprocess.run("tar cf - -C .devcarry/synth/stage . | xz -T0 -6 > .devcarry/synth/inputs.tar.xz", shell=True, check=True)
+shutil.rmtree(stage)
+PY
+  du -h .devcarry/synth/inputs.tar.xz; exit 0
+fi
+CONFIG=${1:-$CONFIG}
+OUT=${OUT:-/tmp/g2g-device-synth}; LIMIT=${LIMIT:-480}; ROOT=${ROOT:-data/g2g-tables}; WHEELS=${WHEELS:-.whl-slim}
+mkdir -p "$OUT" /tmp/site
+if [ ! -d /tmp/site/sapien ]; then
+  tar xJf "$WHEELS"/sapien-slim.tar.xz -C /tmp/site || exit 1
+  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site "$WHEELS"/*.whl || exit 1
+  tar xJf .devcarry/synth/inputs.tar.xz -C /tmp/site || exit 1   # pybullet_data/ (a stand-in package) and cache/
+fi
+export PYTHONPATH=/tmp/site:$PWD G2G_CACHE=/tmp/site/cache PYTHONUNBUFFERED=1
+if [ -f .devcarry/synth/root.tar.xz ] && [ ! -f "$ROOT/synth.toml" ]; then
+  mkdir -p "$ROOT" && tar xJf .devcarry/synth/root.tar.xz -C "$ROOT" || exit 1
+fi
+mkdir -p "$ROOT"; touch "$OUT/.start"
+nproc; lscpu | grep "Model name"
+timeout -s INT "$LIMIT" python3 -m g2g data synth --config "$CONFIG" --out "$ROOT" 2>&1 \
+  | tr '\r' '\n' | grep -v "optimising\|physics [0-9]" | tail -40
+(cd "$ROOT" && find grasps -name '*.npz' -newer "$OUT/.start" | sort > "$OUT/new-pairs.txt")
+echo "new pairs: $(wc -l < "$OUT/new-pairs.txt"), in the root: $(find "$ROOT/grasps" -name '*.npz' | wc -l)"
+tar cf - -C "$ROOT" -T "$OUT/new-pairs.txt" | xz -T0 -3 > "$OUT/new-pairs.tar.xz"

@@ -3,7 +3,8 @@
 # data root too big for a laptop (conf/tables_data.toml: 768 pairs). The machine has no network and no
 # SAPIEN: carry the wheels g2g needs beyond torch/numpy/scipy/matplotlib/yaml (.whl-slim, with SAPIEN's
 # slimmed tarball from bench/slim_sapien.sh) and the inputs tarball made by
-#   bash bench/device_synth.sh --pack        # here: pybullet's random_urdfs meshes + the CoACD cache, 2 MB
+#   bash bench/device_synth.sh --pack        # here: pybullet's random_urdfs meshes + the CoACD cache, 4.5 MB
+#                                            # (into $PACK_DIR, default .devcarry/synth)
 # then, on the device, from the repo root:
 #   OUT=/tmp/out LIMIT=480 ROOT=data/g2g-tables bash bench/device_synth.sh [CONFIG]
 # It resumes the root (carry the merged root as .devcarry/synth/root.tar.xz to skip pairs made elsewhere),
@@ -13,22 +14,23 @@
 set -u
 CONFIG=conf/tables_data.toml
 if [ "${1:-}" = "--pack" ]; then
-  python3 - <<'PY' || exit 1
-import shutil, subprocess
+  PACK_DIR=${PACK_DIR:-.devcarry/synth} python3 - <<'PY' || exit 1
+import os, shutil, subprocess
 from pathlib import Path
 from g2g.objects.random_urdfs import data_root, usable_numbers
 from g2g.runtime import cache_dir
-stage = Path(".devcarry/synth/stage"); shutil.rmtree(stage, ignore_errors=True)
+pack = Path(os.environ["PACK_DIR"]); stage = pack / "stage"; shutil.rmtree(stage, ignore_errors=True)
 (stage / "pybullet_data/random_urdfs").mkdir(parents=True)
 for n in usable_numbers():  # the meshes are 28 KB each: all of them, whatever count the config uses
     shutil.copytree(data_root() / f"{n:03d}", stage / f"pybullet_data/random_urdfs/{n:03d}")
 (stage / "pybullet_data/__init__.py").write_text(
     "import os\n\n\ndef getDataPath():\n    return os.path.dirname(os.path.abspath(__file__))\n")
-shutil.copytree(cache_dir() / "objects", stage / "cache/objects")
-subprocess.run("tar cf - -C .devcarry/synth/stage . | xz -T0 -6 > .devcarry/synth/inputs.tar.xz", shell=True, check=True)
+if (cache_dir() / "objects").is_dir():  # CoACD parts made here; the device makes missing ones (coacd wheel)
+    shutil.copytree(cache_dir() / "objects", stage / "cache/objects")
+subprocess.run(f"tar cf - -C '{stage}' . | xz -T0 -6 > '{pack}/inputs.tar.xz'", shell=True, check=True)
 shutil.rmtree(stage)
 PY
-  du -h .devcarry/synth/inputs.tar.xz; exit 0
+  du -h "${PACK_DIR:-.devcarry/synth}/inputs.tar.xz"; exit 0
 fi
 CONFIG=${1:-$CONFIG}
 OUT=${OUT:-/tmp/g2g-device-synth}; LIMIT=${LIMIT:-480}; ROOT=${ROOT:-data/g2g-tables}; WHEELS=${WHEELS:-.whl-slim}

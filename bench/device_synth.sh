@@ -4,7 +4,7 @@
 # SAPIEN: carry the wheels g2g needs beyond torch/numpy/scipy/matplotlib/yaml (.whl-slim, with SAPIEN's
 # slimmed tarball from bench/slim_sapien.sh) and the inputs tarball made by
 #   bash bench/device_synth.sh --pack        # here: pybullet's random_urdfs meshes + the CoACD cache, 4.5 MB
-#                                            # (into $PACK_DIR, default .devcarry/synth)
+#                                            # (into $PACK_DIR, default .devcarry/synth, read there on the device)
 # then, on the device, from the repo root:
 #   OUT=/tmp/out LIMIT=480 ROOT=data/g2g-tables bash bench/device_synth.sh [CONFIG]
 # It resumes the root (carry the merged root as .devcarry/synth/root.tar.xz to skip pairs made elsewhere),
@@ -12,9 +12,9 @@
 # writes the pairs finished in this call to $OUT/new-pairs.tar.xz (untar into the root here: the next
 # `g2g data synth` on the same root picks them up and rewrites the manifest).
 set -u
-CONFIG=conf/tables_data.toml
+export PACK_DIR=${PACK_DIR:-.devcarry/synth}   # where --pack writes inputs.tar.xz and the device reads it (and root.tar.xz)
 if [ "${1:-}" = "--pack" ]; then
-  PACK_DIR=${PACK_DIR:-.devcarry/synth} python3 - <<'PY' || exit 1
+  python3 - <<'PY' || exit 1
 import os, shutil, subprocess
 from pathlib import Path
 from g2g.objects.random_urdfs import data_root, usable_numbers
@@ -30,19 +30,19 @@ if (cache_dir() / "objects").is_dir():  # CoACD parts made here; the device make
 subprocess.run(f"tar cf - -C '{stage}' . | xz -T0 -6 > '{pack}/inputs.tar.xz'", shell=True, check=True)
 shutil.rmtree(stage)
 PY
-  du -h "${PACK_DIR:-.devcarry/synth}/inputs.tar.xz"; exit 0
+  du -h "$PACK_DIR/inputs.tar.xz"; exit 0
 fi
-CONFIG=${1:-$CONFIG}
+CONFIG=${1:-conf/tables_data.toml}
 OUT=${OUT:-/tmp/g2g-device-synth}; LIMIT=${LIMIT:-480}; ROOT=${ROOT:-data/g2g-tables}; WHEELS=${WHEELS:-.whl-slim}
 mkdir -p "$OUT" /tmp/site
 if [ ! -d /tmp/site/sapien ]; then
   tar xJf "$WHEELS"/sapien-slim.tar.xz -C /tmp/site || exit 1
   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site "$WHEELS"/*.whl || exit 1
-  tar xJf .devcarry/synth/inputs.tar.xz -C /tmp/site || exit 1   # pybullet_data/ (a stand-in package) and cache/
+  tar xJf "$PACK_DIR"/inputs.tar.xz -C /tmp/site || exit 1   # pybullet_data/ (a stand-in package) and cache/
 fi
 export PYTHONPATH=/tmp/site:$PWD G2G_CACHE=/tmp/site/cache PYTHONUNBUFFERED=1
-if [ -f .devcarry/synth/root.tar.xz ] && [ ! -f "$ROOT/synth.toml" ]; then
-  mkdir -p "$ROOT" && tar xJf .devcarry/synth/root.tar.xz -C "$ROOT" || exit 1
+if [ -f "$PACK_DIR"/root.tar.xz ] && [ ! -f "$ROOT/synth.toml" ]; then
+  mkdir -p "$ROOT" && tar xJf "$PACK_DIR"/root.tar.xz -C "$ROOT" || exit 1
 fi
 mkdir -p "$ROOT"; touch "$OUT/.start"
 nproc; lscpu | grep "Model name"

@@ -3,7 +3,7 @@
 # needs none of its renderer: this writes a tarball of the wheel's files without the C++ headers, the sensor
 # patterns and Open Image Denoise (its 19 MB core is mostly network weights that do not compress), whose
 # library is replaced by a stub exporting the same oidn* functions (each returns 0: denoising is never
-# called), and with debug symbols stripped: 51 -> 13 MB. Extract it into a folder on PYTHONPATH.
+# called), and with debug symbols stripped: 51 -> 11 MB. Extract it into a folder on PYTHONPATH.
 #   bash bench/slim_sapien.sh [WHEEL] [OUT]       # WHEEL default: pip download of sapien 3.0.3 for CPython 3.12
 set -eu
 OUT=${2:-.whl-slim/sapien-slim.tar.xz}

@@ -1,12 +1,11 @@
 #!/usr/bin/env bash
 # Grasp synthesis on the GPU machine's CPU cores (one pair per core, the physics test in each worker), for a
 # data root too big for a laptop (conf/tables_data.toml: 768 pairs). The machine has no network and no
-# SAPIEN: carry the wheels g2g needs beyond torch/numpy/scipy/matplotlib/yaml (.whl-slim, with SAPIEN's
-# slimmed tarball from bench/slim_sapien.sh) and the inputs tarball made by
+# SAPIEN: carry the wheels bench/device_env.sh installs (.whl-slim) and the inputs tarball made by
 #   bash bench/device_synth.sh --pack        # here: pybullet's random_urdfs meshes + the CoACD cache, 4.5 MB
 #                                            # (into $PACK_DIR, default .devcarry/synth, read there on the device)
 # then, on the device, from the repo root:
-#   OUT=/tmp/out LIMIT=480 ROOT=data/g2g-tables bash bench/device_synth.sh [CONFIG]
+#   OUT=/tmp/out LIMIT=480 ROOT=data/g2g-tables bash bench/device_synth.sh [CONFIG [g2g data synth args]]
 # It resumes the root (carry the merged root as .devcarry/synth/root.tar.xz to skip pairs made elsewhere),
 # stops after LIMIT seconds (finished pairs are written atomically; the pairs then running are lost), and
 # writes the pairs finished in this call to $OUT/new-pairs.tar.xz (untar into the root here: the next
@@ -32,21 +31,20 @@ shutil.rmtree(stage)
 PY
   du -h "$PACK_DIR/inputs.tar.xz"; exit 0
 fi
-CONFIG=${1:-conf/tables_data.toml}
-OUT=${OUT:-/tmp/g2g-device-synth}; LIMIT=${LIMIT:-480}; ROOT=${ROOT:-data/g2g-tables}; WHEELS=${WHEELS:-.whl-slim}
-mkdir -p "$OUT" /tmp/site
-if [ ! -d /tmp/site/sapien ]; then
-  tar xJf "$WHEELS"/sapien-slim.tar.xz -C /tmp/site || exit 1
-  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site "$WHEELS"/*.whl || exit 1
-  tar xJf "$PACK_DIR"/inputs.tar.xz -C /tmp/site || exit 1   # pybullet_data/ (a stand-in package) and cache/
+CONFIG=${1:-conf/tables_data.toml}; shift $(( $# > 0 ? 1 : 0 ))   # the rest goes to `g2g data synth` (e.g. --set data.jobs=12)
+OUT=${OUT:-/tmp/g2g-device-synth}; LIMIT=${LIMIT:-480}; ROOT=${ROOT:-data/g2g-tables}
+mkdir -p "$OUT"
+. bench/device_env.sh
+if [ ! -d /tmp/site/pybullet_data ]; then   # a stand-in pybullet_data package and the CoACD cache
+  tar xJf "$PACK_DIR"/inputs.tar.xz -C /tmp/site || exit 1
 fi
-export PYTHONPATH=/tmp/site:$PWD G2G_CACHE=/tmp/site/cache PYTHONUNBUFFERED=1
+export G2G_CACHE=/tmp/site/cache
 if [ -f "$PACK_DIR"/root.tar.xz ] && [ ! -f "$ROOT/synth.toml" ]; then
   mkdir -p "$ROOT" && tar xJf "$PACK_DIR"/root.tar.xz -C "$ROOT" || exit 1
 fi
 mkdir -p "$ROOT"; touch "$OUT/.start"
 nproc; lscpu | grep "Model name"
-timeout -s INT "$LIMIT" python3 -m g2g data synth --config "$CONFIG" --out "$ROOT" 2>&1 \
+timeout -s INT "$LIMIT" python3 -m g2g data synth --config "$CONFIG" --out "$ROOT" "$@" 2>&1 \
   | tr '\r' '\n' | grep -v "optimising\|physics [0-9]" | tail -40
 (cd "$ROOT" && find grasps -name '*.npz' -newer "$OUT/.start" | sort > "$OUT/new-pairs.txt")
 echo "new pairs: $(wc -l < "$OUT/new-pairs.txt"), in the root: $(find "$ROOT/grasps" -name '*.npz' | wc -l)"

@@ -59,13 +59,30 @@ def write(tmp: Path, text: str, name: str = "s.toml") -> Path:
     return p
 
 
-def fake_stages(log: Path, sleep_kind: str = "", sleep: float = 0.0) -> dict:
-    """A stage table whose functions append 'kind hash' to ``log`` (works across forked workers)."""
+def _sleep_like_a_trainer(seconds: float) -> None:
+    """Sleep; SIGINT/SIGTERM ask to stop (repeats ignored), and stopping takes 2 s (a checkpoint being written)."""
+    stop = []
+    previous = {sig: signal.signal(sig, lambda *_: stop.append(1)) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        t0 = time.time()
+        while not stop and time.time() - t0 < seconds:
+            time.sleep(0.05)
+        if stop:
+            time.sleep(2.0)
+            raise RuntimeError("interrupted")
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def fake_stages(log: Path, sleep_kind: str = "", sleep: float = 0.0, graceful: bool = False) -> dict:
+    """A stage table whose functions append 'kind hash' to ``log`` (works across forked workers); ``sleep_kind``
+    stages sleep first (``graceful``: stopping on a signal the way a training stage does)."""
     def make(kind: str):
         def fn(cfg, stage_dir, inputs):
             if kind == sleep_kind:
                 (stage_dir / "pid").write_text(str(os.getpid()))
-                time.sleep(sleep)
+                _sleep_like_a_trainer(sleep) if graceful else time.sleep(sleep)
             with open(log, "a") as fh:
                 fh.write(f"{kind} {inputs['stage']['hash']}\n")
             out = {"kind": kind, "inputs": sorted(k for k in inputs if k != "stage")}
@@ -269,13 +286,13 @@ from test_sweep import fake_stages
 from g2g.experiments.runner import run_sweep
 from g2g.experiments.sweep import parse_sweep
 s = parse_sweep({sweep!r})
-run_sweep(s, s.runs, {root!r}, workers={workers}, stages=fake_stages({log!r}, "fit_bridge", {sleep}), log=lambda m: None)
+run_sweep(s, s.runs, {root!r}, workers={workers}, stages=fake_stages({log!r}, "fit_bridge", {sleep}, {graceful}), log=lambda m: None)
 """
 
 
-def _driver(tmp_path: Path, workers: int, sleep: float) -> subprocess.Popen:
+def _driver(tmp_path: Path, workers: int, sleep: float, graceful: bool = False) -> subprocess.Popen:
     code = DRIVER.format(tests=str(Path(__file__).parent), sweep=str(tmp_path / "s.toml"), root=str(tmp_path / "runs"),
-                         log=str(tmp_path / "calls.log"), workers=workers, sleep=sleep)
+                         log=str(tmp_path / "calls.log"), workers=workers, sleep=sleep, graceful=graceful)
     return subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
 
 
@@ -309,3 +326,23 @@ def test_killed_sweep_resumes_and_workers_die_with_it(tmp_path: Path) -> None:
     after = calls(tmp_path / "calls.log")[len(before):]
     assert after.count("fit_bridge") == 4 and before.count("data") + after.count("data") == 3
     assert len(list((tmp_path / "runs/s").glob("*/metrics.json"))) == 6
+
+
+def test_interrupted_parallel_sweep_stops_its_workers(tmp_path: Path) -> None:
+    """SIGINT to the runner alone stops the running stages and drops the queued ones, instead of waiting for every
+    stage to finish; a stage that takes a while to stop (a checkpoint) and ignores the signal's repeats meanwhile
+    is not left behind as an idle worker."""
+    write(tmp_path, SWEEP)
+    proc = _driver(tmp_path, workers=2, sleep=60.0, graceful=True)
+    pids = lambda: list((tmp_path / "runs/stages").glob("fit_bridge-*/pid"))  # noqa: E731
+    _wait_for(lambda: len(pids()) >= 2)
+    workers = [int(p.read_text()) for p in pids()]
+    t0 = time.time()
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=30) != 0
+    assert time.time() - t0 < 20  # the stages sleep 60 s each, and two more were queued
+    for w in workers:
+        _wait_for(lambda w=w: not Path(f"/proc/{w}").exists() or "Z" in Path(f"/proc/{w}/stat").read_text().split()[2],
+                  timeout=10)
+    assert "fit_bridge" not in calls(tmp_path / "calls.log")
+    assert len(pids()) == 2  # the queued fits never started

@@ -133,6 +133,34 @@ def _die_with_parent(parent: int | None = None) -> None:
     die_with_parent(parent, signal.SIGKILL)
 
 
+STOP_GRACE_S = 120.0
+"""How long an interrupted sweep waits for its workers to stop (a training stage writes a checkpoint first)."""
+
+
+def _stop_workers(pool: ProcessPoolExecutor, workers: list[Any], grace: float = STOP_GRACE_S) -> None:
+    """Stop a sweep's worker processes when the sweep itself is interrupted. A signal to the runner alone (e.g.
+    `timeout -s INT` on some systems) never reaches them, and leaving the pool normally would wait for every running
+    stage to end: drop the queued stages and send each live worker SIGTERM once a second (a training stage checkpoints
+    and stops, as under `g2g train`, and ignores the repeats; an idle worker or another stage ends at once), for up
+    to ``grace`` seconds; then kill what is left."""
+    import signal
+
+    pool.shutdown(wait=False, cancel_futures=True)
+    deadline = time.time() + grace
+    while time.time() < deadline:
+        alive = [proc for proc in workers if proc.is_alive()]
+        if not alive:
+            break
+        for proc in alive:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(proc.pid, signal.SIGTERM)
+        alive[0].join(1.0)
+    for proc in workers:
+        if proc.is_alive():
+            proc.kill()
+        proc.join()
+
+
 _ACTIVE: dict[str, StageFn] = {}
 """The stage table of the running sweep; forked workers inherit it, so stage functions need not pickle."""
 
@@ -268,8 +296,9 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
         _ACTIVE.update(stages)
         todo = list(pending)
         running: dict[Any, str] = {}
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent,
-                                 initargs=(os.getpid(),)) as pool:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent,
+                                   initargs=(os.getpid(),))
+        try:
             while todo or running:
                 for i in [i for i in todo if ready(i) and len(running) < workers]:
                     if len(running) >= workers:
@@ -287,6 +316,10 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
                     i = running.pop(fut)
                     err = fut.exception()
                     finish(i, err, None if err else fut.result())
+        except BaseException:  # interrupted (Ctrl-C, `timeout -s INT`): stop the workers too, then re-raise
+            _stop_workers(pool, mp.active_children())
+            raise
+        pool.shutdown()
 
     for p in planned:
         if p.run.name not in written:

@@ -4,7 +4,8 @@
 # left out, they are remade where needed):
 #   bash bench/device_sweep.sh --pack data/g2g-default [ROOT ...]   # -> $PACK_DIR/roots.tar.xz (default .devcarry/sweep)
 # then on the device, from the repo root, carrying .whl-slim and $PACK_DIR:
-#   OUT=/tmp/out LIMIT=500 bash bench/device_sweep.sh sweeps/table6.toml --preset conf/cpu.toml [g2g sweep args]
+#   OUT=/tmp/out LIMIT=500 bash bench/device_sweep.sh sweeps/table6.toml --preset conf/cpu.toml --workers 6 \
+#       --set physics.max_depenetration_velocity=1000 --set physics.velocity_iterations=0   # data/g2g-default's judge
 # It runs `g2g sweep ... --out runs/device` for at most LIMIT seconds (the stage store is atomic per stage;
 # a training stage interrupted mid-way resumes from its last checkpoint), then writes the whole output root to
 # $OUT/runs.tar.xz. Carry that file back as $PACK_DIR/runs.tar.xz to resume in the next call; here, untar it

@@ -346,3 +346,25 @@ def test_interrupted_parallel_sweep_stops_its_workers(tmp_path: Path) -> None:
                   timeout=10)
     assert "fit_bridge" not in calls(tmp_path / "calls.log")
     assert len(pids()) == 2  # the queued fits never started
+
+
+def test_parallel_workers_share_the_cpus(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """N workers get CPUs // N torch threads each, not every CPU each (which oversubscribes the machine N times)."""
+    import g2g.runtime
+
+    monkeypatch.setattr(g2g.runtime, "cpu_count", lambda: 9)  # 9 // 3: not torch's default here
+    sweep = parse_sweep(write(tmp_path, SWEEP))
+    stages = fake_stages(tmp_path / "calls.log")
+    plain_data = stages["data"]
+
+    def data_and_threads(cfg, stage_dir, inputs):
+        import torch
+
+        (stage_dir / "threads").write_text(str(torch.get_num_threads()))
+        return plain_data(cfg, stage_dir, inputs)
+
+    stages["data"] = data_and_threads
+    out = run_sweep(sweep, sweep.runs, tmp_path / "runs", workers=3, stages=stages, log=lambda s: None)
+    assert out.ok
+    seen = {p.read_text() for p in (tmp_path / "runs/stages").glob("data-*/threads")}
+    assert seen == {"3"}

@@ -123,14 +123,18 @@ def format_plan(sweep: Sweep, planned: list[PlannedRun], root: Path, stages: dic
 # ----------------------------------------------------------------------------- execution
 
 
-def _die_with_parent(parent: int | None = None) -> None:
+def _init_worker(parent: int | None = None, threads: int = 1) -> None:
     """Worker initializer: the kernel kills this process when the runner (pid ``parent``) dies, and a worker that
-    finds its runner already gone exits at once (g2g.runtime.die_with_parent, with SIGKILL)."""
+    finds its runner already gone exits at once (g2g.runtime.die_with_parent, with SIGKILL). Torch gets this
+    worker's share of the CPUs, ``threads``: N workers with every CPU each would oversubscribe the machine N times."""
     import signal
+
+    import torch
 
     from g2g.runtime import die_with_parent
 
     die_with_parent(parent, signal.SIGKILL)
+    torch.set_num_threads(threads)
 
 
 STOP_GRACE_S = 120.0
@@ -296,8 +300,10 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
         _ACTIVE.update(stages)
         todo = list(pending)
         running: dict[Any, str] = {}
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent,
-                                   initargs=(os.getpid(),))
+        from g2g.runtime import cpu_count
+
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                   initargs=(os.getpid(), max(1, cpu_count() // workers)))
         try:
             while todo or running:
                 for i in [i for i in todo if ready(i) and len(running) < workers]:

@@ -141,14 +141,16 @@ STOP_GRACE_S = 120.0
 """How long an interrupted sweep waits for its workers to stop (a training stage writes a checkpoint first)."""
 
 
-def _stop_workers(pool: ProcessPoolExecutor, workers: list[Any], grace: float = STOP_GRACE_S) -> None:
-    """Stop a sweep's worker processes when the sweep itself is interrupted. A signal to the runner alone (e.g.
-    `timeout -s INT` on some systems) never reaches them, and leaving the pool normally would wait for every running
-    stage to end: drop the queued stages and send each live worker SIGTERM once a second (a training stage checkpoints
-    and stops, as under `g2g train`, and ignores the repeats; an idle worker or another stage ends at once), for up
-    to ``grace`` seconds; then kill what is left."""
+def _stop_workers(pool: ProcessPoolExecutor, grace: float = STOP_GRACE_S) -> None:
+    """Stop a sweep's worker processes when the sweep itself is interrupted. A signal to the runner alone (`kill -INT`)
+    never reaches them, and leaving the pool normally would wait for every running stage to end: drop the queued
+    stages and send each live worker SIGTERM once a second (a training stage checkpoints and stops, as under
+    `g2g train`, and ignores the repeats; an idle worker or another stage ends at once), for up to ``grace``
+    seconds; then kill what is left."""
+    import multiprocessing
     import signal
 
+    workers = multiprocessing.active_children()
     pool.shutdown(wait=False, cancel_futures=True)
     deadline = time.time() + grace
     while time.time() < deadline:
@@ -323,7 +325,7 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
                     err = fut.exception()
                     finish(i, err, None if err else fut.result())
         except BaseException:  # interrupted (Ctrl-C, `timeout -s INT`): stop the workers too, then re-raise
-            _stop_workers(pool, mp.active_children())
+            _stop_workers(pool)
             raise
         pool.shutdown()
 

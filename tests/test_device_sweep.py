@@ -1,14 +1,30 @@
-"""bench/device_sweep.sh --pack: the data roots a device sweep reads travel without their descriptor caches,
-and a folder that is not a data root is refused with one line."""
+"""bench/device_sweep.sh --pack and bench/device_pack.py: the data roots a device sweep reads travel slimmed
+(the successful grasps exactly, no descriptor caches), a folder that is not a data root is refused with one
+line, and a return trip leaves out only the weights nothing left in the sweep reads."""
 
 from __future__ import annotations
 
 import os
 import subprocess
+import sys
 import tarfile
 from pathlib import Path
 
+import numpy as np
+
 REPO = Path(__file__).resolve().parents[1]
+
+
+def _grasp_file(path: Path) -> None:
+    from g2g.data.storage import GraspRecordSet, save_grasps
+
+    rng = np.random.default_rng(0)
+    g = rng.normal(size=(10, 25)).astype(np.float32)
+    ok = np.arange(10) % 3 != 0
+    save_grasps(path, GraspRecordSet(hand="allegro", object_id="box_000", g=g, success=ok, object_set="procedural",
+                                     split="test", records={"strict_success": ok & (np.arange(10) > 4),
+                                                            "reason": np.array(["ok"] * 10)},
+                                     energy={"total": rng.normal(size=10).astype(np.float32)}))
 
 
 def _pack(tmp_path: Path, *roots: str) -> subprocess.CompletedProcess:
@@ -22,7 +38,7 @@ def test_pack_keeps_grasps_and_manifest_and_drops_caches(tmp_path: Path) -> None
     (root / "grasps" / "allegro").mkdir(parents=True)
     (root / "cache" / "allegro").mkdir(parents=True)
     (root / "manifest.json").write_text("{}")
-    (root / "grasps" / "allegro" / "box_000.npz").write_bytes(b"grasps")
+    _grasp_file(root / "grasps" / "allegro" / "box_000.npz")
     (root / "cache" / "allegro" / "box_000-gwh.pt").write_bytes(b"descriptors")
     run = _pack(tmp_path, "data/root-a")
     assert run.returncode == 0, run.stderr
@@ -38,3 +54,48 @@ def test_pack_refuses_a_folder_without_manifest(tmp_path: Path) -> None:
     assert run.returncode == 2
     assert run.stderr.strip() == "device_sweep.sh --pack: not-a-root: no manifest.json (not a data root)"
     assert not (tmp_path / "pack" / "roots.tar.xz").exists()
+
+
+def test_slimmed_grasp_file_keeps_what_sweeps_read(tmp_path: Path) -> None:
+    sys.path.insert(0, str(REPO / "bench"))
+    from device_pack import slim_grasp_file
+
+    from g2g.data.storage import load_grasps
+
+    path = tmp_path / "grasps" / "allegro" / "box_000.npz"
+    _grasp_file(path)
+    (tmp_path / "slim.npz").write_bytes(slim_grasp_file(path))
+    full, slim = load_grasps(path), load_grasps(tmp_path / "slim.npz")
+    assert np.array_equal(slim.success, full.success) and slim.split == full.split == "test"
+    assert np.array_equal(slim.g[full.success], full.g[full.success])  # every row a sweep reads, bit for bit
+    assert not slim.g[~full.success].any()
+    assert set(slim.records) == {"strict_success"} and not slim.energy
+    assert np.array_equal(slim.records["strict_success"], full.records["strict_success"])
+
+
+def test_prunable_leaves_out_only_weights_nothing_left_reads(tmp_path: Path) -> None:
+    sys.path.insert(0, str(REPO / "bench"))
+    from device_pack import prunable
+
+    from g2g.experiments.runner import DONE, plan_sweep
+    from g2g.experiments.sweep import parse_sweep
+
+    args = [str(REPO / "sweeps/table1.toml"), "--only", "ours-pose.HA"]
+    sweep = parse_sweep(args[0])
+    nodes = {n.id: n for p in plan_sweep(sweep, sweep.only(["ours-pose.HA"]), tmp_path) for n in p.nodes}
+    by_kind = {n.kind: i for i, n in nodes.items()}
+    fit, translate = by_kind["fit_bridge"], by_kind["translate"]
+    for i in nodes:
+        (tmp_path / "stages" / i / "checkpoints").mkdir(parents=True)
+    for i, n in nodes.items():  # everything up to the bridge done; its translation not yet
+        if n.kind not in ("translate", "eval", "oracle"):
+            (tmp_path / "stages" / i / DONE).write_text("{}")
+    first = {p.parent.name for p in prunable(tmp_path, args)}
+    assert fit not in first  # its translate stage still reads its weights
+    done = {i for i in nodes if (tmp_path / "stages" / i / DONE).exists()}
+    for i in first:  # brute force: every dependent of a pruned stage is done
+        assert i in done and all(d in done for d in nodes if i in {c.id for c in nodes[d].inputs.values()})
+    assert by_kind["vae"] not in first  # the translate stage loads the VAEs too
+    (tmp_path / "stages" / translate / DONE).write_text("{}")
+    second = {p.parent.name for p in prunable(tmp_path, args)}
+    assert {fit, by_kind["vae"], by_kind["object_encoder"]} <= second and translate not in second

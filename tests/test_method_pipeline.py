@@ -129,6 +129,30 @@ def test_translator_outputs_valid_target_grasps(trained):
     assert bool(tgt.joints_within_limits(dres.g.reshape(-1, dres.g.shape[-1]).double()).all())
 
 
+def test_a_moved_stage_store_still_loads(trained, tmp_path):
+    """A run folder brought back from another machine records its VAE and encoder folders by absolute paths
+    that do not exist here; they are found beside it in the moved store, with the same weights."""
+    import shutil
+
+    from g2g.method.runs import input_dirs, load_latent_stage
+
+    _, _, out, _ = trained
+    moved = tmp_path / "elsewhere"
+    shutil.copytree(out, moved)
+    meta = json.loads((moved / "bridge" / "stage.json").read_text())
+    meta["vae_dirs"] = {r: f"/nonexistent/machine/{Path(d).name}" for r, d in meta["vae_dirs"].items()}
+    meta["objects_dir"] = f"/nonexistent/machine/{Path(meta['objects_dir']).name}"
+    (moved / "bridge" / "stage.json").write_text(json.dumps(meta))
+    dirs = input_dirs(moved / "bridge")
+    assert dirs == {"source": moved / "vae-human", "target": moved / "vae-allegro", "objects": moved / "objects"}
+    here, there = load_latent_stage(out / "bridge"), load_latent_stage(moved / "bridge")
+    for key in ("src_vae", "tgt_vae", "nets", "encoder"):
+        a, b = here[key].state_dict(), there[key].state_dict()
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), key
+    (moved / "vae-human").rename(moved / "gone")  # neither recorded nor sibling: the recorded path is kept
+    assert input_dirs(moved / "bridge")["source"] == Path("/nonexistent/machine/vae-human")
+
+
 def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "g2g", *args], capture_output=True, text=True, timeout=300)
 

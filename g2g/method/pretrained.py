@@ -314,7 +314,7 @@ def export_run(run: str | os.PathLike, folder: str | os.PathLike | None = None, 
     """Export the bridge of ``run`` into the package folder; returns its index entry (also printed via ``log``)."""
     from g2g.config import load_config, save_config
     from g2g.experiment import ExperimentConfig
-    from g2g.method.runs import load_latent_stage, read_run_config, read_summary
+    from g2g.method.runs import input_dirs, load_latent_stage, read_run_config, read_summary
     from g2g.method.translators import translator_from_parts
 
     stage, run_folder = find_bridge_run(run)
@@ -331,8 +331,9 @@ def export_run(run: str | os.PathLike, folder: str | os.PathLike | None = None, 
     root.mkdir(parents=True, exist_ok=True)
     parts = load_latent_stage(stage, "cpu")
     reference = translator_from_parts(parts, "cpu", sampler_cfg=cfg.bridge.sampler)
-    vae_cfgs = {r: Path(meta["vae_dirs"][r]) / "config.toml" for r in ("source", "target")}
-    vae_roles = {r: json.loads((Path(meta["vae_dirs"][r]) / "stage.json").read_text())["role"] for r in ("source", "target")}
+    dirs = input_dirs(stage)
+    vae_cfgs = {r: dirs[r] / "config.toml" for r in ("source", "target")}
+    vae_roles = {r: json.loads((dirs[r] / "stage.json").read_text())["role"] for r in ("source", "target")}
     bridge_stem = f"bridge-{src}-{tgt}"
     key = pair_key(src, tgt)
 

@@ -302,6 +302,26 @@ def train_latent_stage(cfg: Any, stage: str, run_dir: str | Path | None = None,
     return summary
 
 
+def input_dirs(run_dir: str | Path) -> dict[str, Path | None]:
+    """The VAE and object-encoder folders a bridge/diffusion folder was trained on (from its stage.json).
+
+    They are recorded as absolute paths; a stage store moved to another machine or folder (a sweep's
+    output root brought back from the GPU machine) keeps them as siblings of the run in the same store,
+    so a recorded path that does not exist is looked up there by its name."""
+    run_dir = Path(run_dir)
+    meta = json.loads((run_dir / "stage.json").read_text())
+
+    def portable(recorded: str | None) -> Path | None:
+        if recorded is None:
+            return None
+        path = Path(recorded)
+        sibling = run_dir.parent / path.name
+        return sibling if not path.exists() and sibling.exists() else path
+
+    return {"source": portable(meta["vae_dirs"]["source"]), "target": portable(meta["vae_dirs"]["target"]),
+            "objects": portable(meta.get("objects_dir"))}
+
+
 def load_latent_stage(run_dir: str | Path, device: Any = "cpu") -> dict[str, Any]:
     """Everything inference needs from a bridge or diffusion folder: nets (EMA), VAEs, standardisers, encoder, config."""
     from g2g.method.coupling import LatentStandardiser
@@ -312,9 +332,10 @@ def load_latent_stage(run_dir: str | Path, device: Any = "cpu") -> dict[str, Any
     read_summary(run_dir)
     meta = json.loads((run_dir / "stage.json").read_text())
     stage = meta["stage"]
-    src_vae, src_hand = load_vae(meta["vae_dirs"]["source"], device)
-    tgt_vae, tgt_hand = load_vae(meta["vae_dirs"]["target"], device)
-    encoder = load_object_encoder(meta["objects_dir"], cfg, device)
+    dirs = input_dirs(run_dir)
+    src_vae, src_hand = load_vae(dirs["source"], device)
+    tgt_vae, tgt_hand = load_vae(dirs["target"], device)
+    encoder = load_object_encoder(dirs["objects"], cfg, device)
     nets = (make_bridge_nets if stage == "bridge" else make_eps_net)(cfg, meta["object_global_dim"], meta["object_local_dim"])
     state = load_weights(run_dir, ema=True)
     stds = {r: LatentStandardiser(cfg.vae.latent_dim) for r in ("src_std", "tgt_std")}

@@ -1,0 +1,104 @@
+"""What bench/device_sweep.sh moves to and from the GPU machine, within its limits (64 MiB in, 16 MiB a file back).
+
+  python3 bench/device_pack.py roots OUT.tar.xz ROOT [ROOT ...]
+      the data roots a sweep reads: manifest, configs and every grasp file, each file slimmed to what training
+      and evaluation read (all rows, in order: g of the successful rows, success, round, strict_success,
+      configs); the physics records' other fields, the synthesis energies and the failed candidates' poses
+      stay here, and so do the descriptor caches. Not for `g2g data` work on the failed candidates.
+  python3 bench/device_pack.py prunable RUNS SWEEP [--preset P] [--set K=V ...] [--only NAME ...]
+      the checkpoint folders of RUNS/stages a return trip can leave out: training stages that are done and
+      whose dependent stages in this sweep are all done too (nothing left to run reads their weights).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import sys
+import tarfile
+from pathlib import Path
+
+import numpy as np
+
+KEEP_RECORDS = ("rec/strict_success",)
+"""Physics-record columns kept in a slimmed grasp file (eval reads strict success when a file carries it)."""
+SKIPPED_PREFIXES = ("rec/", "energy/")
+
+
+def slim_grasp_file(path: Path) -> bytes:
+    """The grasp file's bytes with only the fields the sweeps read: same rows in the same order, the failed
+    candidates' poses zeroed (sweeps read successful rows only: ``loader.successful_only``, the eval's source
+    and oracle draws), stored uncompressed so that the tarball's xz compresses across files."""
+    with np.load(path, allow_pickle=False) as z:
+        data = {k: z[k] for k in z.files if k in KEEP_RECORDS or not k.startswith(SKIPPED_PREFIXES)}
+    data["g"] = np.where(data["success"][:, None], data["g"], np.float32(0.0)).astype(data["g"].dtype)
+    buf = io.BytesIO()
+    np.savez(buf, **data)
+    return buf.getvalue()
+
+
+def pack_roots(out: Path, roots: list[Path]) -> int:
+    """Write the slimmed roots to ``out`` (tar.xz, paths as given); returns the number of grasp files."""
+    n = 0
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tarfile.open(out, "w:xz", preset=6) as tar:
+        for root in roots:
+            for path in sorted(root.rglob("*")):
+                rel = path.relative_to(root)
+                if path.is_dir() or rel.parts[0] == "cache":
+                    continue
+                if rel.parts[0] == "grasps" and path.suffix == ".npz":
+                    blob = slim_grasp_file(path)
+                    info = tarfile.TarInfo(str(path))
+                    info.size, info.mtime = len(blob), int(path.stat().st_mtime)
+                    tar.addfile(info, io.BytesIO(blob))
+                    n += 1
+                else:
+                    tar.add(path, arcname=str(path))
+    return n
+
+
+def prunable(runs_root: Path, sweep_args: list[str]) -> list[Path]:
+    """Checkpoint folders of done training stages none of whose dependents in the sweep are left to run."""
+    from g2g.experiments.runner import DONE, plan_sweep
+    from g2g.experiments.sweep import parse_sweep
+
+    p = argparse.ArgumentParser(prog="device_pack.py prunable")
+    p.add_argument("file")
+    p.add_argument("--preset")
+    p.add_argument("--set", action="append", default=[])
+    p.add_argument("--only", nargs="+", default=[])
+    p.add_argument("--workers")
+    a = p.parse_args(sweep_args)
+    sweep = parse_sweep(a.file, base_preset=a.preset, extra=a.set)
+    store = runs_root / "stages"
+    nodes = {n.id: n for planned in plan_sweep(sweep, sweep.only(a.only), runs_root) for n in planned.nodes}
+    dependents: dict[str, list[str]] = {i: [] for i in nodes}
+    for i, n in nodes.items():
+        for c in n.inputs.values():
+            dependents.setdefault(c.id, []).append(i)
+    done = {i for i in nodes if (store / i / DONE).exists()}
+    return [store / i / "checkpoints" for i in sorted(done)
+            if (store / i / "checkpoints").is_dir() and all(d in done for d in dependents.get(i, []))]
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) >= 3 and argv[0] == "roots":
+        roots = [Path(r) for r in argv[2:]]
+        for r in roots:
+            if not (r / "manifest.json").is_file():
+                print(f"device_pack.py roots: {r}: no manifest.json (not a data root)", file=sys.stderr)
+                return 2
+        n = pack_roots(Path(argv[1]), roots)
+        print(f"{argv[1]}: {n} grasp files, {Path(argv[1]).stat().st_size / 2**20:.1f} MiB")
+        return 0
+    if len(argv) >= 3 and argv[0] == "prunable":
+        for path in prunable(Path(argv[1]), argv[2:]):
+            print(path)
+        return 0
+    print(__doc__.strip(), file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

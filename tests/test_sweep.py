@@ -368,3 +368,41 @@ def test_parallel_workers_share_the_cpus(tmp_path: Path, monkeypatch: pytest.Mon
     assert out.ok
     seen = {p.read_text() for p in (tmp_path / "runs/stages").glob("data-*/threads")}
     assert seen == {"3"}
+
+
+POOL_DRIVER = """
+import sys
+sys.path.insert(0, {tests!r})
+from test_sweep import fake_stages
+from g2g.experiments.runner import run_sweep
+from g2g.experiments.sweep import parse_sweep
+from g2g.physics.runner import start_pool
+
+stages = fake_stages({log!r})
+plain_data = stages["data"]
+
+def data_with_a_physics_pool(cfg, stage_dir, inputs):
+    start_pool(2)  # what an eval stage does: the pool outlives the stage, for the next one
+    return plain_data(cfg, stage_dir, inputs)
+
+stages["data"] = data_with_a_physics_pool
+sweep = parse_sweep({sweep!r})
+out = run_sweep(sweep, sweep.runs, {root!r}, workers=2, stages=stages, log=lambda s: None)
+sys.exit(0 if out.ok else 1)
+"""
+
+
+def test_parallel_sweep_exits_when_its_stages_leave_a_physics_pool(tmp_path: Path) -> None:
+    """A stage worker that started the physics test's process pool used to hang at its exit (multiprocessing
+    joins a worker's live children, and idle pool workers never exit): the sweep finished its stages and never
+    returned. Now it exits, and the pool's processes with it."""
+    write(tmp_path, SWEEP)
+    code = POOL_DRIVER.format(tests=str(Path(__file__).parent), sweep=str(tmp_path / "s.toml"),
+                              root=str(tmp_path / "runs"), log=str(tmp_path / "calls.log"))
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        assert proc.wait(timeout=120) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert len(list((tmp_path / "runs/s").glob("*/metrics.json"))) == 6

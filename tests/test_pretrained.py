@@ -24,11 +24,11 @@ from test_method_pipeline import fake_dataset, tiny_overrides  # tests/ is on sy
 SMALL_BRIDGE = ["bridge.backbone.hidden=64", "bridge.backbone.blocks=2", "bridge.backbone.time_dim=32"]
 
 # Physics success (fraction of translated held-out probe grasps passing the six-push test) that each committed
-# pair must reach. Measured on the committed checkpoints (8 test objects x 8 grasps, one sample each;
-# docs/RESULTS.md): human -> allegro 33 / 64 = 51.6 %, human -> shadow 15 / 64 = 23.4 %, shadow -> allegro
-# 29 / 64 = 45.3 %; the bounds leave room for floating-point differences between machines.
-MIN_SUCCESS: dict[tuple[str, str], float] = {("human", "allegro"): 0.40, ("human", "shadow"): 0.15,
-                                             ("shadow", "allegro"): 0.35}
+# pair must reach. Measured on the committed checkpoints (trained on the tables' dataset; 8 test objects x 8
+# grasps, one sample each; docs/METHOD.md): human -> allegro 36 / 64 = 56.2 %, human -> shadow 33 / 64 = 51.6 %,
+# shadow -> allegro 40 / 64 = 62.5 %; the bounds leave room for floating-point differences between machines.
+MIN_SUCCESS: dict[tuple[str, str], float] = {("human", "allegro"): 0.45, ("human", "shadow"): 0.40,
+                                             ("shadow", "allegro"): 0.50}
 REQUIRED_PAIRS = set(MIN_SUCCESS)
 
 

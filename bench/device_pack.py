@@ -12,7 +12,6 @@
 
 from __future__ import annotations
 
-import argparse
 import io
 import sys
 import tarfile
@@ -60,20 +59,15 @@ def pack_roots(out: Path, roots: list[Path]) -> int:
 
 def prunable(runs_root: Path, sweep_args: list[str]) -> list[Path]:
     """Checkpoint folders of done training stages none of whose dependents in the sweep are left to run."""
+    from g2g.cli import build_parser
     from g2g.experiments.runner import DONE, plan_sweep
     from g2g.experiments.sweep import parse_sweep
 
-    p = argparse.ArgumentParser(prog="device_pack.py prunable")
-    p.add_argument("file")
-    p.add_argument("--preset")
-    p.add_argument("--set", action="append", default=[])
-    p.add_argument("--only", nargs="+", default=[])
-    p.add_argument("--workers")
-    a = p.parse_args(sweep_args)
-    sweep = parse_sweep(a.file, base_preset=a.preset, extra=a.set)
+    a = build_parser().parse_args(["sweep", *sweep_args])  # the same arguments `g2g sweep` took
+    sweep = parse_sweep(a.file, smoke=a.smoke, base_preset=a.preset, extra=a.set)
     store = runs_root / "stages"
     nodes = {n.id: n for planned in plan_sweep(sweep, sweep.only(a.only), runs_root) for n in planned.nodes}
-    dependents: dict[str, list[str]] = {i: [] for i in nodes}
+    dependents: dict[str, list[str]] = {}
     for i, n in nodes.items():
         for c in n.inputs.values():
             dependents.setdefault(c.id, []).append(i)

@@ -230,8 +230,9 @@ def _num_workers(workers: int) -> int:
 
 def _get_pool(n: int) -> ProcessPoolExecutor:
     global _POOL, _POOL_SIZE, _POOL_PID
-    if _POOL_PID != os.getpid():  # forked from a process that had a pool: that one is not ours to use or stop
+    if _POOL_PID != os.getpid():  # this process's first pool (a forked child's inherited one is not ours to use or stop)
         _POOL, _POOL_SIZE, _POOL_PID = None, 0, os.getpid()
+        _stop_pool_before_multiprocessing_joins()
     if _POOL is None or _POOL_SIZE != n:
         shutdown_pool()
         import multiprocessing as mp
@@ -239,25 +240,18 @@ def _get_pool(n: int) -> ProcessPoolExecutor:
         _POOL = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=worker_init,
                                     initargs=(os.getpid(),))
         _POOL_SIZE = n
-        _stop_pool_before_multiprocessing_joins()
     return _POOL
-
-
-_FINALIZER_PID = 0
 
 
 def _stop_pool_before_multiprocessing_joins() -> None:
     """A process started by multiprocessing (a sweep's stage worker) ends without atexit handlers; on the way
     out it joins its live child processes, and the pool's idle workers never exit: it would hang forever.
     A multiprocessing finalizer runs before those joins; its priority (100) puts it before the finalizers that
-    close multiprocessing queues (10), which the pool needs to stop. Registered once per process (a forked
-    child starts with an empty finalizer registry)."""
-    global _FINALIZER_PID
-    if _FINALIZER_PID != os.getpid():
-        from multiprocessing import util
+    close multiprocessing queues (10), which the pool needs to stop. Registered once per process, with its
+    first pool (a forked child starts with an empty finalizer registry)."""
+    from multiprocessing import util
 
-        util.Finalize(None, shutdown_pool, exitpriority=100)
-        _FINALIZER_PID = os.getpid()
+    util.Finalize(None, shutdown_pool, exitpriority=100)
 
 
 def start_pool(workers: int = 0) -> int:

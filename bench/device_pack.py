@@ -8,6 +8,10 @@
   python3 bench/device_pack.py prunable RUNS SWEEP [--preset P] [--set K=V ...] [--only NAME ...]
       the checkpoint folders of RUNS/stages a return trip can leave out: training stages that are done and
       whose dependent stages in this sweep are all done too (nothing left to run reads their weights).
+  python3 bench/device_pack.py inference-only RUNS SWEEP [--preset P] [--set K=V ...] [--only NAME ...]
+      rewrite the last checkpoint of every other done training stage to what its dependents load (the EMA
+      weights as the model; no optimiser state, no EMA copy, no RNG): a third of the size, so that a VAE
+      trained on the GPU machine can come back for a bridge trained in the next call. Prints each file.
 """
 
 from __future__ import annotations
@@ -76,6 +80,38 @@ def prunable(runs_root: Path, sweep_args: list[str]) -> list[Path]:
             if (store / i / "checkpoints").is_dir() and all(d in done for d in dependents.get(i, []))]
 
 
+def done_training_stages(runs_root: Path, sweep_args: list[str]) -> list[Path]:
+    """Checkpoint folders of every done training stage of the sweep under ``runs_root``."""
+    from g2g.cli import build_parser
+    from g2g.experiments.runner import DONE, plan_sweep
+    from g2g.experiments.sweep import parse_sweep
+
+    a = build_parser().parse_args(["sweep", *sweep_args])
+    sweep = parse_sweep(a.file, smoke=a.smoke, base_preset=a.preset, extra=a.set)
+    store = runs_root / "stages"
+    ids = {n.id for planned in plan_sweep(sweep, sweep.only(a.only), runs_root) for n in planned.nodes}
+    return [store / i / "checkpoints" for i in sorted(ids)
+            if (store / i / DONE).exists() and (store / i / "checkpoints" / "last.pt").is_file()]
+
+
+def inference_only(checkpoint: Path) -> None:
+    """Rewrite a done stage's checkpoint (atomically) to what `g2g.train.trainer.load_weights(ema=True)` returns,
+    stored as the model with no EMA: every reader of a done stage loads exactly the same tensors."""
+    import torch
+
+    from g2g.atomic import atomic_path
+    from g2g.train.trainer import load_checkpoint
+
+    state = load_checkpoint(checkpoint)
+    weights = dict(state["model"])
+    if state.get("ema") is not None:
+        weights.update(state["ema"]["shadow"])
+    slim = {k: state[k] for k in ("format", "version", "step", "world_size", "config")}
+    slim.update(model=weights, optimizer=None, scheduler=None, ema=None, rng=None, inference_only=True)
+    with atomic_path(checkpoint) as tmp:
+        torch.save(slim, tmp)
+
+
 def main(argv: list[str]) -> int:
     if len(argv) >= 3 and argv[0] == "roots":
         roots = [Path(r) for r in argv[2:]]
@@ -89,6 +125,13 @@ def main(argv: list[str]) -> int:
     if len(argv) >= 3 and argv[0] == "prunable":
         for path in prunable(Path(argv[1]), argv[2:]):
             print(path)
+        return 0
+    if len(argv) >= 3 and argv[0] == "inference-only":
+        keep = set(prunable(Path(argv[1]), argv[2:]))
+        for folder in done_training_stages(Path(argv[1]), argv[2:]):
+            if folder not in keep:
+                inference_only(folder / "last.pt")
+                print(folder / "last.pt")
         return 0
     print(__doc__.strip(), file=sys.stderr)
     return 2

@@ -44,6 +44,15 @@ python3 bench/device_pack.py prunable "$RUNS" "$@" > "$OUT/pruned.txt"
 while read -r ck; do
   echo "weights left on the GPU machine (its dependents were all done there)" > "$ck/LEFT_ON_DEVICE.txt"
 done < "$OUT/pruned.txt"
+python3 bench/device_pack.py inference-only "$RUNS" "$@" > "$OUT/slimmed.txt"   # done stages the next call reads
 sed "s|^$RUNS/||; s|\$|/*.pt|" "$OUT/pruned.txt" > "$OUT/exclude.txt"
+if [ "${NO_PARTIAL:-0}" = 1 ]; then   # unfinished training stages come back without weights (too big to return)
+  for d in "$RUNS"/stages/*/checkpoints; do
+    [ -f "$(dirname "$d")/done.json" ] || echo "${d#$RUNS/}/*.pt" >> "$OUT/exclude.txt"
+  done
+fi
 tar cf - -C "$RUNS" --exclude-from="$OUT/exclude.txt" . | xz -T0 -3 | split -b 15M -d - "$OUT/runs.tar.xz.part"
-du -ch "$OUT"/runs.tar.xz.part* | tail -1; echo "pruned weights of $(wc -l < "$OUT/pruned.txt") stages"
+du -ch "$OUT"/runs.tar.xz.part* | tail -1; echo "pruned weights of $(wc -l < "$OUT/pruned.txt") stages, slimmed $(wc -l < "$OUT/slimmed.txt")"
+for f in "$RUNS"/stages/*/metrics.jsonl; do   # step rates in the call's output, whatever comes back
+  echo "$(basename "$(dirname "$f")") $(tail -1 "$f" | cut -c1-300)"
+done

@@ -99,3 +99,30 @@ def test_prunable_leaves_out_only_weights_nothing_left_reads(tmp_path: Path) -> 
     (tmp_path / "stages" / translate / DONE).write_text("{}")
     second = {p.parent.name for p in prunable(tmp_path, args)}
     assert {fit, by_kind["vae"], by_kind["object_encoder"]} <= second and translate not in second
+
+
+def test_inference_only_checkpoint_loads_the_same_weights_and_refuses_to_resume(tmp_path: Path) -> None:
+    """A done stage's checkpoint slimmed for the trip back gives its readers the very tensors they loaded before
+    (EMA weights), is smaller, and says so when a trainer tries to resume from it."""
+    import pytest
+    import torch
+
+    sys.path.insert(0, str(REPO / "bench"))
+    sys.path.insert(0, str(REPO / "tests"))
+    import _train_toy
+    from device_pack import inference_only
+
+    from g2g.train.trainer import Trainer, load_weights
+
+    run = tmp_path / "run"
+    Trainer(_train_toy.script_config(10), run).fit(_train_toy.script_module())
+    ckpt = run / "checkpoints" / "last.pt"
+    before, size = load_weights(run, ema=True), ckpt.stat().st_size
+    raw = torch.load(ckpt, weights_only=False)
+    assert any(not torch.equal(raw["model"][k], raw["ema"]["shadow"][k]) for k in raw["ema"]["shadow"])  # EMA differs
+    inference_only(ckpt)
+    after = load_weights(run, ema=True)
+    assert before.keys() == after.keys() and all(torch.equal(before[k], after[k]) for k in before)
+    assert ckpt.stat().st_size < size
+    with pytest.raises(ValueError, match="inference-only"):
+        Trainer(_train_toy.script_config(20), run).fit(_train_toy.script_module())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -280,7 +281,8 @@ def test_runner_parallel_workers_and_failures(tmp_path: Path) -> None:
 
 
 DRIVER = """
-import sys, time
+import faulthandler, signal, sys, time
+faulthandler.register(signal.SIGUSR1, all_threads=True)  # a hung driver's stacks, for the failure message
 sys.path.insert(0, {tests!r})
 from test_sweep import fake_stages
 from g2g.experiments.runner import run_sweep
@@ -294,6 +296,29 @@ def _driver(tmp_path: Path, workers: int, sleep: float, graceful: bool = False) 
     code = DRIVER.format(tests=str(Path(__file__).parent), sweep=str(tmp_path / "s.toml"), root=str(tmp_path / "runs"),
                          log=str(tmp_path / "calls.log"), workers=workers, sleep=sleep, graceful=graceful)
     return subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+def _wait_or_explain(proc: subprocess.Popen, timeout: float, workers: list[int]) -> int:
+    """proc's exit status; if it is still running after ``timeout`` s, fail with what it and its workers were
+    doing (the driver's thread stacks go to the captured stderr: faulthandler on SIGUSR1), then kill it."""
+    try:
+        return proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        def state(pid: int) -> str:
+            try:
+                status = {k: v.strip() for k, v in (ln.split(":", 1) for ln in Path(f"/proc/{pid}/status").read_text().splitlines())}
+                wchan = Path(f"/proc/{pid}/wchan").read_text()
+                return f"{pid} {status.get('State')} wchan={wchan} threads={status.get('Threads')}"
+            except OSError:
+                return f"{pid} gone"
+        proc.send_signal(signal.SIGUSR1)
+        time.sleep(2.0)
+        report = "; ".join(state(p) for p in [proc.pid, *workers])
+        proc.kill()
+        for w in workers:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(w, signal.SIGKILL)
+        raise AssertionError(f"the driver did not exit within {timeout} s: {report}") from None
 
 
 def _wait_for(pred, timeout: float = 60.0) -> None:
@@ -339,7 +364,7 @@ def test_interrupted_parallel_sweep_stops_its_workers(tmp_path: Path) -> None:
     workers = [int(p.read_text()) for p in pids()]
     t0 = time.time()
     proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=30) != 0
+    assert _wait_or_explain(proc, 30, workers) != 0
     assert time.time() - t0 < 20  # the stages sleep 60 s each, and two more were queued
     for w in workers:
         _wait_for(lambda w=w: not Path(f"/proc/{w}").exists() or "Z" in Path(f"/proc/{w}/stat").read_text().split()[2],

@@ -379,6 +379,9 @@ class Trainer:
     def _restore(self, state: dict[str, Any]) -> int:
         """Load a checkpoint into the module, optimiser, schedule, EMA and RNGs; the step it was saved at."""
         assert self.module is not None and self.optimizer is not None and self.scheduler is not None
+        if state.get("inference_only"):
+            raise ValueError(f"{self.last_checkpoint}: an inference-only checkpoint (EMA weights, no optimiser state; "
+                             "bench/device_pack.py) cannot resume training")
         self.module.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.scheduler.load_state_dict(state["scheduler"])

@@ -213,3 +213,60 @@ def test_rotated_grasps_are_the_rotated_scene():
     expected = hand.surface_points(g) @ R.transpose(1, 2)
     assert torch.allclose(turned, expected, atol=1e-5)
     assert torch.allclose(R @ R.transpose(1, 2), torch.eye(3).expand(3, 3, 3), atol=1e-5)
+
+
+def test_every_stage_trains_under_bf16_autocast(tmp_path):
+    """A GPU run trains under bf16 autocast (precision 'auto' on CUDA); the same path on the CPU: the VAE's FK mesh
+    loss (pytorch-kinematics writes float tensors), the object encoder, the bridge and diffusion all train, and
+    the hand's FK inside autocast gives the full-precision vertices (it failed on the GPU machine before)."""
+    from g2g.experiment import ExperimentConfig
+    from g2g.hands import load_hand
+    from g2g.method import runs
+
+    root, out = tmp_path / "data", tmp_path / "runs"
+    fake_dataset(root)
+    bf16 = [f"train.{s}.precision=\"bf16\"" for s in ("vae", "objects", "bridge", "diffusion")]
+    cfg = load_config(ExperimentConfig, None, tiny_overrides(root, out) + bf16)
+    for summary in (runs.train_vae(cfg, "source"), runs.train_vae(cfg, "target"), runs.train_objects(cfg),
+                    runs.train_latent_stage(cfg, "bridge"), runs.train_latent_stage(cfg, "diffusion")):
+        t = summary["trainer"]
+        assert t["step"] == 6 and t["precision"] == "bf16" and np.isfinite(t["metrics"]["loss"])
+    hand = load_hand("allegro")
+    g = torch.zeros(3, 9 + hand.dof)
+    g[:, 2], g[:, 3], g[:, 7] = 0.1, 1.0, 1.0
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        inside = hand.mesh_vertices(g.bfloat16())
+    assert inside.dtype == torch.float32
+    assert torch.equal(inside, hand.mesh_vertices(g.bfloat16().float()))
+
+
+def test_final_validation_runs_on_the_module_device():
+    """The EMA validation after training moves each batch to where the module is (a GPU), as training does."""
+    from g2g.method.runs import _final_val
+
+    class Probe(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.w = torch.nn.Parameter(torch.ones(1))
+            self.moved = 0
+
+        def val_batches(self):
+            return [torch.zeros(2)]
+
+        def transfer_batch(self, batch, device):
+            self.moved += 1
+            assert device == self.w.device
+            return batch + 1
+
+        def validation_step(self, batch, step):
+            return {"seen": float(batch.sum())}
+
+    probe = Probe()
+    import g2g.train.trainer as trainer
+
+    original = trainer.load_weights
+    trainer.load_weights = lambda run_dir, ema=True: dict(probe.state_dict())
+    try:
+        assert _final_val(probe, Path(".")) == {"seen": 2.0} and probe.moved == 1
+    finally:
+        trainer.load_weights = original

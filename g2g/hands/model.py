@@ -380,7 +380,17 @@ class HandModel(torch.nn.Module):
         return pose_from_g(gf[:, :9]).reshape(*lead, 4, 4)
 
     def link_pose_tensor(self, g: torch.Tensor) -> torch.Tensor:
-        """(..., L, 4, 4) pose of every link (in link_names order) in the object frame."""
+        """(..., L, 4, 4) pose of every link (in link_names order) in the object frame. Always in the hand's own
+        precision, also inside a bf16 autocast region (a training step on a GPU): poses in bf16 are off by
+        millimetres, and pytorch-kinematics' FK writes its results into float tensors."""
+        with torch.autocast(device_type=g.device.type, enabled=False):
+            return self._link_pose_tensor(self._full_precision(g))
+
+    def _full_precision(self, g: torch.Tensor) -> torch.Tensor:
+        """g as the hand's dtype when it comes in half precision (bf16 autocast output); otherwise unchanged."""
+        return g.to(self.dtype) if g.dtype in (torch.bfloat16, torch.float16) else g
+
+    def _link_pose_tensor(self, g: torch.Tensor) -> torch.Tensor:
         gf, lead = self._flat(g)
         B = gf.shape[0]
         if B == 0:
@@ -409,6 +419,10 @@ class HandModel(torch.nn.Module):
         return runs if len({r[0] for r in runs}) == len(runs) else None
 
     def _points(self, g: torch.Tensor, local: torch.Tensor, link: torch.Tensor, normals: torch.Tensor | None = None, kind: str = ""):
+        with torch.autocast(device_type=g.device.type, enabled=False):  # full precision (link_pose_tensor)
+            return self._points_fp(self._full_precision(g), local, link, normals, kind)
+
+    def _points_fp(self, g: torch.Tensor, local: torch.Tensor, link: torch.Tensor, normals: torch.Tensor | None, kind: str):
         gf, lead = self._flat(g)
         T = self.link_pose_tensor(gf)  # (B, L, 4, 4)
         runs = self._link_runs.get(kind)

@@ -125,9 +125,10 @@ def _final_val(module: Any, run_dir: Path) -> dict[str, float]:
     model_state = copy.deepcopy(module.state_dict())
     module.load_state_dict(load_weights(run_dir, ema=True))
     module.eval()
+    device = next(module.parameters()).device  # where the trainer left it (a GPU)
     out: dict[str, list[float]] = {}
     for b in module.val_batches():
-        for k, v in module.validation_step(b, -1).items():
+        for k, v in module.validation_step(module.transfer_batch(b, device), -1).items():
             out.setdefault(k, []).append(float(v))
     module.load_state_dict(model_state)
     return {k: sum(v) / len(v) for k, v in out.items()}

@@ -76,3 +76,27 @@ def test_train_step_sizes_and_bad_objects(capsys):
         run_benchmark("train_step", ["--batch", "8", "--objects", "3"], quiet=True)
     assert err.value.code == 2
     assert "--objects must be a positive divisor of --batch 8" in capsys.readouterr().err
+
+
+def test_vae_step_times_draw_and_network_apart(capsys):
+    """The VAE-step bench at a tiny size: one row per hand with the preset's sizes, the draw and the network step
+    timed apart and the parameter count of the very VAE the stage builds; a bad preset is one line (exit 2)."""
+    from g2g.config import load_config
+    from g2g.experiment import ExperimentConfig
+    from g2g.hands import load_hand
+    from g2g.models.vae import HandVAE
+
+    load_builtin()
+    res = run_benchmark("vae_step", ["--preset", "conf/tiny.toml", "--hands", "allegro", "human", "--batch", "8",
+                                     "--points", "64", "--repeats", "1", "--device", "cpu"], quiet=True)
+    rows = res["results"]["rows"]
+    cfg = load_config(ExperimentConfig, "conf/tiny.toml")
+    assert [r["hand"] for r in rows] == ["allegro", "human"]
+    for r in rows:
+        assert r["batch"] == 8 and r["points"] == 64 and r["precision"] == "fp32"
+        assert r["draw_s"] > 0 and r["network_step_s"] > 0 and r["steps_per_s"] > 0
+        n = sum(p.numel() for p in HandVAE(cfg.vae, load_hand(r["hand"])).parameters())
+        assert r["params_M"] == round(n / 1e6, 3)
+    with pytest.raises(SystemExit) as err:
+        run_benchmark("vae_step", ["--preset", "conf/nope.toml"], quiet=True)
+    assert err.value.code == 2 and "--preset conf/nope.toml" in capsys.readouterr().err

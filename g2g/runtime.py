@@ -19,11 +19,20 @@ def cache_dir() -> Path:
 
 
 def cpu_count() -> int:
-    """CPUs this process may run on (the affinity mask, which honours containers and taskset)."""
+    """CPUs this process may use: the affinity mask (which honours containers and taskset), capped by
+    ``$G2G_CPUS`` when set. A parallel sweep sets it in each stage worker to that worker's share, so that a
+    stage's own pools (the physics test's processes, synthesis jobs, torch threads) split the machine with the
+    other workers instead of each taking all of it."""
     try:
-        return max(1, len(os.sched_getaffinity(0)))
+        n = max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
+        n = max(1, os.cpu_count() or 1)
+    cap = os.environ.get("G2G_CPUS", "").strip()
+    if cap:
+        if not cap.isdigit() or int(cap) < 1:
+            raise ValueError(f"G2G_CPUS={cap!r}: expected a positive whole number of CPUs")
+        n = min(n, int(cap))
+    return n
 
 
 def resolve_device(name: str = "auto") -> Any:

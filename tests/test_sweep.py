@@ -374,10 +374,12 @@ def test_interrupted_parallel_sweep_stops_its_workers(tmp_path: Path) -> None:
 
 
 def test_parallel_workers_share_the_cpus(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """N workers get CPUs // N torch threads each, not every CPU each (which oversubscribes the machine N times)."""
+    """N workers get CPUs // N torch threads each, not every CPU each (which oversubscribes the machine N times),
+    and so do the stage's own pools (g2g.runtime.cpu_count: an eval stage's physics processes)."""
     import g2g.runtime
 
-    monkeypatch.setattr(g2g.runtime, "cpu_count", lambda: 9)  # 9 // 3: not torch's default here
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(9)))  # 9 // 3: not torch's default here
+    monkeypatch.delenv("G2G_CPUS", raising=False)
     sweep = parse_sweep(write(tmp_path, SWEEP))
     stages = fake_stages(tmp_path / "calls.log")
     plain_data = stages["data"]
@@ -385,14 +387,16 @@ def test_parallel_workers_share_the_cpus(tmp_path: Path, monkeypatch: pytest.Mon
     def data_and_threads(cfg, stage_dir, inputs):
         import torch
 
-        (stage_dir / "threads").write_text(str(torch.get_num_threads()))
+        from g2g.physics.runner import _num_workers
+
+        (stage_dir / "threads").write_text(f"{torch.get_num_threads()} {g2g.runtime.cpu_count()} {_num_workers(0)}")
         return plain_data(cfg, stage_dir, inputs)
 
     stages["data"] = data_and_threads
     out = run_sweep(sweep, sweep.runs, tmp_path / "runs", workers=3, stages=stages, log=lambda s: None)
     assert out.ok
     seen = {p.read_text() for p in (tmp_path / "runs/stages").glob("data-*/threads")}
-    assert seen == {"3"}
+    assert seen == {"3 3 3"}
 
 
 POOL_DRIVER = """
@@ -431,3 +435,19 @@ def test_parallel_sweep_exits_when_its_stages_leave_a_physics_pool(tmp_path: Pat
         if proc.poll() is None:
             proc.kill()
     assert len(list((tmp_path / "runs/s").glob("*/metrics.json"))) == 6
+
+
+def test_g2g_cpus_caps_the_cpu_count(monkeypatch: pytest.MonkeyPatch) -> None:
+    """$G2G_CPUS caps what g2g.runtime.cpu_count reports (never raises it); a bad value is one clear error."""
+    from g2g.runtime import cpu_count
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(4)))
+    monkeypatch.delenv("G2G_CPUS", raising=False)
+    assert cpu_count() == 4
+    monkeypatch.setenv("G2G_CPUS", "2")
+    assert cpu_count() == 2
+    monkeypatch.setenv("G2G_CPUS", "16")
+    assert cpu_count() == 4
+    monkeypatch.setenv("G2G_CPUS", "0")
+    with pytest.raises(ValueError, match="G2G_CPUS='0': expected a positive whole number"):
+        cpu_count()

@@ -126,7 +126,8 @@ def format_plan(sweep: Sweep, planned: list[PlannedRun], root: Path, stages: dic
 def _init_worker(parent: int | None = None, threads: int = 1) -> None:
     """Worker initializer: the kernel kills this process when the runner (pid ``parent``) dies, and a worker that
     finds its runner already gone exits at once (g2g.runtime.die_with_parent, with SIGKILL). Torch gets this
-    worker's share of the CPUs, ``threads``: N workers with every CPU each would oversubscribe the machine N times."""
+    worker's share of the CPUs, ``threads``, and so does everything that asks g2g.runtime.cpu_count (``$G2G_CPUS``:
+    an eval stage's physics pool): N workers with every CPU each would oversubscribe the machine N times."""
     import signal
 
     import torch
@@ -134,6 +135,7 @@ def _init_worker(parent: int | None = None, threads: int = 1) -> None:
     from g2g.runtime import die_with_parent
 
     die_with_parent(parent, signal.SIGKILL)
+    os.environ["G2G_CPUS"] = str(threads)
     torch.set_num_threads(threads)
 
 

@@ -94,7 +94,7 @@ def test_vae_step_times_draw_and_network_apart(capsys):
     assert [r["hand"] for r in rows] == ["allegro", "human"]
     for r in rows:
         assert r["batch"] == 8 and r["points"] == 64 and r["precision"] == "fp32"
-        assert r["draw_s"] > 0 and r["network_step_s"] > 0 and r["steps_per_s"] > 0
+        assert min(r["draw_s"], r["observe_s"], r["network_step_s"]) > 0 and r["observe_on"] == "cpu"
         n = sum(p.numel() for p in HandVAE(cfg.vae, load_hand(r["hand"])).parameters())
         assert r["params_M"] == round(n / 1e6, 3)
     with pytest.raises(SystemExit) as err:

@@ -270,3 +270,25 @@ def test_final_validation_runs_on_the_module_device():
         assert _final_val(probe, Path(".")) == {"seen": 2.0} and probe.moved == 1
     finally:
         trainer.load_weights = original
+
+
+def test_a_vae_batch_observed_on_the_training_device_is_the_cpu_draw(tmp_path):
+    """The VAE's training batch leaves the FK to the training step (on a GPU there): the same grasps and the very
+    points the CPU draw gives, from the same random stream, with and without the random rotations."""
+    from g2g.data.config import ObservationConfig
+    from g2g.hands import load_hand
+    from g2g.method.grasp_pool import HandGraspPool, SurfaceDraw
+    from g2g.objects import load_object_set
+
+    root = tmp_path / "data"
+    fake_dataset(root)
+    hand = load_hand("allegro")
+    pool = HandGraspPool(root, hand, load_object_set("procedural", count=16), "train")
+    obs = ObservationConfig(hand_points=64)
+    for rotate in (False, True):
+        points, g = pool.draw(20, np.random.default_rng(3), obs, rotate=rotate)
+        draw = pool.draw_unobserved(20, np.random.default_rng(3), obs, rotate=rotate)
+        assert isinstance(draw, SurfaceDraw) and torch.equal(draw.g, g)
+        assert torch.equal(draw.observe(hand.cpu_copy(torch.float32)), points)
+    with pytest.raises(ValueError, match="kind = 'surface'"):
+        pool.draw_unobserved(4, np.random.default_rng(0), ObservationConfig(kind="depth"))

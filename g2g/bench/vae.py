@@ -1,8 +1,10 @@
 """VAE training step: ``g2g bench vae_step``: seconds per optimiser step of one hand's VAE at a preset's sizes.
 
-A VAE step is the observation draw on the CPU (FK of the batch's grasps, a random subset of the posed hand's
-surface points, the random rotation of ``train.vae_rotate``) and the network step on the training device
-(encoder, decoder, the FK mesh loss, backward, Adam), under the trainer's precision (bf16 autocast on CUDA).
+A VAE step is the draw on the CPU (the batch's grasps, the random rotation of ``train.vae_rotate``, which
+surface points to observe), the observation on the training device (FK of the grasps: the VAE stage runs it
+there, ``SurfaceDraw``) and the network step there (encoder, decoder, the FK mesh loss, backward, Adam), under
+the trainer's precision (bf16 autocast on CUDA). ``--cpu-observe`` times the FK on the CPU instead, as the
+stage did before: on a GPU machine whose cores are busy (a physics pool) that FK is what slows the step.
 Grasps are random (palm poses about an object, joints uniform in their limits): the cost does not depend on
 whether they are good ones, so no dataset is needed. Written after a GPU stretch in which the VAE stages of
 conf/gpu.toml ran at 0.8 steps/s on an H200 (docs/PERFORMANCE.md): this times the parts apart.
@@ -42,10 +44,10 @@ def random_grasps(hand: torch.nn.Module, n: int, rng: np.random.Generator) -> to
 
 
 def bench_vae_step(cfg, hand_name: str, batch: int, points: int, device: torch.device, repeats: int,
-                   precision: str, rotate: bool) -> dict:
+                   precision: str, rotate: bool, cpu_observe: bool = False) -> dict:
     """Median seconds of the draw and of the network step over ``repeats`` steps (after one warm-up step)."""
     from g2g.hands import load_hand
-    from g2g.method.grasp_pool import random_rotations, rotate_grasps, surface_observation
+    from g2g.method.grasp_pool import observe_surface, random_rotations, rotate_grasps, surface_subset
     from g2g.models.vae import HandVAE
 
     hand = load_hand(hand_name)
@@ -54,15 +56,18 @@ def bench_vae_step(cfg, hand_name: str, batch: int, points: int, device: torch.d
     bf16 = precision == "bf16" or (precision == "auto" and device.type == "cuda")
     rng = np.random.default_rng(0)
     pool = random_grasps(hand, 4 * batch, rng)
-    draw_s, step_s, fk_s = [], [], []
+    draw_s, observe_s, step_s, fk_s = [], [], [], []
     for i in range(repeats + 1):
         t0 = time.perf_counter()
         g = pool[rng.choice(len(pool), batch)]
         if rotate:
             g = rotate_grasps(g, random_rotations(batch, rng))
-        pts = surface_observation(hand, g, points, rng)
+        idx = surface_subset(batch, hand.num_surface_points, points, rng)
+        if cpu_observe:
+            pts = observe_surface(hand, g, idx)
         t1 = time.perf_counter()
-        pts, g = pts.to(device), g.to(device)
+        g = g.to(device)
+        pts = pts.to(device) if cpu_observe else observe_surface(vae.hand, g, idx)
         _sync(device)
         t2 = time.perf_counter()
         with torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=bf16):
@@ -79,14 +84,16 @@ def bench_vae_step(cfg, hand_name: str, batch: int, points: int, device: torch.d
         t4 = time.perf_counter()
         if i:  # the first step warms up kernels and allocators
             draw_s.append(t1 - t0)
+            observe_s.append(t2 - t1)
             step_s.append(t3 - t2)
             fk_s.append(t4 - t3)
     params = sum(p.numel() for p in vae.parameters())
     row = {"hand": hand_name, "batch": batch, "points": points, "encoder": cfg.vae.encoder.name,
            "latent": cfg.vae.latent_dim, "params_M": round(params / 1e6, 3), "precision": "bf16" if bf16 else "fp32",
-           "rotate": rotate, "draw_s": float(np.median(draw_s)), "network_step_s": float(np.median(step_s)),
-           "mesh_fk_s": float(np.median(fk_s))}
-    row["steps_per_s"] = 1.0 / (row["draw_s"] + row["network_step_s"])
+           "rotate": rotate, "observe_on": "cpu" if cpu_observe else str(device),
+           "draw_s": float(np.median(draw_s)), "observe_s": float(np.median(observe_s)),
+           "network_step_s": float(np.median(step_s)), "mesh_fk_s": float(np.median(fk_s))}
+    row["steps_per_s"] = 1.0 / (row["draw_s"] + row["observe_s"] + row["network_step_s"])
     if device.type == "cuda":
         row["peak_gib"] = torch.cuda.max_memory_allocated(device) / 2**30
     return row
@@ -107,6 +114,7 @@ def vae_step(argv: list[str] | None = None) -> dict:
     ap.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda")
     ap.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"])
     ap.add_argument("--no-rotate", action="store_true", help="leave out train.vae_rotate's random rotations")
+    ap.add_argument("--cpu-observe", action="store_true", help="run the observation FK on the CPU (the old stage)")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = leave)")
     args = ap.parse_args(argv)
     if args.repeats < 1 or args.batch < 0 or args.points < 0:
@@ -125,6 +133,6 @@ def vae_step(argv: list[str] | None = None) -> dict:
     rows = []
     for hand in args.hands:
         rows.append(bench_vae_step(cfg, hand, batch, points, device, args.repeats, args.precision,
-                                   not args.no_rotate))
+                                   not args.no_rotate, args.cpu_observe))
         print(rows[-1], flush=True)
     return {"device": str(device), "preset": args.preset, "threads": torch.get_num_threads(), "rows": rows}

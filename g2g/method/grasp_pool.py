@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -13,16 +14,27 @@ from g2g.data.observe import observe
 from g2g.data.storage import DatasetError, grasp_path, load_grasps, read_manifest
 
 
+def surface_subset(batch: int, num_surface: int, n: int, rng: np.random.Generator) -> torch.Tensor:
+    """(batch, n) indices into a hand's ``num_surface`` surface points: a random subset of each row (with
+    repeats only when the hand has fewer than ``n``). Drawn on the CPU from ``rng``, so that the points do not
+    depend on where the FK runs."""
+    if num_surface >= n:
+        idx = np.argsort(rng.random((batch, num_surface)), axis=1)[:, :n]
+    else:
+        idx = rng.integers(0, num_surface, size=(batch, n))
+    return torch.as_tensor(idx)
+
+
+def observe_surface(hand: Any, g: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """(B, n, 3) the posed hand's surface points ``idx`` (surface_subset), FK on the hand's device."""
+    with torch.no_grad():
+        surf = hand.surface_points(g.to(hand.joint_limits)).float()
+    return torch.gather(surf, 1, idx.to(surf.device)[..., None].expand(-1, -1, 3))
+
+
 def surface_observation(hand: Any, g: torch.Tensor, n: int, rng: np.random.Generator) -> torch.Tensor:
     """(B, n, 3) random subsets of the posed hand's surface points: ``observe``'s surface kind, hand side only."""
-    with torch.no_grad():
-        surf = hand.surface_points(g.to(hand.joint_limits.dtype)).float()
-    B, N = surf.shape[:2]
-    if N >= n:
-        idx = np.argsort(rng.random((B, N)), axis=1)[:, :n]
-    else:
-        idx = rng.integers(0, N, size=(B, n))
-    return torch.gather(surf, 1, torch.as_tensor(idx)[..., None].expand(-1, -1, 3))
+    return observe_surface(hand, g, surface_subset(g.shape[0], hand.num_surface_points, n, rng))
 
 
 def random_rotations(n: int, rng: np.random.Generator) -> torch.Tensor:
@@ -42,6 +54,20 @@ def rotate_grasps(g: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     t = (R @ g[:, :3, None])[..., 0]
     r6 = matrix_to_rot6d(R @ rot6d_to_matrix(g[:, 3:9]))
     return torch.cat([t, r6, g[:, 9:]], -1)
+
+
+@dataclass
+class SurfaceDraw:
+    """A batch of grasps and the surface points to observe of each (indices): a VAE batch before its FK."""
+
+    g: torch.Tensor
+    """(B, 9 + dof) grasps, float32."""
+    idx: torch.Tensor
+    """(B, n) indices into the hand's surface points (surface_subset)."""
+
+    def observe(self, hand: Any) -> torch.Tensor:
+        """(B, n, 3) the hand points, FK on ``hand``'s device."""
+        return observe_surface(hand, self.g, self.idx)
 
 
 class HandGraspPool:
@@ -92,6 +118,22 @@ class HandGraspPool:
         g = torch.as_tensor(np.stack([self.g[self.object_ids[int(k)]][int(r)] for k, r in pick]))
         g = rotate_grasps(g, random_rotations(len(g), rng))
         return surface_observation(self.hand, g, obs_cfg.hand_points, rng), g.float()
+
+    def draw_unobserved(self, n: int, rng: np.random.Generator, obs_cfg: ObservationConfig,
+                        rotate: bool = False) -> "SurfaceDraw":
+        """What :meth:`draw` returns for surface observations, before the FK: the grasps and the point subset,
+        from the same random stream (``SurfaceDraw.observe`` on any device gives draw's points). A training
+        step then runs the FK where its network is (a GPU) instead of on CPU threads that the physics pool or
+        other stages may be holding (docs/PERFORMANCE.md: 0.7 s a draw on 16 busy cores, 24 ms idle)."""
+        if obs_cfg.kind != "surface":
+            raise ValueError("draw_unobserved needs loader.observation.kind = 'surface'")
+        pick = self._pairs[rng.choice(len(self._pairs), size=n, replace=len(self._pairs) < n)]
+        if not rotate:
+            pick = pick[np.argsort(pick[:, 0], kind="stable")]
+        g = torch.as_tensor(np.stack([self.g[self.object_ids[int(k)]][int(r)] for k, r in pick]))
+        if rotate:
+            g = rotate_grasps(g, random_rotations(len(g), rng))
+        return SurfaceDraw(g.float(), surface_subset(len(g), self.hand.num_surface_points, obs_cfg.hand_points, rng))
 
     def fixed(self, n: int, seed: int, obs_cfg: ObservationConfig) -> tuple[torch.Tensor, torch.Tensor]:
         """The same ``n`` grasps every call (validation)."""

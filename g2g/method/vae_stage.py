@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from g2g.data.config import ObservationConfig
-from g2g.method.grasp_pool import HandGraspPool
+from g2g.method.grasp_pool import HandGraspPool, SurfaceDraw
 from g2g.train.module import TrainModule
 
 
@@ -43,10 +43,15 @@ class VAEModule(TrainModule):
         self._val: list[tuple[torch.Tensor, torch.Tensor]] | None = None
 
     def train_batch(self, step: int, rank: int, world_size: int, generator: Any = None) -> Any:
+        """Surface observations leave the FK to training_step (on the training device); others are observed here."""
         rng = np.random.default_rng([self.seed, step, rank])
+        if self.obs_cfg.kind == "surface":
+            return self.train_pool.draw_unobserved(self.batch_size, rng, self.obs_cfg, rotate=self.rotate)
         return self.train_pool.draw(self.batch_size, rng, self.obs_cfg, rotate=self.rotate)
 
     def training_step(self, batch: Any, step: int) -> tuple[torch.Tensor, dict[str, float]]:
+        if isinstance(batch, SurfaceDraw):
+            return self.vae.loss(batch.observe(self.vae.hand), batch.g)
         points, g = batch
         return self.vae.loss(points, g)
 

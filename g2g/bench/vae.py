@@ -5,8 +5,8 @@ surface points to observe), the observation on the training device (FK of the gr
 there, ``SurfaceDraw``) and the network step there (encoder, decoder, the FK mesh loss, backward, Adam), under
 the trainer's precision (bf16 autocast on CUDA). ``--cpu-observe`` times the FK on the CPU instead, as the
 stage did before: on a GPU machine whose cores are busy (a physics pool) that FK is what slows the step.
-Grasps are random (palm poses about an object, joints uniform in their limits): the cost does not depend on
-whether they are good ones, so no dataset is needed. Written after a GPU stretch in which the VAE stages of
+Grasps are probes (palm poses about an object, joints mid-range: g2g.method.pretrained.probe_observations):
+the cost does not depend on whether they are good ones, so no dataset is needed. Written after a GPU stretch in which the VAE stages of
 conf/gpu.toml ran at 0.8 steps/s on an H200 (docs/PERFORMANCE.md): this times the parts apart.
 """
 
@@ -26,28 +26,12 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def random_grasps(hand: torch.nn.Module, n: int, rng: np.random.Generator) -> torch.Tensor:
-    """(n, 9 + dof) grasps: palm 6-10 cm from the origin facing it, joints uniform within their limits."""
-    from g2g.geometry import matrix_to_rot6d
-
-    d = rng.normal(size=(n, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    t = d * rng.uniform(0.06, 0.10, size=(n, 1))
-    z = -d
-    a = np.cross(z, rng.normal(size=(n, 3)))
-    y = a / np.linalg.norm(a, axis=1, keepdims=True)
-    R = torch.as_tensor(np.stack([np.cross(y, z), y, z], -1), dtype=torch.float32)
-    lo, hi = hand.joint_limits[:, 0].numpy(), hand.joint_limits[:, 1].numpy()
-    q = lo + (hi - lo) * rng.uniform(size=(n, len(lo)))
-    return torch.cat([torch.as_tensor(t, dtype=torch.float32), matrix_to_rot6d(R),
-                      torch.as_tensor(q, dtype=torch.float32)], 1)
-
-
 def bench_vae_step(cfg, hand_name: str, batch: int, points: int, device: torch.device, repeats: int,
                    precision: str, rotate: bool, cpu_observe: bool = False) -> dict:
-    """Median seconds of the draw and of the network step over ``repeats`` steps (after one warm-up step)."""
+    """Median seconds of the draw, the observation and the network step over ``repeats`` steps (after a warm-up)."""
     from g2g.hands import load_hand
     from g2g.method.grasp_pool import observe_surface, random_rotations, rotate_grasps, surface_subset
+    from g2g.method.pretrained import probe_observations
     from g2g.models.vae import HandVAE
 
     hand = load_hand(hand_name)
@@ -55,7 +39,7 @@ def bench_vae_step(cfg, hand_name: str, batch: int, points: int, device: torch.d
     opt = torch.optim.Adam(vae.parameters(), lr=1e-4)
     bf16 = precision == "bf16" or (precision == "auto" and device.type == "cuda")
     rng = np.random.default_rng(0)
-    pool = random_grasps(hand, 4 * batch, rng)
+    pool = probe_observations(hand, 4 * batch, seed=0)  # palm poses about an object, joints mid-range
     draw_s, observe_s, step_s, fk_s = [], [], [], []
     for i in range(repeats + 1):
         t0 = time.perf_counter()

@@ -373,6 +373,36 @@ def test_interrupted_parallel_sweep_stops_its_workers(tmp_path: Path) -> None:
     assert len(pids()) == 2  # the queued fits never started
 
 
+def _tgkill(pid: int, tid: int, sig: int) -> None:
+    """Send ``sig`` to one thread ``tid`` of process ``pid`` (the kernel may hand a process's signal to any of
+    its threads; this makes that choice)."""
+    import ctypes
+    import platform
+
+    number = {"x86_64": 234, "aarch64": 131}.get(platform.machine())
+    if number is None:
+        pytest.skip(f"no tgkill syscall number known for {platform.machine()}")
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.syscall(number, pid, tid, sig) != 0:
+        raise OSError(ctypes.get_errno(), f"tgkill({pid}, {tid}, {sig})")
+
+
+def test_a_sigint_taken_by_a_pool_thread_still_stops_the_sweep(tmp_path: Path) -> None:
+    """Any thread of the runner may take its SIGINT; when a pool thread does, the main thread (blocked waiting
+    for its stages) must still act on it within seconds, not when a stage ends. CI caught this 1 run in 3."""
+    write(tmp_path, SWEEP)
+    proc = _driver(tmp_path, workers=2, sleep=60.0, graceful=True)
+    pids = lambda: list((tmp_path / "runs/stages").glob("fit_bridge-*/pid"))  # noqa: E731
+    _wait_for(lambda: len(pids()) >= 2)
+    workers = [int(p.read_text()) for p in pids()]
+    threads = [int(t.name) for t in Path(f"/proc/{proc.pid}/task").iterdir() if int(t.name) != proc.pid]
+    assert threads  # the executor's manager thread and the call queue's feeder
+    t0 = time.time()
+    _tgkill(proc.pid, threads[0], signal.SIGINT)
+    assert _wait_or_explain(proc, 30, workers) != 0
+    assert time.time() - t0 < 20
+
+
 def test_parallel_workers_share_the_cpus(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """N workers get CPUs // N torch threads each, not every CPU each (which oversubscribes the machine N times),
     and so do the stage's own pools (g2g.runtime.cpu_count: an eval stage's physics processes)."""

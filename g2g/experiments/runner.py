@@ -139,6 +139,9 @@ def _init_worker(parent: int | None = None, threads: int = 1) -> None:
     torch.set_num_threads(threads)
 
 
+SIGNAL_POLL_S = 1.0
+"""How often the runner's main thread wakes up while its stages run, to act on a pending Ctrl-C / SIGINT."""
+
 STOP_GRACE_S = 120.0
 """How long an interrupted sweep waits for its workers to stop (a training stage writes a checkpoint first)."""
 
@@ -321,7 +324,9 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
                     todo.remove(i)
                 if not running:
                     break
-                done, _ = wait(list(running), return_when=FIRST_COMPLETED)
+                # with a timeout: a signal that the kernel hands to one of the pool's threads (any thread may
+                # take a process's SIGINT) runs its Python handler only when this thread next wakes up
+                done, _ = wait(list(running), timeout=SIGNAL_POLL_S, return_when=FIRST_COMPLETED)
                 for fut in done:
                     i = running.pop(fut)
                     err = fut.exception()

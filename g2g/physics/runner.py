@@ -16,6 +16,7 @@ default to 0.1 rad. Joints that touch nothing keep their grasp value as target.
 from __future__ import annotations
 
 import atexit
+import concurrent.futures
 import dataclasses
 import hashlib
 import math
@@ -254,6 +255,16 @@ def _stop_pool_before_multiprocessing_joins() -> None:
     util.Finalize(None, shutdown_pool, exitpriority=100)
 
 
+def _result(future: Any, poll_s: float = 1.0) -> Any:
+    """``future.result()``, waking up every ``poll_s``: a Ctrl-C that the kernel hands to one of the pool's
+    threads runs its Python handler only when the main thread next runs (g2g.experiments.runner likewise)."""
+    while True:
+        try:
+            return future.result(timeout=poll_s)
+        except concurrent.futures.TimeoutError:  # the builtin TimeoutError from Python 3.11 on
+            continue
+
+
 def start_pool(workers: int = 0) -> int:
     """Start the worker processes now (spawn + SAPIEN import, ~0.5-2 s CPU each, once per process
     lifetime) instead of inside the first run_physics_test call; returns the worker count.
@@ -325,7 +336,7 @@ def run_physics_tests(hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTe
             results.append(run_chunk(*item))
             continue
         try:
-            results.append(item.result())
+            results.append(_result(item))
         except BrokenProcessPool as err:  # a worker died (e.g. a crash inside PhysX)
             broken = True
             results.append([dict(reason="sim_error", detail=f"worker died: {err}")] * len(rows))

@@ -60,8 +60,9 @@ def write(tmp: Path, text: str, name: str = "s.toml") -> Path:
     return p
 
 
-def _sleep_like_a_trainer(seconds: float) -> None:
-    """Sleep; SIGINT/SIGTERM ask to stop (repeats ignored), and stopping takes 2 s (a checkpoint being written)."""
+def _sleep_like_a_trainer(seconds: float, stopped: Path | None = None) -> None:
+    """Sleep; SIGINT/SIGTERM ask to stop (repeats ignored), and stopping takes 2 s (a checkpoint being written),
+    after which the file ``stopped`` is written."""
     stop = []
     previous = {sig: signal.signal(sig, lambda *_: stop.append(1)) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -70,6 +71,8 @@ def _sleep_like_a_trainer(seconds: float) -> None:
             time.sleep(0.05)
         if stop:
             time.sleep(2.0)
+            if stopped is not None:
+                stopped.write_text("checkpointed")
             raise RuntimeError("interrupted")
     finally:
         for sig, handler in previous.items():
@@ -83,7 +86,7 @@ def fake_stages(log: Path, sleep_kind: str = "", sleep: float = 0.0, graceful: b
         def fn(cfg, stage_dir, inputs):
             if kind == sleep_kind:
                 (stage_dir / "pid").write_text(str(os.getpid()))
-                _sleep_like_a_trainer(sleep) if graceful else time.sleep(sleep)
+                _sleep_like_a_trainer(sleep, Path(stage_dir) / "stopped") if graceful else time.sleep(sleep)
             with open(log, "a") as fh:
                 fh.write(f"{kind} {inputs['stage']['hash']}\n")
             out = {"kind": kind, "inputs": sorted(k for k in inputs if k != "stage")}
@@ -283,6 +286,8 @@ def test_runner_parallel_workers_and_failures(tmp_path: Path) -> None:
 DRIVER = """
 import faulthandler, signal, sys, time
 faulthandler.register(signal.SIGUSR1, all_threads=True)  # a hung driver's stacks, for the failure message
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal: a test run in the background
+# (`nohup pytest &`) would otherwise pass on the shell's SIG_IGN, and the driver would ignore SIGINT
 sys.path.insert(0, {tests!r})
 from test_sweep import fake_stages
 from g2g.experiments.runner import run_sweep
@@ -353,19 +358,22 @@ def test_killed_sweep_resumes_and_workers_die_with_it(tmp_path: Path) -> None:
     assert len(list((tmp_path / "runs/s").glob("*/metrics.json"))) == 6
 
 
-def test_interrupted_parallel_sweep_stops_its_workers(tmp_path: Path) -> None:
-    """SIGINT to the runner alone stops the running stages and drops the queued ones, instead of waiting for every
-    stage to finish; a stage that takes a while to stop (a checkpoint) and ignores the signal's repeats meanwhile
-    is not left behind as an idle worker."""
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_interrupted_parallel_sweep_stops_its_workers(tmp_path: Path, sig: int) -> None:
+    """SIGINT (or SIGTERM: `kill PID` of a background sweep) to the runner alone stops the running stages and
+    drops the queued ones, instead of waiting for every stage to finish (or, for SIGTERM, killing the workers
+    mid-step); a stage that takes a while to stop (a checkpoint) and ignores the signal's repeats meanwhile is
+    not left behind as an idle worker."""
     write(tmp_path, SWEEP)
     proc = _driver(tmp_path, workers=2, sleep=60.0, graceful=True)
     pids = lambda: list((tmp_path / "runs/stages").glob("fit_bridge-*/pid"))  # noqa: E731
     _wait_for(lambda: len(pids()) >= 2)
     workers = [int(p.read_text()) for p in pids()]
     t0 = time.time()
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     assert _wait_or_explain(proc, 30, workers) != 0
     assert time.time() - t0 < 20  # the stages sleep 60 s each, and two more were queued
+    assert len(list((tmp_path / "runs/stages").glob("fit_bridge-*/stopped"))) == 2  # each stopped, not killed
     for w in workers:
         _wait_for(lambda w=w: not Path(f"/proc/{w}").exists() or "Z" in Path(f"/proc/{w}/stat").read_text().split()[2],
                   timeout=10)

@@ -20,7 +20,9 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import signal
 import sys
+import threading
 import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -123,18 +125,31 @@ def format_plan(sweep: Sweep, planned: list[PlannedRun], root: Path, stages: dic
 # ----------------------------------------------------------------------------- execution
 
 
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _stop_on_sigterm() -> Any:
+    """SIGTERM stops a parallel sweep the way Ctrl-C does (its stages checkpoint), instead of killing the runner
+    and, with it, every worker mid-step. It matters most for a sweep started in the background (`nohup g2g
+    sweep ... &`), where the shell makes the runner ignore SIGINT: `kill PID` is then the way to stop it.
+    Returns the handler it replaced (None off the main thread, where signals cannot be handled)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _interrupt)
+
+
 def _init_worker(parent: int | None = None, threads: int = 1) -> None:
     """Worker initializer: the kernel kills this process when the runner (pid ``parent``) dies, and a worker that
     finds its runner already gone exits at once (g2g.runtime.die_with_parent, with SIGKILL). Torch gets this
     worker's share of the CPUs, ``threads``, and so does everything that asks g2g.runtime.cpu_count (``$G2G_CPUS``:
     an eval stage's physics pool): N workers with every CPU each would oversubscribe the machine N times."""
-    import signal
-
     import torch
 
     from g2g.runtime import die_with_parent
 
     die_with_parent(parent, signal.SIGKILL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the runner's (_stop_on_sigterm): a stage handles its own
     os.environ["G2G_CPUS"] = str(threads)
     torch.set_num_threads(threads)
 
@@ -153,7 +168,6 @@ def _stop_workers(pool: ProcessPoolExecutor, grace: float = STOP_GRACE_S) -> Non
     `g2g train`, and ignores the repeats; an idle worker or another stage ends at once), for up to ``grace``
     seconds; then kill what is left."""
     import multiprocessing
-    import signal
 
     workers = multiprocessing.active_children()
     pool.shutdown(wait=False, cancel_futures=True)
@@ -311,6 +325,7 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
 
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
                                    initargs=(os.getpid(), max(1, cpu_count() // workers)))
+        previous_term = _stop_on_sigterm()
         try:
             while todo or running:
                 for i in [i for i in todo if ready(i) and len(running) < workers]:
@@ -331,9 +346,12 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
                     i = running.pop(fut)
                     err = fut.exception()
                     finish(i, err, None if err else fut.result())
-        except BaseException:  # interrupted (Ctrl-C, `timeout -s INT`): stop the workers too, then re-raise
+        except BaseException:  # interrupted (Ctrl-C, SIGINT, SIGTERM): stop the workers too, then re-raise
             _stop_workers(pool)
             raise
+        finally:
+            if previous_term is not None:
+                signal.signal(signal.SIGTERM, previous_term)
         pool.shutdown()
 
     for p in planned:

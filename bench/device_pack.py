@@ -61,8 +61,8 @@ def pack_roots(out: Path, roots: list[Path]) -> int:
     return n
 
 
-def prunable(runs_root: Path, sweep_args: list[str]) -> list[Path]:
-    """Checkpoint folders of done training stages none of whose dependents in the sweep are left to run."""
+def _plan(runs_root: Path, sweep_args: list[str]) -> tuple[Path, dict, set[str]]:
+    """(stage store, the sweep's stage nodes by id, the ids of those done) for `g2g sweep`'s own arguments."""
     from g2g.cli import build_parser
     from g2g.experiments.runner import DONE, plan_sweep
     from g2g.experiments.sweep import parse_sweep
@@ -71,27 +71,29 @@ def prunable(runs_root: Path, sweep_args: list[str]) -> list[Path]:
     sweep = parse_sweep(a.file, smoke=a.smoke, base_preset=a.preset, extra=a.set)
     store = runs_root / "stages"
     nodes = {n.id: n for planned in plan_sweep(sweep, sweep.only(a.only), runs_root) for n in planned.nodes}
+    return store, nodes, {i for i in nodes if (store / i / DONE).exists()}
+
+
+def _prunable(store: Path, nodes: dict, done: set[str]) -> list[Path]:
     dependents: dict[str, list[str]] = {}
     for i, n in nodes.items():
         for c in n.inputs.values():
             dependents.setdefault(c.id, []).append(i)
-    done = {i for i in nodes if (store / i / DONE).exists()}
     return [store / i / "checkpoints" for i in sorted(done)
             if (store / i / "checkpoints").is_dir() and all(d in done for d in dependents.get(i, []))]
 
 
-def done_training_stages(runs_root: Path, sweep_args: list[str]) -> list[Path]:
-    """Checkpoint folders of every done training stage of the sweep under ``runs_root``."""
-    from g2g.cli import build_parser
-    from g2g.experiments.runner import DONE, plan_sweep
-    from g2g.experiments.sweep import parse_sweep
+def prunable(runs_root: Path, sweep_args: list[str]) -> list[Path]:
+    """Checkpoint folders of done training stages none of whose dependents in the sweep are left to run."""
+    return _prunable(*_plan(runs_root, sweep_args))
 
-    a = build_parser().parse_args(["sweep", *sweep_args])
-    sweep = parse_sweep(a.file, smoke=a.smoke, base_preset=a.preset, extra=a.set)
-    store = runs_root / "stages"
-    ids = {n.id for planned in plan_sweep(sweep, sweep.only(a.only), runs_root) for n in planned.nodes}
-    return [store / i / "checkpoints" for i in sorted(ids)
-            if (store / i / DONE).exists() and (store / i / "checkpoints" / "last.pt").is_file()]
+
+def slimmable(runs_root: Path, sweep_args: list[str]) -> list[Path]:
+    """Last checkpoints of the done training stages that are not prunable (a stage left to run reads them)."""
+    store, nodes, done = _plan(runs_root, sweep_args)
+    pruned = set(_prunable(store, nodes, done))
+    return [store / i / "checkpoints" / "last.pt" for i in sorted(done)
+            if (store / i / "checkpoints" / "last.pt").is_file() and store / i / "checkpoints" not in pruned]
 
 
 def inference_only(checkpoint: Path) -> None:
@@ -100,14 +102,12 @@ def inference_only(checkpoint: Path) -> None:
     import torch
 
     from g2g.atomic import atomic_path
-    from g2g.train.trainer import load_checkpoint
+    from g2g.train.trainer import checkpoint_weights, load_checkpoint
 
     state = load_checkpoint(checkpoint)
-    weights = dict(state["model"])
-    if state.get("ema") is not None:
-        weights.update(state["ema"]["shadow"])
     slim = {k: state[k] for k in ("format", "version", "step", "world_size", "config")}
-    slim.update(model=weights, optimizer=None, scheduler=None, ema=None, rng=None, inference_only=True)
+    slim.update(model=checkpoint_weights(state, ema=True), optimizer=None, scheduler=None, ema=None, rng=None,
+                inference_only=True)
     with atomic_path(checkpoint) as tmp:
         torch.save(slim, tmp)
 
@@ -127,11 +127,9 @@ def main(argv: list[str]) -> int:
             print(path)
         return 0
     if len(argv) >= 3 and argv[0] == "inference-only":
-        keep = set(prunable(Path(argv[1]), argv[2:]))
-        for folder in done_training_stages(Path(argv[1]), argv[2:]):
-            if folder not in keep:
-                inference_only(folder / "last.pt")
-                print(folder / "last.pt")
+        for checkpoint in slimmable(Path(argv[1]), argv[2:]):
+            inference_only(checkpoint)
+            print(checkpoint)
         return 0
     print(__doc__.strip(), file=sys.stderr)
     return 2

@@ -75,7 +75,7 @@ def test_slimmed_grasp_file_keeps_what_sweeps_read(tmp_path: Path) -> None:
 
 def test_prunable_leaves_out_only_weights_nothing_left_reads(tmp_path: Path) -> None:
     sys.path.insert(0, str(REPO / "bench"))
-    from device_pack import prunable
+    from device_pack import prunable, slimmable
 
     from g2g.experiments.runner import DONE, plan_sweep
     from g2g.experiments.sweep import parse_sweep
@@ -96,6 +96,10 @@ def test_prunable_leaves_out_only_weights_nothing_left_reads(tmp_path: Path) -> 
     for i in first:  # brute force: every dependent of a pruned stage is done
         assert i in done and all(d in done for d in nodes if i in {c.id for c in nodes[d].inputs.values()})
     assert by_kind["vae"] not in first  # the translate stage loads the VAEs too
+    for i in nodes:
+        (tmp_path / "stages" / i / "checkpoints" / "last.pt").write_bytes(b"")
+    slim = {p.parent.parent.name for p in slimmable(tmp_path, args)}
+    assert slim == done - first and fit in slim  # done and still read: these travel inference-only
     (tmp_path / "stages" / translate / DONE).write_text("{}")
     second = {p.parent.name for p in prunable(tmp_path, args)}
     assert {fit, by_kind["vae"], by_kind["object_encoder"]} <= second and translate not in second

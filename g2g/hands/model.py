@@ -424,7 +424,7 @@ class HandModel(torch.nn.Module):
 
     def _points_fp(self, g: torch.Tensor, local: torch.Tensor, link: torch.Tensor, normals: torch.Tensor | None, kind: str):
         gf, lead = self._flat(g)
-        T = self.link_pose_tensor(gf)  # (B, L, 4, 4)
+        T = self._link_pose_tensor(gf)  # (B, L, 4, 4); already in full precision (_points)
         runs = self._link_runs.get(kind)
         if runs is not None:
             # grouped by link: one small matmul per link (much faster than gathering a pose per point)

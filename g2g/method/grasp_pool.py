@@ -109,15 +109,14 @@ class HandGraspPool:
 
         ``rotate``: each grasp turned by a uniform random rotation about the object origin first (hand points
         and g together), so the VAE must read the palm pose from the points (surface observations only)."""
-        pick = self._pairs[rng.choice(len(self._pairs), size=n, replace=len(self._pairs) < n)]
-        if not rotate:
-            return self._observe(pick, rng, obs_cfg)
-        if obs_cfg.kind != "surface":
+        if obs_cfg.kind == "surface":  # the hand's points do not depend on the object: one batched FK
+            draw = self.draw_unobserved(n, rng, obs_cfg, rotate=rotate)
+            return draw.observe(self.hand), draw.g
+        if rotate:
             raise ValueError("train.vae_rotate needs loader.observation.kind = 'surface' (a depth view would need "
                              "the object turned too)")
-        g = torch.as_tensor(np.stack([self.g[self.object_ids[int(k)]][int(r)] for k, r in pick]))
-        g = rotate_grasps(g, random_rotations(len(g), rng))
-        return surface_observation(self.hand, g, obs_cfg.hand_points, rng), g.float()
+        pick = self._pairs[rng.choice(len(self._pairs), size=n, replace=len(self._pairs) < n)]
+        return self._observe(pick, rng, obs_cfg)
 
     def draw_unobserved(self, n: int, rng: np.random.Generator, obs_cfg: ObservationConfig,
                         rotate: bool = False) -> "SurfaceDraw":
@@ -141,10 +140,8 @@ class HandGraspPool:
         return self.draw(n, rng, obs_cfg)
 
     def _observe(self, pick: np.ndarray, rng: np.random.Generator, obs_cfg: ObservationConfig) -> tuple[torch.Tensor, torch.Tensor]:
+        """Observations that depend on the object (a depth view): one observe() per object of the batch."""
         pick = pick[np.argsort(pick[:, 0], kind="stable")]
-        if obs_cfg.kind == "surface":  # the hand's points do not depend on the object: one batched FK
-            g = torch.as_tensor(np.stack([self.g[self.object_ids[int(k)]][int(r)] for k, r in pick]))
-            return surface_observation(self.hand, g, obs_cfg.hand_points, rng), g.float()
         pts, gs = [], []
         for k in np.unique(pick[:, 0]):
             oid = self.object_ids[int(k)]

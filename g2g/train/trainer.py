@@ -120,7 +120,11 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
 
 def load_weights(run_dir: str | os.PathLike, ema: bool = True) -> dict[str, torch.Tensor]:
     """The model state_dict of a run's last checkpoint, with EMA weights when ``ema`` and the run kept an EMA."""
-    state = load_checkpoint(checkpoint_path(run_dir))
+    return checkpoint_weights(load_checkpoint(checkpoint_path(run_dir)), ema)
+
+
+def checkpoint_weights(state: dict[str, Any], ema: bool = True) -> dict[str, torch.Tensor]:
+    """The model state_dict held by a loaded checkpoint, with its EMA weights when ``ema`` and it kept an EMA."""
     weights = dict(state["model"])
     if ema and state.get("ema") is not None:
         weights.update(state["ema"]["shadow"])

@@ -2,9 +2,9 @@
 # The wheels a device call carries (the GPU machine has torch, numpy, scipy, networkx, requests, matplotlib and
 # yaml, but none of g2g's own dependencies, and no network). Every session starts from a clean checkout, so this
 # remakes the folder from PyPI in one command: CPython 3.12 manylinux wheels of what g2g imports beyond that
-# image, POT slimmed (bench/slim_pot_wheel.sh) and SAPIEN slimmed (bench/slim_sapien.sh). About 25 MB; carry it
-# as $WHEELS (default .whl-slim) for bench/device_env.sh. CoACD is left out unless WITH_COACD=1 (the sweeps' convex
-# parts of random_urdfs meshes travel decomposed in .devcarry/synth; procedural objects need none). warp-lang
+# image, POT slimmed (bench/slim_pot_wheel.sh) and SAPIEN slimmed (bench/slim_sapien.sh). About 21 MB; carry it
+# as $WHEELS (default .whl-slim) for bench/device_env.sh. CoACD (2.6 MB) is in unless WITHOUT_COACD=1 (the sweeps' convex
+# parts of random_urdfs meshes can travel decomposed in .devcarry/synth instead). warp-lang
 # (100+ MB) is left out: only the optional 'warp' Jacobian solver imports it.
 #   bash bench/device_wheels.sh [DST]        # default .whl-slim (what bench/device_env.sh reads)
 set -eu
@@ -13,7 +13,7 @@ here=$(cd "$(dirname "$0")" && pwd)
 raw=$(mktemp -d); trap 'rm -rf "$raw"' EXIT
 # the versions installed here (run from the README's venv), so both machines run the same releases
 names="POT trimesh pytorch-kinematics arm_pytorch_utilities pytorch_seed manifold3d rtree transforms3d"
-[ "${WITH_COACD:-0}" = 1 ] && names="$names coacd"
+[ "${WITHOUT_COACD:-0}" = 1 ] || names="$names coacd"
 read -r -a pkgs <<< "$(python3 -c 'import sys, importlib.metadata as m; print(" ".join(f"{n}=={m.version(n)}" for n in sys.argv[1:]))' $names)" \
   || { echo "device_wheels.sh: run it in the README's venv (one of: $names is not installed)" >&2; exit 1; }
 for p in "${pkgs[@]}"; do

@@ -76,6 +76,54 @@ def _parse_set(items: list[str]) -> dict:
     return kw
 
 
+def unanimous_flips(runs: dict[str, list[str]]) -> dict[str, dict[str, int]]:
+    """The data-side question: if a dataset kept only grasps whose ``base`` runs agree (all passed or all
+    failed; for strict, all S or none S), how often does a single run (run 0) in another setting disagree?
+
+    ``runs``: variant -> per-grasp run letters (same grasps in the same order). Per variant: ``kept`` =
+    grasps unanimous in base, ``flips`` = kept grasps whose run-0 verdict differs from the base's,
+    ``valid`` = kept grasps that passed (what a filtered dataset marks valid), ``valid_fail`` = those that
+    fail run 0 of the variant; the same with ``strict_`` for the strict verdict."""
+    base = runs["base"]
+    out: dict[str, dict[str, int]] = {}
+    for name, rs in runs.items():
+        if name == "base":
+            continue
+        row = dict.fromkeys(["kept", "flips", "valid", "valid_fail", "strict_kept", "strict_flips",
+                             "strict_valid", "strict_valid_fail"], 0)
+        for b, v in zip(base, rs):
+            if not b or not v:
+                continue
+            passed = [c in "SP" for c in b]
+            if all(passed) or not any(passed):
+                row["kept"] += 1
+                row["flips"] += (v[0] in "SP") != passed[0]
+                if passed[0]:
+                    row["valid"] += 1
+                    row["valid_fail"] += v[0] not in "SP"
+            strict = [c == "S" for c in b]
+            if all(strict) or not any(strict):
+                row["strict_kept"] += 1
+                row["strict_flips"] += (v[0] == "S") != strict[0]
+                if strict[0]:
+                    row["strict_valid"] += 1
+                    row["strict_valid_fail"] += v[0] != "S"
+        out[name] = row
+    return out
+
+
+def print_unanimous(hand: str, hand_result: dict, k: int) -> None:
+    runs = {key.removesuffix(" runs"): v for key, v in hand_result.items() if key.endswith(" runs")}
+    table = unanimous_flips(runs)
+    hand_result["unanimous"] = table
+    print(f"\n{hand}: grasps whose {k} base runs agree, judged by one run (run 0) in each variant")
+    print("| hand | variant | kept | flips (paper) | valid failing | strict kept | flips (strict) | strict valid failing |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for name, r in table.items():
+        print(f"| {hand} | {name} | {r['kept']} | {r['flips']} | {r['valid_fail']} / {r['valid']} | {r['strict_kept']} | "
+              f"{r['strict_flips']} | {r['strict_valid_fail']} / {r['strict_valid']} |", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--root", type=Path, default=Path("data/g2g-default"))
@@ -118,6 +166,8 @@ def main() -> None:
                       f"{int((st != t0).sum())} | wall {time.perf_counter() - w:.0f} s |", flush=True)
                 result["hands"].setdefault(h, {})[key] = {"success": s.tolist(), "strict": st.tolist()}
             result["hands"][h][f"{name} runs"] = [r.runs for r in recs]
+        if args.ensemble > 1:
+            print_unanimous(h, result["hands"][h], args.ensemble)
     if args.out:
         args.out.write_text(json.dumps(result))
 

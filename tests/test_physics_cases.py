@@ -78,3 +78,16 @@ def test_single_contact_rattling_grasp_fails_strict():
     assert r.penetration < CFG.strict_max_penetration
     assert r.settle_displacement > CFG.strict_max_drift
     assert r.success and not r.strict_success and r.strict_reason == "drift", r
+
+
+def test_unanimous_flip_counts_follow_the_run_letters() -> None:
+    """bench_flips' data-side table, on letters whose answer is counted by hand: a grasp is kept when its base
+    runs agree, and a kept grasp flips when run 0 of the variant disagrees with it."""
+    from bench_flips import unanimous_flips
+
+    runs = {"base": ["SSSSS", "FFFFF", "SPFSS", "PPPPP", ""], "v": ["FSSSS", "SFFFF", "FFFFF", "PSSSS", "S"]}
+    row = unanimous_flips(runs)["v"]
+    # paper: SSSSS, FFFFF, PPPPP kept (SPFSS mixed, "" unjudged); SSSSS -> F and FFFFF -> S flip
+    assert (row["kept"], row["flips"], row["valid"], row["valid_fail"]) == (3, 2, 2, 1)
+    # strict: SSSSS, FFFFF, PPPPP have unanimous S-ness (PPPPP: none S); SPFSS does not
+    assert (row["strict_kept"], row["strict_flips"], row["strict_valid"], row["strict_valid_fail"]) == (3, 2, 1, 1)

@@ -182,7 +182,7 @@ def cmd_physics_rejudge(args: argparse.Namespace) -> int:
     cfg = _experiment_config(args)
     if _maybe_print_config(args, cfg):
         return 0
-    return rejudge_command(args.root, args.out, cfg.physics, args.hands, args.require_strict)
+    return rejudge_command(args.root, args.out, cfg.physics, args.hands, args.require_strict, args.require_unanimous)
 
 
 def cmd_data_synth(args: argparse.Namespace) -> int:
@@ -453,6 +453,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="data root to write (default: rewrite ROOT in place)")
     p.add_argument("--hands", nargs="+", default=None, help="only these hands")
     p.add_argument("--require-strict", action="store_true", help="mark only strictly successful grasps valid")
+    p.add_argument("--require-unanimous", action="store_true",
+                   help="mark valid only grasps whose every ensemble run passed (needs --set physics.ensemble=5 or another odd k >= 3)")
     _add_config_args(p)
     p.set_defaults(func=cmd_physics_rejudge)
 

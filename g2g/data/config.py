@@ -89,6 +89,8 @@ class SynthConfig:
     """torch intra-op threads with jobs = 1 (0 = the CPUs this process may run on, not torch's host-wide default)."""
     require_strict: bool = False
     """Count as valid (the files' `success`) only strictly successful grasps: six pushes AND penetration AND settle drift within PhysicsTestConfig's strict_* bounds."""
+    require_unanimous: bool = False
+    """Count as valid only grasps whose every ensemble run passed (strictly, with require_strict); needs physics.ensemble >= 3. Drops the coin-toss grasps whose verdict a solver change flips (physics README, "Verdict flips"), at ensemble x the physics cost."""
 
     def __post_init__(self) -> None:
         check_ranges(
@@ -111,8 +113,9 @@ class SynthConfig:
         data = to_dict(self)
         for key in NOT_DIGESTED:
             data.pop(key, None)
-        if not data.get("require_strict"):  # off: the digest of datasets made before the field existed
-            data.pop("require_strict", None)
+        for flag in ("require_strict", "require_unanimous"):  # off: the digest of datasets made before it existed
+            if not data.get(flag):
+                data.pop(flag, None)
         return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
 
 

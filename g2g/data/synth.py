@@ -34,6 +34,7 @@ from g2g.data.storage import (
     write_manifest,
 )
 from g2g.geometry import matrix_to_rot6d, rot6d_to_matrix
+from g2g.physics.record import valid_verdicts
 
 
 from g2g.runtime import cpu_count as _cpu_count, resolve_device  # noqa: E402  (one place for both)
@@ -291,7 +292,7 @@ def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", obje
         accept.append(res.accept_rate)
         cols = records_to_columns(records, len(res.g))
         gs.append(res.g.numpy())
-        succ.append(np.asarray(cols["strict_success" if cfg.require_strict else "success"], bool))
+        succ.append(valid_verdicts(cols, cfg.require_strict, cfg.require_unanimous))
         recs.append(cols)
         rounds.append(np.full(len(res.g), r, np.int32))
         for key in energies:
@@ -484,6 +485,9 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[
 
     objects = objects if objects is not None else default_objects()
     pcfg = physics_config if physics_config is not None else PhysicsTestConfig()
+    if cfg.require_unanimous and physics is None and pcfg.ensemble < 3:
+        raise DatasetError(f"data.require_unanimous needs physics.ensemble >= 3 (got {pcfg.ensemble}): "
+                           "a single run is always unanimous")
     out_dir = Path(out_dir if out_dir is not None else cfg.root)
     hand_args = list(hands if hands is not None else cfg.hands)
     if not hand_args:

@@ -99,6 +99,22 @@ def majority_verdict(runs: str) -> tuple[bool, bool]:
     return 2 * passed > len(runs), 2 * strict > len(runs)
 
 
+def valid_verdicts(cols: dict, require_strict: bool = False, require_unanimous: bool = False) -> "np.ndarray":
+    """Which judged grasps a dataset marks valid, from records_to_columns' columns.
+
+    The verdict itself (the paper's ``success`` or ``strict_success``), or with ``require_unanimous`` only
+    grasps whose every ensemble run passed (every run strict with ``require_strict``): an ensemble with mixed
+    runs is a coin-toss grasp whose verdict a solver change re-tosses (physics README, "Verdict flips")."""
+    import numpy as np
+
+    verdict = np.asarray(cols["strict_success" if require_strict else "success"], bool)
+    if not require_unanimous:
+        return verdict
+    letters = "S" if require_strict else "SP"
+    runs = [str(r) for r in np.asarray(cols.get("runs", [""] * len(verdict)))]
+    return verdict & np.array([bool(r) and all(c in letters for c in r) for r in runs], bool)
+
+
 def success_rate(records: Iterable[PhysicsRecord]) -> float:
     """Fraction of successful records (the paper's success; NaN for none)."""
     recs = list(records)

@@ -3,9 +3,9 @@
 ``rejudge_dataset(root, out, cfg)`` reads every ``grasps/<hand>/<object>.npz`` of the data root
 ``root``, runs :func:`g2g.physics.run_physics_tests` on its ``g``, replaces the ``rec/*`` columns
 with the new records and ``success`` with the new verdict (the paper's, or the strict one with
-``require_strict``), and writes the file under ``out`` (atomically, one file at a time, then the
-manifest); ``out == root`` rewrites in place. Files already re-judged under ``out`` with the same
-physics config are skipped (``meta["rejudge"]`` holds the config digest), so an interrupted run
+``require_strict``; with ``require_unanimous`` only grasps whose every ensemble run passed), and
+writes the file under ``out`` (atomically, one file at a time, then the manifest); ``out == root``
+rewrites in place. Files already re-judged under ``out`` with the same physics config are skipped (``meta["rejudge"]`` holds the config digest), so an interrupted run
 resumes. The old verdict is kept as ``rec/success_before``.
 """
 
@@ -21,19 +21,23 @@ from typing import Any, Callable
 import numpy as np
 
 from g2g.physics.config import PhysicsTestConfig
+from g2g.physics.record import valid_verdicts
 
 
-def _digest(cfg: PhysicsTestConfig, require_strict: bool) -> str:
+def _digest(cfg: PhysicsTestConfig, require_strict: bool, require_unanimous: bool = False) -> str:
     d = dataclasses.asdict(cfg)
     for k in ("workers", "batch_size"):
         d.pop(k, None)
     d["require_strict"] = require_strict
+    if require_unanimous:  # off: the digest of re-judged files made before the option existed
+        d["require_unanimous"] = True
     return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
 
 def rejudge_dataset(root: Path, out: Path | None = None, cfg: PhysicsTestConfig | None = None,
                     hands: list[str] | None = None, require_strict: bool = False,
-                    progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+                    progress: Callable[[str], None] | None = None,
+                    require_unanimous: bool = False) -> dict[str, Any]:
     """Re-judge every grasp file of ``root`` into ``out`` (default: in place). Returns per-hand counts."""
     from g2g.data.storage import DatasetError, load_grasps, read_manifest, records_to_columns, save_grasps, write_manifest
     from g2g.hands import load_hand
@@ -41,10 +45,12 @@ def rejudge_dataset(root: Path, out: Path | None = None, cfg: PhysicsTestConfig 
     from g2g.physics.runner import run_physics_tests
 
     cfg = cfg or PhysicsTestConfig()
+    if require_unanimous and cfg.ensemble < 3:
+        raise ValueError(f"--require-unanimous needs physics.ensemble >= 3 (got {cfg.ensemble}): a single run is always unanimous")
     root, out = Path(root), Path(out or root)
     manifest = read_manifest(root)
     objset = load_object_set(manifest.get("object_set", "procedural"))
-    digest = _digest(cfg, require_strict)
+    digest = _digest(cfg, require_strict, require_unanimous)
     if out != root:
         out.mkdir(parents=True, exist_ok=True)
         for name in ("synth.toml", "config.toml"):
@@ -77,8 +83,9 @@ def rejudge_dataset(root: Path, out: Path | None = None, cfg: PhysicsTestConfig 
             cols["success_before"] = before
             paper = np.asarray(cols.pop("success"), bool)
             rs.records = cols
-            rs.success = np.asarray(cols["strict_success"], bool) if require_strict else paper
+            rs.success = valid_verdicts({**cols, "success": paper}, require_strict, require_unanimous)
             rs.meta = {**rs.meta, "rejudge": {"digest": digest, "require_strict": require_strict,
+                                               "require_unanimous": require_unanimous,
                                                "physics_config": dataclasses.asdict(cfg)}}
             dst.parent.mkdir(parents=True, exist_ok=True)
             save_grasps(dst, rs)  # atomic
@@ -100,14 +107,15 @@ def _count(row: dict[str, Any], rs: Any) -> None:
 
 
 def rejudge_command(root: Path, out: Path | None, cfg: PhysicsTestConfig, hands: list[str] | None,
-                    require_strict: bool) -> int:
+                    require_strict: bool, require_unanimous: bool = False) -> int:
     """CLI body of `g2g physics rejudge ROOT [--out DIR]`: prints a per-hand table; 2 on bad input."""
     import sys
 
     from g2g.data.storage import DatasetError
 
     try:
-        summary = rejudge_dataset(root, out, cfg, hands, require_strict, progress=lambda s: print(s, flush=True))
+        summary = rejudge_dataset(root, out, cfg, hands, require_strict, progress=lambda s: print(s, flush=True),
+                                  require_unanimous=require_unanimous)
     except (DatasetError, FileNotFoundError, KeyError, ValueError) as err:
         print(f"error: {root}: {err}", file=sys.stderr)
         return 2

@@ -89,25 +89,18 @@ def unanimous_flips(runs: dict[str, list[str]]) -> dict[str, dict[str, int]]:
     for name, rs in runs.items():
         if name == "base":
             continue
-        row = dict.fromkeys(["kept", "flips", "valid", "valid_fail", "strict_kept", "strict_flips",
-                             "strict_valid", "strict_valid_fail"], 0)
+        row = {f"{p}{k}": 0 for p in ("", "strict_") for k in ("kept", "flips", "valid", "valid_fail")}
         for b, v in zip(base, rs):
             if not b or not v:
                 continue
-            passed = [c in "SP" for c in b]
-            if all(passed) or not any(passed):
-                row["kept"] += 1
-                row["flips"] += (v[0] in "SP") != passed[0]
-                if passed[0]:
-                    row["valid"] += 1
-                    row["valid_fail"] += v[0] not in "SP"
-            strict = [c == "S" for c in b]
-            if all(strict) or not any(strict):
-                row["strict_kept"] += 1
-                row["strict_flips"] += (v[0] == "S") != strict[0]
-                if strict[0]:
-                    row["strict_valid"] += 1
-                    row["strict_valid_fail"] += v[0] != "S"
+            for prefix, letters in (("", "SP"), ("strict_", "S")):  # a run passes / passes strictly
+                verdicts = [c in letters for c in b]
+                if all(verdicts) or not any(verdicts):
+                    row[prefix + "kept"] += 1
+                    row[prefix + "flips"] += (v[0] in letters) != verdicts[0]
+                    if verdicts[0]:
+                        row[prefix + "valid"] += 1
+                        row[prefix + "valid_fail"] += v[0] not in letters
         out[name] = row
     return out
 

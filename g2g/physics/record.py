@@ -99,12 +99,13 @@ def majority_verdict(runs: str) -> tuple[bool, bool]:
     return 2 * passed > len(runs), 2 * strict > len(runs)
 
 
-def valid_verdicts(cols: dict, require_strict: bool = False, require_unanimous: bool = False) -> "np.ndarray":
+def valid_verdicts(cols: dict, require_strict: bool = False, require_unanimous: bool = False) -> Any:
     """Which judged grasps a dataset marks valid, from records_to_columns' columns.
 
     The verdict itself (the paper's ``success`` or ``strict_success``), or with ``require_unanimous`` only
     grasps whose every ensemble run passed (every run strict with ``require_strict``): an ensemble with mixed
-    runs is a coin-toss grasp whose verdict a solver change re-tosses (physics README, "Verdict flips")."""
+    runs is a coin-toss grasp whose verdict a solver change re-tosses (physics README, "Verdict flips").
+    Returns a bool array (numpy is imported here: the rest of this module needs none)."""
     import numpy as np
 
     verdict = np.asarray(cols["strict_success" if require_strict else "success"], bool)

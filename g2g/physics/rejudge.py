@@ -5,8 +5,9 @@
 with the new records and ``success`` with the new verdict (the paper's, or the strict one with
 ``require_strict``; with ``require_unanimous`` only grasps whose every ensemble run passed), and
 writes the file under ``out`` (atomically, one file at a time, then the manifest); ``out == root``
-rewrites in place. Files already re-judged under ``out`` with the same physics config are skipped (``meta["rejudge"]`` holds the config digest), so an interrupted run
-resumes. The old verdict is kept as ``rec/success_before``.
+rewrites in place. Files already re-judged under ``out`` with the same physics config are skipped
+(``meta["rejudge"]`` holds the config digest), so an interrupted run resumes. The old verdict is kept
+as ``rec/success_before``.
 """
 
 from __future__ import annotations
@@ -81,9 +82,9 @@ def rejudge_dataset(root: Path, out: Path | None = None, cfg: PhysicsTestConfig 
             cols = records_to_columns(recs, len(rs))
             before = np.asarray(rs.success, bool)
             cols["success_before"] = before
+            rs.success = valid_verdicts(cols, require_strict, require_unanimous)
             paper = np.asarray(cols.pop("success"), bool)
             rs.records = cols
-            rs.success = valid_verdicts({**cols, "success": paper}, require_strict, require_unanimous)
             rs.meta = {**rs.meta, "rejudge": {"digest": digest, "require_strict": require_strict,
                                                "require_unanimous": require_unanimous,
                                                "physics_config": dataclasses.asdict(cfg)}}

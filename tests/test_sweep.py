@@ -214,6 +214,28 @@ def test_hashes_share_what_is_equal() -> None:
     assert [n.kind for n in vae_only] == ["data", "vae", "vae_eval"]
 
 
+def test_stage_ids_of_a_stored_row_are_pinned() -> None:
+    """Table 1's pose row at CPU scale keeps the stage ids its stored stages have (runs/cpu-default, the
+    documented reproductions): a config field added without its neutral value in HASH_NEUTRAL orphans every
+    stage store (as data.require_unanimous did). A change that alters results on purpose updates the pins."""
+    sweep = parse_sweep(ROOT / "sweeps" / "table1.toml", base_preset=ROOT / "conf" / "cpu.toml")
+    from g2g.experiments.sweep import resolve_run
+
+    run = next(r for r in sweep.runs if r.name == "ours-pose.HA")
+    ids = {n.label: n.id for n in run_graph(resolve_run(run, sweep.path))}
+    assert ids == {
+        "data_source": "data-f00a1961dc897100", "data_target": "data-da894b017ecbacc3",
+        "vae_source": "vae-b24af2de1d5eba5c", "vae_target": "vae-4b747f83098b22ed",
+        "object_encoder": "object_encoder-88e7e74295ff609d", "fit": "fit_bridge-062fa1f7bb838074",
+        "translate": "translate-6a54d8b66e7ed8b3", "eval": "eval-16089e7a97402552", "oracle": "oracle-d5d839a2ba98dc73",
+    }
+    # a new behaviour is hashed: the cosine schedule trains other VAEs
+    cos = resolve_run(run, sweep.path)
+    cos.train.vae.lr_schedule = "cosine"
+    cos_ids = {n.label: n.id for n in run_graph(cos)}
+    assert cos_ids["vae_target"] != ids["vae_target"] and cos_ids["data_target"] == ids["data_target"]
+
+
 # ----------------------------------------------------------------------------- runner
 
 

@@ -76,6 +76,22 @@ def test_warmup_schedule_is_linear(tmp_path: Path) -> None:
     assert [LinearWarmup(0)(s) for s in range(3)] == [1.0, 1.0, 1.0]
 
 
+def test_cosine_schedule_anneals_to_the_final_ratio(tmp_path: Path) -> None:
+    import math
+
+    cfg = _cfg(steps=9, warmup_steps=3, grad_clip=0.0, lr_schedule="cosine", final_lr_ratio=0.1)
+    Trainer(cfg, tmp_path).fit(ConstantGrad(sgd_lr=0.3))
+    lrs = [json.loads(line)["lr"] for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    # warm-up 0.1, 0.2, 0.3 (steps 0-2), then half a cosine from step 2 (peak) to step 8 (0.1 x peak)
+    cosine = [0.3 * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * (s - 2) / 6))) for s in range(3, 9)]
+    assert lrs == pytest.approx([0.1, 0.2, 0.3] + cosine)
+    assert lrs[-1] == pytest.approx(0.03) and all(a > b for a, b in zip(lrs[2:], lrs[3:]))
+    with pytest.raises(ValueError, match="lr_schedule"):
+        _cfg(lr_schedule="linear")
+    with pytest.raises(ValueError, match="final_lr_ratio"):
+        _cfg(lr_schedule="cosine", final_lr_ratio=1.5)
+
+
 def test_clipping_and_weights_match_hand_computation(tmp_path: Path) -> None:
     module = ConstantGrad(sgd_lr=0.5)
     Trainer(_cfg(steps=3, grad_clip=1.0), tmp_path / "clip").fit(module)

@@ -25,6 +25,13 @@ class TrainerConfig:
     warmup_steps: int = 0
     """Linear learning-rate warm-up: step s (0-based) uses lr * min(1, (s + 1) / warmup_steps); 0 = none."""
 
+    lr_schedule: Literal["constant", "cosine"] = "constant"
+    """After the warm-up: 'constant' keeps the peak lr to the end; 'cosine' anneals it along half a cosine to
+    lr * final_lr_ratio at the last step (a regressor's last digits of precision come at small steps)."""
+
+    final_lr_ratio: float = 0.01
+    """With lr_schedule = 'cosine': the last step's lr as a fraction of the peak lr."""
+
     grad_clip: float = 1.0
     """Clip the global gradient L2 norm to this value before each step; 0 = no clipping (the norm is still logged)."""
 
@@ -66,6 +73,10 @@ class TrainerConfig:
         for key in ("warmup_steps", "val_every", "keep_checkpoints", "ema_start"):
             if getattr(self, key) < 0:
                 raise ValueError(f"{key} must be >= 0, got {getattr(self, key)}")
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"lr_schedule must be 'constant' or 'cosine', got {self.lr_schedule!r}")
+        if not 0.0 <= self.final_lr_ratio <= 1.0:
+            raise ValueError(f"final_lr_ratio must be in [0, 1], got {self.final_lr_ratio}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
         if self.lr <= 0:

@@ -47,15 +47,21 @@ class TrainingInterrupted(Exception):
 
 
 class LinearWarmup:
-    """LambdaLR factor: min(1, (s + 1) / warmup_steps) for 0-based step s (1 without warm-up)."""
+    """LambdaLR factor: min(1, (s + 1) / warmup_steps) for 0-based step s (1 without warm-up), then either 1
+    (constant) or a half cosine from 1 at the end of the warm-up to ``final_ratio`` at the last step."""
 
-    def __init__(self, warmup_steps: int) -> None:
+    def __init__(self, warmup_steps: int, steps: int = 0, schedule: str = "constant", final_ratio: float = 0.01) -> None:
         self.warmup_steps = int(warmup_steps)
+        self.steps, self.schedule, self.final_ratio = int(steps), schedule, float(final_ratio)
 
     def __call__(self, step: int) -> float:
-        if self.warmup_steps <= 0:
+        if self.warmup_steps > 0 and step + 1 < self.warmup_steps:
+            return (step + 1) / self.warmup_steps
+        if self.schedule != "cosine":
             return 1.0
-        return min(1.0, (step + 1) / self.warmup_steps)
+        start, last = max(self.warmup_steps - 1, 0), self.steps - 1
+        frac = min(1.0, (step - start) / (last - start)) if last > start else 1.0
+        return self.final_ratio + (1.0 - self.final_ratio) * 0.5 * (1.0 + math.cos(math.pi * frac))
 
 
 def mix_seed(*values: int) -> int:
@@ -229,7 +235,7 @@ class Trainer:
         module.train()
         runner = distributed.wrap(module, self.device)  # DDP broadcasts rank 0's weights here
         self.optimizer = module.configure_optimizers(cfg)
-        self.scheduler = LambdaLR(self.optimizer, LinearWarmup(cfg.warmup_steps))
+        self.scheduler = LambdaLR(self.optimizer, LinearWarmup(cfg.warmup_steps, cfg.steps, cfg.lr_schedule, cfg.final_lr_ratio))
         self.ema = EMA(module, cfg.ema_decay, cfg.ema_start) if cfg.ema_decay > 0 else None
 
         start = 0

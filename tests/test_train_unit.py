@@ -16,7 +16,7 @@ from g2g.config import ConfigError, field_docs, from_dict
 from g2g.train.config import TrainerConfig
 from g2g.train.ema import EMA
 from g2g.train.module import TrainModule, move_to
-from g2g.train.trainer import LinearWarmup, Trainer, batch_generator, load_checkpoint, load_weights
+from g2g.train.trainer import LearningRateFactor, Trainer, batch_generator, load_checkpoint, load_weights
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _train_toy import ToyRegression  # noqa: E402
@@ -73,7 +73,7 @@ def test_warmup_schedule_is_linear(tmp_path: Path) -> None:
     Trainer(cfg, tmp_path).fit(ConstantGrad(sgd_lr=0.3))
     lrs = [json.loads(line)["lr"] for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
     assert lrs == pytest.approx([0.3 * min(1.0, (s + 1) / 4) for s in range(7)])
-    assert [LinearWarmup(0)(s) for s in range(3)] == [1.0, 1.0, 1.0]
+    assert [LearningRateFactor(0)(s) for s in range(3)] == [1.0, 1.0, 1.0]
 
 
 def test_cosine_schedule_anneals_to_the_final_ratio(tmp_path: Path) -> None:

@@ -66,21 +66,22 @@ SPECS: dict[str, StageSpec] = {
                         exclude=("eval.oracle", "eval.physics_workers", "physics.workers")),
 }
 
+_TRAINED = ("vae", "objects", "bridge", "diffusion")  # the [train.*] sections, one TrainerConfig each
+
 #: Fields added after stage stores existed, at the value that reproduces what ran before they existed:
 #: dotted path -> neutral value. At that value the field is left out of stage hashes, so adding it does not
 #: orphan the stages already computed. A neutral value must never change; a new behaviour gets a new value.
 HASH_NEUTRAL: dict[str, Any] = {
     "physics.ensemble": 1,
     "data.require_unanimous": False,
-    **{f"train.{stage}.lr_schedule": "constant" for stage in ("vae", "objects", "bridge", "diffusion")},
+    **{f"train.{stage}.lr_schedule": "constant" for stage in _TRAINED},
 }
 
 #: Fields that cannot matter while other fields have given values: dotted path -> {path: value}; {} = never
 #: (activation checkpointing recomputes the same activations: it changes memory and time, not results).
 HASH_IRRELEVANT: dict[str, dict[str, Any]] = {
     "physics.ensemble_jitter": {"physics.ensemble": 1},
-    **{f"train.{stage}.final_lr_ratio": {f"train.{stage}.lr_schedule": "constant"}
-       for stage in ("vae", "objects", "bridge", "diffusion")},
+    **{f"train.{stage}.final_lr_ratio": {f"train.{stage}.lr_schedule": "constant"} for stage in _TRAINED},
     "bridge.backbone.checkpoint": {},
     "diffusion.backbone.checkpoint": {},
 }

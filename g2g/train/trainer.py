@@ -46,7 +46,7 @@ class TrainingInterrupted(Exception):
         super().__init__(f"training interrupted by {reason} at step {step}; {where}; run the same command to resume")
 
 
-class LinearWarmup:
+class LearningRateFactor:
     """LambdaLR factor: min(1, (s + 1) / warmup_steps) for 0-based step s (1 without warm-up), then either 1
     (constant) or a half cosine from 1 at the end of the warm-up to ``final_ratio`` at the last step."""
 
@@ -235,7 +235,8 @@ class Trainer:
         module.train()
         runner = distributed.wrap(module, self.device)  # DDP broadcasts rank 0's weights here
         self.optimizer = module.configure_optimizers(cfg)
-        self.scheduler = LambdaLR(self.optimizer, LinearWarmup(cfg.warmup_steps, cfg.steps, cfg.lr_schedule, cfg.final_lr_ratio))
+        self.scheduler = LambdaLR(self.optimizer, LearningRateFactor(cfg.warmup_steps, cfg.steps, cfg.lr_schedule,
+                                                                     cfg.final_lr_ratio))
         self.ema = EMA(module, cfg.ema_decay, cfg.ema_start) if cfg.ema_decay > 0 else None
 
         start = 0

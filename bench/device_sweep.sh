@@ -51,6 +51,12 @@ if [ "${NO_PARTIAL:-0}" = 1 ]; then   # unfinished training stages come back wit
     [ -f "$(dirname "$d")/done.json" ] || echo "${d#$RUNS/}/*.pt" >> "$OUT/exclude.txt"
   done
 fi
+# a weights file over MAX_PT_MIB (default 30) would push the pieces past what comes back (and a missing piece loses
+# the whole tarball), so it stays on the device with a note: e.g. a mid-size bridge whose translations did not finish
+find "$RUNS"/stages -name '*.pt' -size +"${MAX_PT_MIB:-30}"M | while read -r pt; do
+  echo "${pt#$RUNS/}" >> "$OUT/exclude.txt"
+  echo "weights over ${MAX_PT_MIB:-30} MiB left on the GPU machine (MAX_PT_MIB)" > "$(dirname "$pt")/LEFT_ON_DEVICE.txt"
+done
 tar cf - -C "$RUNS" --exclude-from="$OUT/exclude.txt" . | xz -T0 -3 | split -b 15M -d - "$OUT/runs.tar.xz.part"
 du -ch "$OUT"/runs.tar.xz.part* | tail -1; echo "pruned weights of $(wc -l < "$OUT/pruned.txt") stages, slimmed $(wc -l < "$OUT/slimmed.txt")"
 for f in "$RUNS"/stages/*/metrics.jsonl; do   # step rates in the call's output, whatever comes back

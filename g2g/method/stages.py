@@ -80,8 +80,11 @@ def make_translator(cfg: Any, inputs: dict[str, dict[str, Any]]) -> Any:
     from g2g.method.translators import load_translator
 
     if cfg.method in ("bridge", "diffusion"):
+        from g2g.runtime import resolve_device
+
         steps = cfg.bridge.sampler.steps if cfg.method == "bridge" else cfg.diffusion.steps
-        return load_translator(inputs["fit"]["model_dir"], "cpu", steps=steps, sampler_cfg=cfg.bridge.sampler
+        device = resolve_device(getattr(cfg.train, cfg.method).device)  # where it trained: the GPU when there is one
+        return load_translator(inputs["fit"]["model_dir"], device, steps=steps, sampler_cfg=cfg.bridge.sampler
                                if cfg.method == "bridge" else None)
     tr = registry.build("baseline", cfg.baseline, source_hand=build_hand(cfg.source_hand),
                         target_hand=build_hand(cfg.target_hand))

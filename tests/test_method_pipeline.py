@@ -292,3 +292,24 @@ def test_a_vae_batch_observed_on_the_training_device_is_the_cpu_draw(tmp_path):
         assert torch.equal(draw.observe(hand.cpu_copy(torch.float32)), points)
     with pytest.raises(ValueError, match="kind = 'surface'"):
         pool.draw_unobserved(4, np.random.default_rng(0), ObservationConfig(kind="depth"))
+
+
+def test_the_translate_stage_samples_on_the_fit_stages_training_device(trained, monkeypatch):
+    """The sweep's translate stage loads the model where it trained (``train.<method>.device``), not always on
+    the CPU: on the GPU machine a mid-size U-ViT sampled on contended CPU threads did not finish in a call."""
+    import dataclasses
+
+    from g2g.method import stages, translators
+
+    cfg, _, out, _ = trained
+    seen = []
+    real = translators.load_translator
+    monkeypatch.setattr(translators, "load_translator", lambda d, device, **kw: seen.append(device) or real(d, device, **kw))
+    for method in ("bridge", "diffusion"):
+        run_cfg = dataclasses.replace(cfg, method=method)
+        tr = stages.make_translator(run_cfg, {"fit": {"model_dir": str(out / method)}})
+        assert tr.device == torch.device("cpu") and seen[-1] == torch.device("cpu")
+    if not torch.cuda.is_available():  # asked for a GPU it does not have: the device error, not a silent CPU run
+        gpu = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, bridge=dataclasses.replace(cfg.train.bridge, device="cuda")))
+        with pytest.raises(ValueError, match="no CUDA device"):
+            stages.make_translator(dataclasses.replace(gpu, method="bridge"), {"fit": {"model_dir": str(out / "bridge")}})

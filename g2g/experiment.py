@@ -17,6 +17,7 @@ from g2g.data.config import LoaderConfig, SynthConfig
 from g2g.models.object_encoder import ObjectEncoderConfig
 from g2g.models.vae import VAEConfig
 from g2g.eval.config import EvalConfig
+from g2g.method.refine import RefineConfig
 from g2g.ot import OTConfig
 from g2g.physics.config import PhysicsTestConfig
 from g2g.train.config import TrainerConfig
@@ -123,6 +124,8 @@ class ExperimentConfig:
     """The baseline translator used when method = 'baseline' (registry kind 'baseline')."""
     eval: EvalConfig = field(default_factory=EvalConfig)
     """Evaluation: test split, source grasps and samples per object, metrics, the oracle."""
+    refine: RefineConfig = field(default_factory=RefineConfig)
+    """Test-time refinement of the translated grasps on the object (off by default; beyond the paper)."""
 
     @staticmethod
     def before_load(data: dict[str, Any], source: str) -> None:

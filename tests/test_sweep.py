@@ -234,6 +234,12 @@ def test_stage_ids_of_a_stored_row_are_pinned() -> None:
     cos.train.vae.lr_schedule = "cosine"
     cos_ids = {n.label: n.id for n in run_graph(cos)}
     assert cos_ids["vae_target"] != ids["vae_target"] and cos_ids["data_target"] == ids["data_target"]
+    # test-time refinement changes the translations (and what is judged), nothing trained
+    ref = resolve_run(run, sweep.path)
+    ref.refine.steps = 30
+    ref_ids = {n.label: n.id for n in run_graph(ref)}
+    changed = {k for k in ids if ref_ids[k] != ids[k]}
+    assert changed == {"translate", "eval"}
 
 
 # ----------------------------------------------------------------------------- runner

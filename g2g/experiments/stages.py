@@ -59,7 +59,7 @@ SPECS: dict[str, StageSpec] = {
     "fit_baseline": StageSpec(("method", "baseline", "seed", "source_hand", "target_hand")),
     "translate": StageSpec(("method", "bridge.sampler", "diffusion.sampler", "diffusion.steps", "eval.split",
                             "eval.source_grasps", "eval.source_success_only", "eval.samples_per_grasp",
-                            "eval.max_objects", "eval.seed", "seed", "objects")),
+                            "eval.max_objects", "eval.seed", "seed", "objects", "refine")),
     "eval": StageSpec(("eval", "physics", "target_hand", "source_hand", "objects"),
                       exclude=("eval.oracle", "eval.physics_workers", "physics.workers")),
     "oracle": StageSpec(("eval", "physics", "target_hand", "source_hand", "objects"),
@@ -82,6 +82,9 @@ HASH_NEUTRAL: dict[str, Any] = {
 HASH_IRRELEVANT: dict[str, dict[str, Any]] = {
     "physics.ensemble_jitter": {"physics.ensemble": 1},
     **{f"train.{stage}.final_lr_ratio": {f"train.{stage}.lr_schedule": "constant"} for stage in _TRAINED},
+    # off: the translations as before refinement existed (its energy weights, [data], reach the translate hash
+    # through the data stages it reads)
+    "refine": {"refine.steps": 0},
     "bridge.backbone.checkpoint": {},
     "diffusion.backbone.checkpoint": {},
 }
@@ -137,10 +140,16 @@ def config_view(cfg_tree: dict[str, Any], spec: StageSpec, hand: Any = None) -> 
         view[path] = copy.deepcopy(hand if path == "hand" else get_path(cfg_tree, path))
     unhashed = [p for p, v in HASH_NEUTRAL.items() if get_path(cfg_tree, p) == v]
     unhashed += [p for p, when in HASH_IRRELEVANT.items() if all(get_path(cfg_tree, g) == v for g, v in when.items())]
-    for path in (*spec.exclude, *unhashed):
+    for path in spec.exclude:
         for key in list(view):
             if path == key:
                 view[key] = None
+            elif path.startswith(key + ".") and isinstance(view[key], dict):
+                _drop(view[key], path[len(key) + 1:])
+    for path in unhashed:  # as if the field did not exist: a whole included section goes from the view
+        for key in list(view):
+            if path == key:
+                del view[key]
             elif path.startswith(key + ".") and isinstance(view[key], dict):
                 _drop(view[key], path[len(key) + 1:])
     return view

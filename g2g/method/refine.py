@@ -1,0 +1,81 @@
+"""Test-time refinement of translated grasps against the object (beyond the paper; off by default).
+
+The paper's translations are the target decoder's output as it is. A decoded grasp is close but not precise
+(docs/RESULTS.md: the CPU-scale VAEs reconstruct dataset grasps within 1.4-1.6 cm, and a third of those
+reconstructions fail the physics test), so a few gradient steps on the dataset synthesis' own grasp energy
+(:func:`g2g.data.energy.grasp_energy`: contact distance, force closure, penetration, self-penetration, joint
+limits, with the weights of ``[data]``) pull the fingers onto the surface and out of the object. The contacts
+are the grasp's own: for each grasp the ``num_contacts`` contact candidates nearest the object's surface,
+fixed for the whole refinement, so it tightens the grasp the translator chose instead of searching for a new
+one. Each grasp keeps its lowest-energy iterate, so refinement never raises a grasp's energy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from g2g.geometry import matrix_to_rot6d, rot6d_to_matrix
+
+
+@dataclass
+class RefineConfig:
+    """How translated grasps are refined before they are stored and judged (``steps = 0``: not at all)."""
+
+    steps: int = 0
+    """Gradient steps per grasp; 0 keeps the translator's grasps as they are (the paper's method)."""
+    step_size: float = 0.002
+    """Pose step (m for the root translation) of the RMS-normalised gradient step, as in the synthesis."""
+    joint_step_scale: float = 6.0
+    """Joint steps are this many times the pose steps (the synthesis' default)."""
+    num_contacts: int = 4
+    """Contact candidates per grasp pulled onto the surface: the ones nearest it at the start."""
+
+    def __post_init__(self) -> None:
+        from g2g.config import check_ranges
+
+        check_ranges(self, steps=">=0", step_size=">0", joint_step_scale=">=0", num_contacts=">=1")
+
+
+def nearest_contacts(hand: Any, obj: Any, g: torch.Tensor, k: int) -> torch.Tensor:
+    """(B, k) indices of each grasp's contact candidates nearest the object's surface (by |SDF|)."""
+    with torch.no_grad():
+        cand = hand.contact_candidates(g)
+        dist = obj.sdf(cand).abs()
+    return dist.topk(min(k, dist.shape[1]), dim=1, largest=False).indices
+
+
+def refine_grasps(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth_cfg: Any,
+                  device: Any = "cpu") -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """(refined grasps (B, 9+dof) on the CPU, {'before', 'after'}: (B,) total energies)."""
+    from g2g.data.energy import grasp_energy, make_context
+
+    device = torch.device(device)
+    g = g.detach().to(device=device, dtype=torch.float32)
+    if cfg.steps == 0 or len(g) == 0:
+        return g.cpu(), {}
+    ctx = make_context(hand, obj, synth_cfg, device)
+    idx = nearest_contacts(hand, obj, g, cfg.num_contacts)
+    scale = torch.ones(g.shape[1], device=device)
+    scale[9:] = cfg.joint_step_scale
+    rms = torch.zeros(g.shape[1], device=device)
+    best_g, best_e, first_e = g.clone(), None, None
+    for _ in range(cfg.steps + 1):
+        x = g.clone().requires_grad_(True)
+        total = grasp_energy(hand, obj, x, idx, ctx, synth_cfg)["total"]
+        grad = torch.autograd.grad(total.sum(), x)[0]
+        with torch.no_grad():
+            e = torch.where(torch.isfinite(total), total, torch.full_like(total, float("inf")))
+            if best_e is None:
+                first_e, best_e = e.clone(), e.clone()
+            better = e < best_e
+            best_g = torch.where(better[:, None], g, best_g)
+            best_e = torch.where(better, e, best_e)
+            grad = torch.nan_to_num(grad)
+            rms = synth_cfg.mu * (grad**2).mean(0) + (1 - synth_cfg.mu) * rms  # the synthesis' weighting
+            g = g - cfg.step_size * scale * grad / (torch.sqrt(rms) + 1e-6)
+            g = torch.cat([g[:, :3], matrix_to_rot6d(rot6d_to_matrix(g[:, 3:9])), g[:, 9:]], -1)
+            g[:, 9:] = torch.minimum(torch.maximum(g[:, 9:], ctx.lower), ctx.upper)
+    return best_g.cpu(), {"before": first_e.cpu(), "after": best_e.cpu()}

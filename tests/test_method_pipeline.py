@@ -178,6 +178,14 @@ def test_translate_cli_and_its_one_line_errors(trained, tmp_path):
     entities = read_rrd_summary(rrd)
     assert any("object" in e for e in entities) and any("source" in e for e in entities)
     assert max(len(v["steps"]) for v in entities.values()) == 5  # the 4-step trajectory: bridge_t = 0..4
+    refined = tmp_path / "refined.npz"  # the same draw, then tightened on the object: other grasps, same shape
+    r = _cli("translate", "--run", str(out), "--obs", str(obs), "--out", str(refined), "--samples", "3", "--steps", "4",
+             "--refine-steps", "3")
+    assert r.returncode == 0, r.stderr
+    g0, g1 = np.load(res)["g"], np.load(refined)["g"]
+    assert g1.shape == g0.shape and np.isfinite(g1).all() and not np.allclose(g1, g0)
+    r = _cli("translate", "--run", str(out), "--obs", str(obs), "--out", str(tmp_path / "x.npz"), "--refine-steps", "-1")
+    assert r.returncode == 2 and "--refine-steps must be >= 0" in r.stderr and "Traceback" not in r.stderr
 
     data = dict(np.load(obs))
     bad_cases = {

@@ -118,7 +118,7 @@ def read_observation(path: str | Path, cfg: Any, source_hand: str) -> dict[str, 
 def translate_command(run: str | Path | None, obs_path: str | Path, out: str | Path, samples: int = 1,
                       steps: int | None = None, physics: bool = False, device: str = "auto", seed: int = 0,
                       rerun: str | Path | None = None, pretrained: tuple[str | None, str] | None = None,
-                      pretrained_dir: str | Path | None = None) -> int:
+                      pretrained_dir: str | Path | None = None, refine_steps: int = 0) -> int:
     """Translate the grasps of an observation file; write (B, K, 9 + dof) target grasps and, optionally, physics.
 
     The model is a trained run folder (``run``) or a pretrained pair ``(source or None, target)`` (source
@@ -132,6 +132,8 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         raise TranslateError(f"--samples must be >= 1, got {samples}")
     if steps is not None and steps < 1:
         raise TranslateError(f"--steps must be >= 1, got {steps}")
+    if refine_steps < 0:
+        raise TranslateError(f"--refine-steps must be >= 0, got {refine_steps}")
     if (run is None) == (pretrained is None):
         raise TranslateError("give either --run RUN or --pretrained --target HAND")
     dev = resolve_device(device)
@@ -156,7 +158,9 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
     ocfg = cfg.loader.observation
     anchors, counts = contact_anchors(objp, obs["hand_points"], ocfg.anchor_threshold, ocfg.num_anchors)
     observation = Observation(obs["hand_points"], obs["object_points"], anchors, counts)
-    objects, obj = _observed_object(obs, cfg, obs_path, needed=physics or bool(rerun))
+    objects, obj = _observed_object(obs, cfg, obs_path, needed=physics or bool(rerun) or bool(refine_steps))
+    if refine_steps and obj is None:
+        raise TranslateError(f"--refine-steps needs an object_id of the run's object set (or of the file's object_set) in {obs_path}")
     if physics and obj is None:
         raise TranslateError(f"--physics needs an object_id of the run's object set (or of the file's object_set) in {obs_path}")
     if rerun and (obj is None or "source_g" not in obs):
@@ -165,6 +169,17 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
     query = TranslationQuery(obs["object_id"], obj, observation, obs.get("source_g"))
     gen = torch.Generator(device=dev).manual_seed(seed)
     result = translator.translate(query, num_samples=samples, generator=gen, trajectory=bool(rerun))
+    if refine_steps:  # beyond the paper: tighten each grasp on the object (g2g.method.refine); its time counts
+        import dataclasses
+        import time
+
+        from g2g.method.refine import refine_grasps
+
+        start = time.perf_counter()
+        flat, _ = refine_grasps(translator.target_hand, obj, result.g.reshape(-1, result.g.shape[-1]),
+                                dataclasses.replace(cfg.refine, steps=refine_steps), cfg.data, dev)
+        result = dataclasses.replace(result, g=flat.reshape(result.g.shape),
+                                     seconds=result.seconds + time.perf_counter() - start)
     arrays = {"g": result.g.numpy().astype(np.float32), "hand": np.array(translator.target_hand.name),
               "source_hand": np.array(obs["source_hand"]), "object_id": np.array(obs["object_id"]),
               "seconds": np.array(result.seconds)}

@@ -112,6 +112,15 @@ class OptimResult:
     accept_rate: float
 
 
+def rms_normalised_step(g: torch.Tensor, grad: torch.Tensor, rms: torch.Tensor, step: float, scale: torch.Tensor,
+                        mu: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """One gradient step normalised by the batch's running RMS gradient (DexGraspNet's, with its weighting),
+    the rotation re-orthonormalised: (new grasps, new running mean square). ``scale`` weights each parameter."""
+    rms = mu * (grad**2).mean(0) + (1 - mu) * rms  # (sic) DexGraspNet's weighting
+    g_new = g - step * scale * grad / (torch.sqrt(rms) + 1e-6)
+    return torch.cat([g_new[:, :3], matrix_to_rot6d(rot6d_to_matrix(g_new[:, 3:9])), g_new[:, 9:]], -1), rms
+
+
 def optimise(hand: Any, obj: Any, g0: torch.Tensor, cfg: SynthConfig, gen: torch.Generator,
              ctx: EnergyContext | None = None, device: torch.device | None = None,
              on_step: Callable[[int], None] | None = None) -> OptimResult:
@@ -140,9 +149,7 @@ def optimise(hand: Any, obj: Any, g0: torch.Tensor, cfg: SynthConfig, gen: torch
     accepted = 0
     for it in range(cfg.iterations):
         s = cfg.step_size * cfg.mu ** (it // cfg.step_size_period)
-        ema = cfg.mu * (grad**2).mean(0) + (1 - cfg.mu) * ema  # (sic) DexGraspNet's weighting
-        g_new = g - s * scale * grad / (torch.sqrt(ema) + 1e-6)
-        g_new = torch.cat([g_new[:, :3], matrix_to_rot6d(rot6d_to_matrix(g_new[:, 3:9])), g_new[:, 9:]], -1)
+        g_new, ema = rms_normalised_step(g, grad, ema, s, scale, cfg.mu)
         switch = (torch.rand(B, k, generator=gen) < cfg.switch_possibility).to(device)
         idx_new = torch.where(switch, torch.randint(0, n_cand, (B, k), generator=gen).to(device), idx)
         g_new.requires_grad_(True)

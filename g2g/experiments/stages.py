@@ -141,18 +141,22 @@ def config_view(cfg_tree: dict[str, Any], spec: StageSpec, hand: Any = None) -> 
     unhashed = [p for p, v in HASH_NEUTRAL.items() if get_path(cfg_tree, p) == v]
     unhashed += [p for p, when in HASH_IRRELEVANT.items() if all(get_path(cfg_tree, g) == v for g, v in when.items())]
     for path in spec.exclude:
-        for key in list(view):
-            if path == key:
-                view[key] = None
-            elif path.startswith(key + ".") and isinstance(view[key], dict):
-                _drop(view[key], path[len(key) + 1:])
+        _leave_out(view, path, keep_key=True)
     for path in unhashed:  # as if the field did not exist: a whole included section goes from the view
-        for key in list(view):
-            if path == key:
-                del view[key]
-            elif path.startswith(key + ".") and isinstance(view[key], dict):
-                _drop(view[key], path[len(key) + 1:])
+        _leave_out(view, path, keep_key=False)
     return view
+
+
+def _leave_out(view: dict[str, Any], path: str, keep_key: bool) -> None:
+    """Take ``path`` out of a view: an included key itself (kept as null, or gone), or a sub-path of one."""
+    for key in list(view):
+        if path == key:
+            if keep_key:
+                view[key] = None
+            else:
+                del view[key]
+        elif path.startswith(key + ".") and isinstance(view[key], dict):
+            _drop(view[key], path[len(key) + 1:])
 
 
 def stage_hash(kind: str, view: dict[str, Any], input_hashes: dict[str, str]) -> str:

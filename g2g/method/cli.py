@@ -171,15 +171,11 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
     result = translator.translate(query, num_samples=samples, generator=gen, trajectory=bool(rerun))
     if refine_steps:  # beyond the paper: tighten each grasp on the object (g2g.method.refine); its time counts
         import dataclasses
-        import time
 
-        from g2g.method.refine import refine_grasps
+        from g2g.method.refine import refine_translation
 
-        start = time.perf_counter()
-        flat, _ = refine_grasps(translator.target_hand, obj, result.g.reshape(-1, result.g.shape[-1]),
-                                dataclasses.replace(cfg.refine, steps=refine_steps), cfg.data, dev)
-        result = dataclasses.replace(result, g=flat.reshape(result.g.shape),
-                                     seconds=result.seconds + time.perf_counter() - start)
+        result = refine_translation(result, translator.target_hand, obj,
+                                    dataclasses.replace(cfg.refine, steps=refine_steps), cfg.data, dev)
     arrays = {"g": result.g.numpy().astype(np.float32), "hand": np.array(translator.target_hand.name),
               "source_hand": np.array(obs["source_hand"]), "object_id": np.array(obs["object_id"]),
               "seconds": np.array(result.seconds)}

@@ -17,8 +17,6 @@ from typing import Any
 
 import torch
 
-from g2g.geometry import matrix_to_rot6d, rot6d_to_matrix
-
 
 @dataclass
 class RefineConfig:
@@ -51,6 +49,7 @@ def refine_grasps(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth
                   device: Any = "cpu") -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """(refined grasps (B, 9+dof) on the CPU, {'before', 'after'}: (B,) total energies)."""
     from g2g.data.energy import grasp_energy, make_context
+    from g2g.data.synth import rms_normalised_step
 
     device = torch.device(device)
     g = g.detach().to(device=device, dtype=torch.float32)
@@ -73,9 +72,19 @@ def refine_grasps(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth
             better = e < best_e
             best_g = torch.where(better[:, None], g, best_g)
             best_e = torch.where(better, e, best_e)
-            grad = torch.nan_to_num(grad)
-            rms = synth_cfg.mu * (grad**2).mean(0) + (1 - synth_cfg.mu) * rms  # the synthesis' weighting
-            g = g - cfg.step_size * scale * grad / (torch.sqrt(rms) + 1e-6)
-            g = torch.cat([g[:, :3], matrix_to_rot6d(rot6d_to_matrix(g[:, 3:9])), g[:, 9:]], -1)
+            g, rms = rms_normalised_step(g, torch.nan_to_num(grad), rms, cfg.step_size, scale, synth_cfg.mu)
             g[:, 9:] = torch.minimum(torch.maximum(g[:, 9:], ctx.lower), ctx.upper)
     return best_g.cpu(), {"before": first_e.cpu(), "after": best_e.cpu()}
+
+
+def refine_translation(result: Any, hand: Any, obj: Any, cfg: RefineConfig, synth_cfg: Any,
+                       device: Any = "cpu") -> Any:
+    """A :class:`g2g.translator.TranslationResult` with its (B, K, P) grasps refined; the refinement's
+    wall-clock time is added to its seconds (what a user waits for is translation and refinement)."""
+    import dataclasses
+    import time
+
+    start = time.perf_counter()
+    flat, _ = refine_grasps(hand, obj, result.g.reshape(-1, result.g.shape[-1]), cfg, synth_cfg, device)
+    return dataclasses.replace(result, g=flat.reshape(result.g.shape),
+                               seconds=result.seconds + time.perf_counter() - start)

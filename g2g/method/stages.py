@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import time
 from pathlib import Path
 from typing import Any
 
@@ -101,7 +100,7 @@ def translate_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]
     """Translate the evaluation split's selected source grasps; one translations file per object."""
     from g2g.data.observe import observe
     from g2g.eval.evaluate import ObjectTranslations, evaluation_objects, select_source_grasps, write_translations
-    from g2g.method.refine import refine_grasps
+    from g2g.method.refine import refine_translation
     from g2g.objects import load_object_set
     from g2g.translator import TranslationQuery
 
@@ -121,15 +120,12 @@ def translate_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]
         gen = torch.Generator().manual_seed(ecfg.seed)
         res = tr.translate(TranslationQuery(oid, objects.get(oid), obs, g), num_samples=ecfg.samples_per_grasp,
                            generator=gen, trajectory=cfg.method in ("bridge", "diffusion"))
-        g_out, seconds = res.g, res.seconds
         if cfg.refine.steps > 0:  # beyond the paper: the grasps tightened on the object (its time counts too)
-            start = time.perf_counter()
-            flat, _ = refine_grasps(tr.target_hand, objects.get(oid), g_out.reshape(-1, g_out.shape[-1]), cfg.refine,
-                                    cfg.data, getattr(tr, "device", "cpu"))
-            g_out, seconds = flat.reshape(g_out.shape), seconds + time.perf_counter() - start
+            res = refine_translation(res, tr.target_hand, objects.get(oid), cfg.refine, cfg.data,
+                                     getattr(tr, "device", "cpu"))
         traj = res.trajectory.numpy() if res.trajectory is not None else None
         times = np.linspace(0.0, 1.0, traj.shape[2]) if traj is not None else None
-        write_translations(folder, ObjectTranslations(oid, np.asarray(g_src), g_out.numpy(), seconds, rows,
+        write_translations(folder, ObjectTranslations(oid, np.asarray(g_src), res.g.numpy(), res.seconds, rows,
                                                       trajectory=traj, bridge_t=times),
                            tr.source_hand.name, tr.target_hand.name)
     return {"translations": str(folder)}

@@ -12,6 +12,12 @@
       rewrite the last checkpoint of every other done training stage to what its dependents load (the EMA
       weights as the model; no optimiser state, no EMA copy, no RNG): a third of the size, so that a VAE
       trained on the GPU machine can come back for a bridge trained in the next call. Prints each file.
+  python3 bench/device_pack.py return-excludes RUNS KEEP_PRUNED_MIB MAX_PT_MIB NO_PARTIAL SWEEP [...]
+      decide what of RUNS travels back (bench/device_sweep.sh): slims every done training stage to inference-only,
+      leaves out the weights of prunable stages above KEEP_PRUNED_MIB (small ones come back: a VAE of
+      conf/cpu.toml is a few MiB and worth checking here), every weights file above MAX_PT_MIB, numbered
+      copies, and with NO_PARTIAL=1 the weights of unfinished training stages; writes LEFT_ON_DEVICE.txt where
+      weights stay; prints the tar --exclude patterns (relative to RUNS).
 """
 
 from __future__ import annotations
@@ -112,6 +118,41 @@ def inference_only(checkpoint: Path) -> None:
         torch.save(slim, tmp)
 
 
+def return_excludes(runs_root: Path, sweep_args: list[str], keep_pruned_mib: float = 8.0, max_pt_mib: float = 30.0,
+                    no_partial: bool = False) -> list[str]:
+    """The tar --exclude patterns (relative to ``runs_root``) of a return trip; see the module docstring."""
+    from g2g.experiments.runner import DONE
+
+    store, nodes, done = _plan(runs_root, sweep_args)
+    pruned = set(_prunable(store, nodes, done))
+    mib = 2 ** 20
+    excludes: list[str] = []
+
+    def leave(path: Path, why: str, pattern: str) -> None:
+        excludes.append(str(path.relative_to(runs_root) / pattern) if pattern else str(path.relative_to(runs_root)))
+        (path if path.is_dir() else path.parent).joinpath("LEFT_ON_DEVICE.txt").write_text(why + "\n")
+
+    for ck in sorted(store.glob("*/checkpoints")):
+        last = ck / "last.pt"
+        if (ck.parent / DONE).exists():
+            excludes.append(str(ck.relative_to(runs_root) / "step_*.pt"))  # numbered copies of a finished run
+            if last.is_file():
+                try:
+                    inference_only(last)
+                except ValueError:  # not a Trainer checkpoint (a baseline's own file): it travels as it is
+                    pass
+            if ck in pruned and last.is_file() and last.stat().st_size > keep_pruned_mib * mib:
+                leave(ck, "weights left on the GPU machine (its dependents were all done there)", "*.pt")
+        elif no_partial:
+            leave(ck, "an unfinished stage's weights left on the GPU machine (NO_PARTIAL)", "*.pt")
+    for pt in sorted(store.glob("*/checkpoints/*.pt")):
+        rel = str(pt.relative_to(runs_root))
+        covered = any(Path(rel).match(e) for e in excludes)
+        if not covered and pt.stat().st_size > max_pt_mib * mib:
+            leave(pt, f"weights over {max_pt_mib:g} MiB left on the GPU machine (MAX_PT_MIB)", "")
+    return excludes
+
+
 def main(argv: list[str]) -> int:
     if len(argv) >= 3 and argv[0] == "roots":
         roots = [Path(r) for r in argv[2:]]
@@ -130,6 +171,10 @@ def main(argv: list[str]) -> int:
         for checkpoint in slimmable(Path(argv[1]), argv[2:]):
             inference_only(checkpoint)
             print(checkpoint)
+        return 0
+    if len(argv) >= 6 and argv[0] == "return-excludes":
+        for pattern in return_excludes(Path(argv[1]), argv[5:], float(argv[2]), float(argv[3]), argv[4] == "1"):
+            print(pattern)
         return 0
     print(__doc__.strip(), file=sys.stderr)
     return 2

@@ -8,9 +8,9 @@
 #   OUT=/tmp/out LIMIT=500 bash bench/device_sweep.sh sweeps/table1.toml --preset conf/cpu.toml --workers 12 --set ...
 # It runs `g2g sweep ... --out runs/device` for at most LIMIT seconds (the stage store is atomic per stage;
 # a training stage interrupted mid-way resumes from its last checkpoint), then returns the output root as
-# $OUT/runs.tar.xz.partNN (15 MiB pieces: a file back is at most 16 MiB). Training stages whose dependents in
-# the sweep are all done travel back without their weights (bench/device_pack.py prunable; a note
-# checkpoints/LEFT_ON_DEVICE.txt says so). Here, `cat` the pieces and untar into runs/device — the same
+# $OUT/runs.tar.xz.partNN (15 MiB pieces: a file back is at most 16 MiB). Done training stages travel
+# inference-only; those whose dependents in the sweep are all done come back without their weights when these
+# are over KEEP_PRUNED_MIB (bench/device_pack.py return-excludes; a note checkpoints/LEFT_ON_DEVICE.txt says so). Here, `cat` the pieces and untar into runs/device — the same
 # relative root, so the stage store's recorded paths hold — and `g2g report SWEEP --root runs/device`.
 # To resume in the next call, carry the pieces back in $PACK_DIR (the 64 MiB limit in decides whether they fit).
 set -u
@@ -40,25 +40,15 @@ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null | tee
 nproc; lscpu | grep "Model name"
 timeout -s INT "$LIMIT" python3 -m g2g sweep "$@" --out "$RUNS" 2>&1 | tail -60
 echo "sweep exit ${PIPESTATUS[0]}"
-python3 bench/device_pack.py prunable "$RUNS" "$@" > "$OUT/pruned.txt"
-while read -r ck; do
-  echo "weights left on the GPU machine (its dependents were all done there)" > "$ck/LEFT_ON_DEVICE.txt"
-done < "$OUT/pruned.txt"
-python3 bench/device_pack.py inference-only "$RUNS" "$@" > "$OUT/slimmed.txt"   # done stages the next call reads
-sed "s|^$RUNS/||; s|\$|/*.pt|" "$OUT/pruned.txt" > "$OUT/exclude.txt"
-if [ "${NO_PARTIAL:-0}" = 1 ]; then   # unfinished training stages come back without weights (too big to return)
-  for d in "$RUNS"/stages/*/checkpoints; do
-    [ -f "$(dirname "$d")/done.json" ] || echo "${d#$RUNS/}/*.pt" >> "$OUT/exclude.txt"
-  done
-fi
-# a weights file over MAX_PT_MIB (default 30) would push the pieces past what comes back (and a missing piece loses
-# the whole tarball), so it stays on the device with a note: e.g. a mid-size bridge whose translations did not finish
-find "$RUNS"/stages -name '*.pt' -size +"${MAX_PT_MIB:-30}"M | while read -r pt; do
-  echo "${pt#$RUNS/}" >> "$OUT/exclude.txt"
-  echo "weights over ${MAX_PT_MIB:-30} MiB left on the GPU machine (MAX_PT_MIB)" > "$(dirname "$pt")/LEFT_ON_DEVICE.txt"
-done
+# what comes back (bench/device_pack.py return-excludes): done stages slimmed to inference-only; the weights of
+# stages nothing left reads stay here when over KEEP_PRUNED_MIB (default 8: a conf/cpu.toml VAE comes back, a
+# conf/gpu.toml one does not), any weights file over MAX_PT_MIB (default 30) stays (a missing piece would lose the
+# whole tarball), and with NO_PARTIAL=1 unfinished training stages come back without weights; a note
+# checkpoints/LEFT_ON_DEVICE.txt marks each
+python3 bench/device_pack.py return-excludes "$RUNS" "${KEEP_PRUNED_MIB:-8}" "${MAX_PT_MIB:-30}" "${NO_PARTIAL:-0}" "$@" \
+  > "$OUT/exclude.txt" || exit 1
 tar cf - -C "$RUNS" --exclude-from="$OUT/exclude.txt" . | xz -T0 -3 | split -b 15M -d - "$OUT/runs.tar.xz.part"
-du -ch "$OUT"/runs.tar.xz.part* | tail -1; echo "pruned weights of $(wc -l < "$OUT/pruned.txt") stages, slimmed $(wc -l < "$OUT/slimmed.txt")"
+du -ch "$OUT"/runs.tar.xz.part* | tail -1; echo "weights left on the GPU machine: $(find "$RUNS"/stages -name LEFT_ON_DEVICE.txt | wc -l) stages"
 for f in "$RUNS"/stages/*/metrics.jsonl; do   # step rates in the call's output, whatever comes back
   echo "$(basename "$(dirname "$f")") $(tail -1 "$f" | cut -c1-300)"
 done

@@ -375,6 +375,20 @@ def cmd_eval(args: argparse.Namespace) -> int:
                         oracle=args.oracle, json_out=args.json, rerun=args.rerun)
 
 
+def cmd_refine(args: argparse.Namespace) -> int:
+    from g2g.method.refine import RefineError, refine_command
+
+    if args.config is None and (Path(args.source) / "config.toml").exists():
+        args.config = Path(args.source) / "config.toml"
+    cfg = _experiment_config(args)
+    if _maybe_print_config(args, cfg):
+        return 0
+    try:
+        return refine_command(cfg, args.source, args.out, steps=args.steps, device=args.device)
+    except RefineError as err:
+        raise CLIError(str(err)) from None
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from g2g.experiments.report import report_command
 
@@ -564,6 +578,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rerun", action="store_true", help="also write OUT/translations.rrd with each grasp's verdict")
     _add_config_args(p)
     p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("refine", help="refine stored translations on their objects (test-time refinement), for g2g eval")
+    p.add_argument("source", type=Path, help="run folder (reads SOURCE/translations/*.npz) or a translations folder")
+    p.add_argument("--out", type=Path, required=True, help="folder for OUT/translations/*.npz and OUT/config.toml")
+    p.add_argument("--steps", type=int, default=None, help="refinement steps (default: refine.steps of the config)")
+    p.add_argument("--device", default="cpu", help="torch device of the refinement (default cpu)")
+    _add_config_args(p)
+    p.set_defaults(func=cmd_refine)
 
     p = sub.add_parser("report", help="paper tables (markdown, CSV, PNG) from a sweep file or a folder of metrics JSON")
     p.add_argument("source", type=Path, help="sweep file or folder of metrics JSON")

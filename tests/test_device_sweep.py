@@ -130,3 +130,61 @@ def test_inference_only_checkpoint_loads_the_same_weights_and_refuses_to_resume(
     assert ckpt.stat().st_size < size
     with pytest.raises(ValueError, match="inference-only"):
         Trainer(_train_toy.script_config(20), run).fit(_train_toy.script_module())
+
+
+def test_return_excludes_brings_small_finished_weights_back_and_leaves_big_or_partial_ones(tmp_path: Path) -> None:
+    """What a return trip leaves on the GPU machine: the weights of finished stages nothing left reads only when
+    they are big (a small VAE comes back, inference-only, to be checked here), numbered copies, weights over the
+    per-file limit, and with NO_PARTIAL the weights of unfinished stages; each such folder carries a note."""
+    import torch
+
+    sys.path.insert(0, str(REPO / "bench"))
+    sys.path.insert(0, str(REPO / "tests"))
+    import _train_toy
+    from device_pack import return_excludes
+
+    from g2g.experiments.runner import DONE, plan_sweep
+    from g2g.experiments.sweep import parse_sweep
+    from g2g.train.trainer import Trainer
+
+    args = [str(REPO / "sweeps/table1.toml"), "--only", "ours-pose.HA"]
+    sweep = parse_sweep(args[0])
+    nodes = {n.id: n for p in plan_sweep(sweep, sweep.only(["ours-pose.HA"]), tmp_path) for n in p.nodes}
+    by_kind: dict[str, list[str]] = {}
+    for i, n in nodes.items():
+        by_kind.setdefault(n.kind, []).append(i)
+    toy = tmp_path / "toy"
+    Trainer(_train_toy.script_config(10), toy).fit(_train_toy.script_module())
+    for i, n in nodes.items():
+        if n.kind in ("vae", "object_encoder", "fit_bridge"):
+            ck = tmp_path / "stages" / i / "checkpoints"
+            ck.mkdir(parents=True)
+            (ck / "last.pt").write_bytes((toy / "checkpoints" / "last.pt").read_bytes())
+            (ck / "step_00000010.pt").write_bytes(b"copy")
+        if n.kind != "eval":
+            (tmp_path / "stages" / i).mkdir(parents=True, exist_ok=True)
+            (tmp_path / "stages" / i / DONE).write_text("{}")  # translate done: nothing left reads the weights
+    vae, bridge = by_kind["vae"][0], "fit_bridge-unfinished"  # another sweep's run, still training
+    (tmp_path / "stages" / bridge / "checkpoints").mkdir(parents=True)
+    (tmp_path / "stages" / bridge / "checkpoints" / "last.pt").write_bytes((toy / "checkpoints" / "last.pt").read_bytes())
+    full = (tmp_path / "stages" / vae / "checkpoints" / "last.pt").stat().st_size
+
+    kept = return_excludes(tmp_path, args, keep_pruned_mib=1.0, max_pt_mib=30.0, no_partial=False)
+    assert f"stages/{vae}/checkpoints/step_*.pt" in kept and f"stages/{vae}/checkpoints/*.pt" not in kept
+    slim = torch.load(tmp_path / "stages" / vae / "checkpoints" / "last.pt", weights_only=True)
+    assert slim["inference_only"] and slim["optimizer"] is None  # small and finished: back, inference-only
+    assert (tmp_path / "stages" / vae / "checkpoints" / "last.pt").stat().st_size < full
+    assert not any(e.startswith(f"stages/{bridge}/") for e in kept)  # unfinished, NO_PARTIAL off: resumable here
+    assert not torch.load(tmp_path / "stages" / bridge / "checkpoints" / "last.pt", weights_only=True).get("inference_only")
+    assert not list((tmp_path / "stages").glob("*/checkpoints/LEFT_ON_DEVICE.txt"))
+
+    left = return_excludes(tmp_path, args, keep_pruned_mib=0.0, max_pt_mib=30.0, no_partial=True)
+    assert f"stages/{vae}/checkpoints/*.pt" in left and f"stages/{bridge}/checkpoints/*.pt" in left
+    assert (tmp_path / "stages" / vae / "checkpoints" / "LEFT_ON_DEVICE.txt").is_file()
+    assert "NO_PARTIAL" in (tmp_path / "stages" / bridge / "checkpoints" / "LEFT_ON_DEVICE.txt").read_text()
+
+    for note in (tmp_path / "stages").glob("*/checkpoints/LEFT_ON_DEVICE.txt"):
+        note.unlink()
+    over = return_excludes(tmp_path, args, keep_pruned_mib=1.0, max_pt_mib=0.0, no_partial=False)
+    assert f"stages/{bridge}/checkpoints/last.pt" in over  # over the per-file limit, though unfinished
+    assert "MAX_PT_MIB" in (tmp_path / "stages" / bridge / "checkpoints" / "LEFT_ON_DEVICE.txt").read_text()

@@ -61,3 +61,44 @@ def test_bad_settings_name_the_field():
         RefineConfig(steps=-1)
     with pytest.raises(ValueError, match="step_size"):
         RefineConfig(steps=5, step_size=0)
+
+
+def test_refine_command_refines_stored_translations_as_refine_grasps_does(scene, tmp_path):
+    """`g2g refine`: stored translations (any translator's, weights or not) come out refined exactly as
+    refine_grasps refines them, resumably, with a config for `g2g eval --run OUT`; bad input is one line."""
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    from g2g.config import load_config
+    from g2g.eval.evaluate import ObjectTranslations, read_translations, write_translations
+    from g2g.experiment import ExperimentConfig
+    from g2g.method.refine import RefineError, refine_command
+
+    hand, obj, cfg, g0 = scene
+    run = tmp_path / "run"
+    src = np.zeros((3, 22), np.float32)
+    write_translations(run / "translations", ObjectTranslations("box_000", src, g0.numpy().reshape(3, 2, -1), 0.5,
+                                                                np.arange(3)), "human", "allegro")
+    exp = load_config(ExperimentConfig, None, ["objects.count=16"])
+    assert refine_command(exp, run, tmp_path / "out", steps=3) == 0
+    (item,), s, t = read_translations(tmp_path / "out" / "translations")
+    expected, _ = refine_grasps(hand, obj, g0, RefineConfig(steps=3), exp.data)
+    assert (s, t) == ("human", "allegro") and item.target_g.shape == (3, 2, g0.shape[1])
+    assert np.array_equal(item.target_g.reshape(6, -1), expected.numpy())  # bit for bit
+    assert not np.allclose(item.target_g.reshape(6, -1), g0.numpy()) and item.seconds > 0.5
+    assert np.array_equal(item.source_index, np.arange(3))
+    saved = load_config(ExperimentConfig, tmp_path / "out" / "config.toml")
+    assert saved.refine.steps == 3 and saved.objects.count == 16
+    stamp = (tmp_path / "out" / "translations" / "box_000.npz").stat().st_mtime_ns
+    assert refine_command(exp, run, tmp_path / "out", steps=3) == 0  # resumed: nothing redone
+    assert (tmp_path / "out" / "translations" / "box_000.npz").stat().st_mtime_ns == stamp
+    with pytest.raises(RefineError, match="--steps must be >= 1"):
+        refine_command(exp, run, tmp_path / "other")
+    with pytest.raises(RefineError, match="would overwrite"):
+        refine_command(exp, run, run, steps=3)
+    r = subprocess.run([sys.executable, "-m", "g2g", "refine", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o"),
+                        "--steps", "2"], capture_output=True, text=True)
+    assert r.returncode == 2 and "no translations" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1

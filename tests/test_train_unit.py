@@ -138,6 +138,26 @@ def test_ema_copy_before_start() -> None:
         EMA(model, decay=1.0)
 
 
+def test_ema_update_is_bitwise_the_per_tensor_rule() -> None:
+    """The multi-tensor EMA update gives exactly what one lerp_ per parameter gives (and a copy before start)."""
+    torch.manual_seed(0)
+    model = nn.Sequential(nn.Linear(5, 7), nn.LayerNorm(7), nn.Linear(7, 3))
+    ema = EMA(model, decay=0.97, start=2)
+    reference = {k: v.clone() for k, v in ema.shadow.items()}
+    for step in range(1, 6):
+        with torch.no_grad():
+            for p in model.parameters():
+                p.add_(torch.randn_like(p))
+        ema.update(model, step)
+        for name, p in model.named_parameters():
+            if step >= 2:
+                reference[name].lerp_(p.detach(), 1.0 - 0.97)
+            else:
+                reference[name].copy_(p.detach())
+            assert torch.equal(ema.shadow[name], reference[name]), (step, name)
+    assert ema.num_averaged == 4
+
+
 def test_metrics_jsonl_and_validation(tmp_path: Path) -> None:
     torch.manual_seed(0)
     cfg = _cfg(steps=8, log_every=4, val_every=4, ema_decay=0.5, ema_start=0, ckpt_every=4, keep_checkpoints=1)

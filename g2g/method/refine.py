@@ -88,3 +88,59 @@ def refine_translation(result: Any, hand: Any, obj: Any, cfg: RefineConfig, synt
     flat, _ = refine_grasps(hand, obj, result.g.reshape(-1, result.g.shape[-1]), cfg, synth_cfg, device)
     return dataclasses.replace(result, g=flat.reshape(result.g.shape),
                                seconds=result.seconds + time.perf_counter() - start)
+
+
+class RefineError(ValueError):
+    """Bad input to `g2g refine` (the message names the file, key or argument)."""
+
+
+def refine_command(cfg: Any, source: Any, out: Any, steps: int | None = None, device: str = "cpu") -> int:
+    """`g2g refine`: refine stored translations (a run folder's translations/ or a translations folder) into
+    OUT/translations/, one file per object, atomically and resumably, and write OUT/config.toml so that
+    `g2g eval --run OUT` judges them as the run was judged. Any translator's output, including the baselines'
+    and runs whose weights are gone (e.g. left on the GPU machine), refined as the translate stage would."""
+    import dataclasses
+    import sys
+    import time
+    from pathlib import Path
+
+    import numpy as np
+
+    from g2g.config import save_config
+    from g2g.eval.evaluate import EvalError, ObjectTranslations, read_translations, write_translations
+    from g2g.hands import load_hand
+    from g2g.objects import load_object_set
+
+    source, out = Path(source), Path(out)
+    folder = source / "translations" if (source / "translations").is_dir() else source
+    steps = cfg.refine.steps if steps is None else int(steps)
+    if steps <= 0:
+        raise RefineError(f"g2g refine: --steps must be >= 1 (refine.steps of the config is {cfg.refine.steps})")
+    if out.resolve() == source.resolve() or (out / "translations").resolve() == folder.resolve():
+        raise RefineError(f"g2g refine: --out {out} would overwrite the translations it reads")
+    try:
+        items, src, tgt = read_translations(folder)
+    except EvalError as err:
+        raise RefineError(str(err)) from None
+    objects = load_object_set(cfg.objects)
+    unknown = [it.object_id for it in items if it.object_id not in objects]
+    if unknown:
+        raise RefineError(f"{folder / (unknown[0] + '.npz')}: object id {unknown[0]!r} (key 'object_id') is not in "
+                          f"object set {objects.name!r}; give the run's config with --config")
+    rcfg = dataclasses.replace(cfg.refine, steps=steps)
+    hand = load_hand(tgt)
+    target = out / "translations"
+    for it in items:
+        if (target / f"{it.object_id}.npz").exists():
+            continue  # resumed: this object is done
+        start = time.perf_counter()
+        flat = torch.as_tensor(it.target_g).reshape(-1, it.target_g.shape[-1])
+        refined, _ = refine_grasps(hand, objects.get(it.object_id), flat, rcfg, cfg.data, device)
+        seconds = it.seconds + time.perf_counter() - start
+        write_translations(target, ObjectTranslations(it.object_id, it.source_g, refined.reshape(it.target_g.shape).numpy(),
+                                                      seconds, it.source_index, it.trajectory, it.bridge_t), src, tgt)
+        print(f"{it.object_id}: {flat.shape[0]} grasps refined ({steps} steps) in {time.perf_counter() - start:.1f} s",
+              file=sys.stderr)
+    save_config(dataclasses.replace(cfg, refine=rcfg), out / "config.toml")
+    print(f"{len(items)} objects -> {target} (judge them: g2g eval --run {out})")
+    return 0

@@ -30,17 +30,20 @@ class EMA:
 
     @torch.no_grad()
     def update(self, model: nn.Module, step: int) -> None:
-        """Fold the model's current weights in (a copy before ``start``, the average from it on)."""
+        """Fold the model's current weights in (a copy before ``start``, the average from it on).
+
+        One fused multi-tensor call per dtype group instead of one small kernel per parameter: on a GPU the
+        per-parameter loop was ~8 % of a mid-size bridge step's host time (py-spy, docs/PERFORMANCE.md);
+        the result is bitwise that of the per-tensor ``lerp_``/``copy_`` (test)."""
         params = dict(model.named_parameters())
+        shadows = list(self.shadow.values())
+        weights = [params[name].detach().to(shadow.dtype) for name, shadow in self.shadow.items()]
         averaging = step >= self.start
-        for name, shadow in self.shadow.items():
-            weight = params[name].detach()
-            if averaging:
-                shadow.lerp_(weight.to(shadow.dtype), 1.0 - self.decay)
-            else:
-                shadow.copy_(weight)
         if averaging:
+            torch._foreach_lerp_(shadows, weights, 1.0 - self.decay)
             self.num_averaged += 1
+        else:
+            torch._foreach_copy_(shadows, weights)
 
     @contextmanager
     def swapped(self, model: nn.Module) -> Iterator[nn.Module]:

@@ -34,11 +34,14 @@ class TrainModule(nn.Module):
         return {}
 
     def configure_optimizers(self, cfg: "TrainerConfig") -> torch.optim.Optimizer:
-        """The optimiser: by default Adam over the trainable parameters with ``cfg``'s lr, betas, weight decay."""
+        """The optimiser: by default Adam over the trainable parameters with ``cfg``'s lr, betas, weight decay;
+        fused (one kernel for all parameters) when they live on a GPU, where the multi-tensor path's host time
+        was ~8 % of a mid-size bridge step (py-spy, docs/PERFORMANCE.md); on the CPU as before."""
         params = [p for p in self.parameters() if p.requires_grad]
         if not params:
             raise ValueError(f"{type(self).__name__} has no trainable parameters")
-        return torch.optim.Adam(params, lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
+        fused = all(p.is_cuda for p in params) or None
+        return torch.optim.Adam(params, lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay, fused=fused)
 
     def train_batch(self, step: int, rank: int, world_size: int, generator: torch.Generator) -> Any:
         """This rank's batch for ``step`` (0-based); draw all randomness from ``generator``."""

@@ -138,6 +138,17 @@ def test_ema_copy_before_start() -> None:
         EMA(model, decay=1.0)
 
 
+def test_training_interrupted_survives_pickling() -> None:
+    """A sweep worker's interrupted stage returns this exception through a process pool: it must unpickle."""
+    import pickle
+
+    from g2g.train.trainer import TrainingInterrupted
+
+    err = pickle.loads(pickle.dumps(TrainingInterrupted(7, Path("run/checkpoints/last.pt"), "SIGINT")))
+    assert (err.step, err.checkpoint, err.reason) == (7, Path("run/checkpoints/last.pt"), "SIGINT")
+    assert "at step 7" in str(err) and "run the same command to resume" in str(err)
+
+
 def test_ema_update_is_bitwise_the_per_tensor_rule() -> None:
     """The multi-tensor EMA update gives exactly what one lerp_ per parameter gives (and a copy before start)."""
     torch.manual_seed(0)

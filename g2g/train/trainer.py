@@ -45,6 +45,11 @@ class TrainingInterrupted(Exception):
         where = f"checkpoint {checkpoint}" if checkpoint is not None else "no checkpoint saved"
         super().__init__(f"training interrupted by {reason} at step {step}; {where}; run the same command to resume")
 
+    def __reduce__(self) -> tuple[Any, tuple[int, Path | None, str]]:
+        """Picklable with its own arguments: a sweep worker's interrupted stage sends it to the runner, and an
+        exception that cannot be rebuilt there breaks the whole process pool (BrokenProcessPool)."""
+        return type(self), (self.step, self.checkpoint, self.reason)
+
 
 class LearningRateFactor:
     """LambdaLR factor: min(1, (s + 1) / warmup_steps) for 0-based step s (1 without warm-up), then either 1

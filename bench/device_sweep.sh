@@ -46,7 +46,7 @@ echo "sweep exit ${PIPESTATUS[0]}"
 # whole tarball), and with NO_PARTIAL=1 unfinished training stages come back without weights; a note
 # checkpoints/LEFT_ON_DEVICE.txt marks each
 python3 bench/device_pack.py return-excludes "$RUNS" "${KEEP_PRUNED_MIB:-8}" "${MAX_PT_MIB:-30}" "${NO_PARTIAL:-0}" "$@" \
-  > "$OUT/exclude.txt" || exit 1
+  > "$OUT/exclude.txt" || { echo "return-excludes failed: the logs and results come back, no weights" >&2; echo '*.pt' > "$OUT/exclude.txt"; }
 tar cf - -C "$RUNS" --exclude-from="$OUT/exclude.txt" . | xz -T0 -3 | split -b 15M -d - "$OUT/runs.tar.xz.part"
 du -ch "$OUT"/runs.tar.xz.part* | tail -1; echo "weights left on the GPU machine: $(find "$RUNS"/stages -name LEFT_ON_DEVICE.txt | wc -l) stages"
 for f in "$RUNS"/stages/*/metrics.jsonl; do   # step rates in the call's output, whatever comes back

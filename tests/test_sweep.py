@@ -85,7 +85,8 @@ def fake_stages(log: Path, sleep_kind: str = "", sleep: float = 0.0, graceful: b
     def make(kind: str):
         def fn(cfg, stage_dir, inputs):
             if kind == sleep_kind:
-                (stage_dir / "pid").write_text(str(os.getpid()))
+                (stage_dir / "pid.tmp").write_text(str(os.getpid()))
+                (stage_dir / "pid.tmp").replace(stage_dir / "pid")  # atomic: a test never reads it empty
                 _sleep_like_a_trainer(sleep, Path(stage_dir) / "stopped") if graceful else time.sleep(sleep)
             with open(log, "a") as fh:
                 fh.write(f"{kind} {inputs['stage']['hash']}\n")

@@ -77,17 +77,24 @@ def refine_grasps(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth
     return best_g.cpu(), {"before": first_e.cpu(), "after": best_e.cpu()}
 
 
+def refine_timed(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth_cfg: Any,
+                 device: Any = "cpu") -> tuple[torch.Tensor, float]:
+    """(grasps of any leading shape (..., P) refined, as one batch, in that shape; the wall-clock seconds)."""
+    import time
+
+    start = time.perf_counter()
+    flat, _ = refine_grasps(hand, obj, g.reshape(-1, g.shape[-1]), cfg, synth_cfg, device)
+    return flat.reshape(g.shape), time.perf_counter() - start
+
+
 def refine_translation(result: Any, hand: Any, obj: Any, cfg: RefineConfig, synth_cfg: Any,
                        device: Any = "cpu") -> Any:
     """A :class:`g2g.translator.TranslationResult` with its (B, K, P) grasps refined; the refinement's
     wall-clock time is added to its seconds (what a user waits for is translation and refinement)."""
     import dataclasses
-    import time
 
-    start = time.perf_counter()
-    flat, _ = refine_grasps(hand, obj, result.g.reshape(-1, result.g.shape[-1]), cfg, synth_cfg, device)
-    return dataclasses.replace(result, g=flat.reshape(result.g.shape),
-                               seconds=result.seconds + time.perf_counter() - start)
+    g, seconds = refine_timed(hand, obj, result.g, cfg, synth_cfg, device)
+    return dataclasses.replace(result, g=g, seconds=result.seconds + seconds)
 
 
 class RefineError(ValueError):
@@ -101,13 +108,10 @@ def refine_command(cfg: Any, source: Any, out: Any, steps: int | None = None, de
     and runs whose weights are gone (e.g. left on the GPU machine), refined as the translate stage would."""
     import dataclasses
     import sys
-    import time
     from pathlib import Path
 
-    import numpy as np
-
     from g2g.config import save_config
-    from g2g.eval.evaluate import EvalError, ObjectTranslations, read_translations, write_translations
+    from g2g.eval.evaluate import EvalError, read_translations, write_translations
     from g2g.hands import load_hand
     from g2g.objects import load_object_set
 
@@ -133,13 +137,11 @@ def refine_command(cfg: Any, source: Any, out: Any, steps: int | None = None, de
     for it in items:
         if (target / f"{it.object_id}.npz").exists():
             continue  # resumed: this object is done
-        start = time.perf_counter()
-        flat = torch.as_tensor(it.target_g).reshape(-1, it.target_g.shape[-1])
-        refined, _ = refine_grasps(hand, objects.get(it.object_id), flat, rcfg, cfg.data, device)
-        seconds = it.seconds + time.perf_counter() - start
-        write_translations(target, ObjectTranslations(it.object_id, it.source_g, refined.reshape(it.target_g.shape).numpy(),
-                                                      seconds, it.source_index, it.trajectory, it.bridge_t), src, tgt)
-        print(f"{it.object_id}: {flat.shape[0]} grasps refined ({steps} steps) in {time.perf_counter() - start:.1f} s",
+        refined, seconds = refine_timed(hand, objects.get(it.object_id), torch.as_tensor(it.target_g), rcfg, cfg.data,
+                                        device)
+        write_translations(target, dataclasses.replace(it, target_g=refined.numpy(), seconds=it.seconds + seconds),
+                           src, tgt)
+        print(f"{it.object_id}: {it.num_sources * it.k} grasps refined ({steps} steps) in {seconds:.1f} s",
               file=sys.stderr)
     save_config(dataclasses.replace(cfg, refine=rcfg), out / "config.toml")
     print(f"{len(items)} objects -> {target} (judge them: g2g eval --run {out})")

@@ -89,6 +89,22 @@ def test_stages_write_their_folders_and_summaries(trained):
     assert summaries["bridge"]["trainer"]["step"] == 6
 
 
+def test_vae_validation_reports_its_grasp_count_and_standard_error(trained):
+    """The held-out fit carries n and the standard error of the parameter L2 (Table 6's rows need a spread), and
+    vae_eval passes them on as the metric's stderr; the reconstruction check reports them over all its grasps."""
+    from g2g.method.compare import vae_reconstruction_check
+    from g2g.method.stages import vae_eval_stage
+
+    cfg, _, out, summaries = trained
+    val = summaries["vae-target"]["val"]
+    assert val["n"] == 12 and 0 < val["param_l2_se"] < val["param_l2"]  # the one test object's 12 grasps
+    metrics = vae_eval_stage(cfg, out / "vae-eval", {"vae": {"vae_dir": str(out / "vae-allegro")}})["metrics"]
+    assert metrics["vae_param_l2"]["stderr"] == val["param_l2_se"] and metrics["vae_param_l2"]["n"] == 12
+    assert "vae_n" not in metrics and "vae_param_l2_se" not in metrics
+    check = vae_reconstruction_check(out / "vae-allegro", per_object=3)
+    assert check["grasps"] == 3 and "n" not in check and np.isfinite(check["param_l2_se"])
+
+
 def test_finished_stage_resumes_without_training(trained):
     from g2g.method import runs
 

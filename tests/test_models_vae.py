@@ -144,3 +144,28 @@ def test_batched_fk_loss_is_fast_on_cpu(hand: H.HandModel) -> None:
         hand.mesh_vertices(g).square().sum().backward()
     per_call = (time.process_time() - t0) / 3
     assert per_call < 1.0, per_call
+
+
+def test_grasp_errors_against_an_independent_computation() -> None:
+    """Parameter L2 and its standard error by numpy, the rotation error by scipy's rotation angle."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from g2g.geometry import matrix_to_rot6d
+    from g2g.method.vae_stage import grasp_errors
+
+    rng = np.random.default_rng(3)
+    n, dof = 40, 16
+    R1, R2 = Rotation.random(n, random_state=1), Rotation.random(n, random_state=2)
+    t1, t2 = rng.normal(size=(n, 3)) * 0.05, rng.normal(size=(n, 3)) * 0.05
+    q1, q2 = rng.uniform(-1, 1, size=(n, dof)), rng.uniform(-1, 1, size=(n, dof))
+    g1 = np.concatenate([t1, matrix_to_rot6d(torch.as_tensor(R1.as_matrix())).numpy(), q1], 1)
+    g2 = np.concatenate([t2, matrix_to_rot6d(torch.as_tensor(R2.as_matrix())).numpy(), q2], 1)
+    e = grasp_errors(torch.as_tensor(g1), torch.as_tensor(g2))
+    l2 = np.linalg.norm(g1 - g2, axis=1)
+    assert e["n"] == n
+    assert e["param_l2"] == pytest.approx(l2.mean(), rel=1e-12)
+    assert e["param_l2_se"] == pytest.approx(l2.std(ddof=1) / np.sqrt(n), rel=1e-12)
+    assert e["translation_m"] == pytest.approx(np.linalg.norm(t1 - t2, axis=1).mean(), rel=1e-12)
+    assert e["rotation_rad"] == pytest.approx((R1.inv() * R2).magnitude().mean(), rel=1e-9)
+    assert e["joints_rad"] == pytest.approx(np.abs(q1 - q2).mean(), rel=1e-12)

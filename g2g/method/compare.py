@@ -83,20 +83,21 @@ def vae_reconstruction_check(vae_dir: str | Path, per_object: int = 8, seed: int
     objects = load_object_set(cfg.objects)
     pool = HandGraspPool(cfg.data.root, hand, objects, "test")
     rng = np.random.default_rng(seed)
-    originals, recons, errors = [], [], []
+    originals, recons, reconstructed, truth = [], [], [], []
     for oid in pool.object_ids:
         g_all = pool.g[oid]
         g = torch.as_tensor(g_all[rng.choice(len(g_all), size=min(per_object, len(g_all)), replace=False)])
         pts = surface_observation(hand, g, cfg.loader.observation.hand_points, rng)
         with torch.no_grad():
             g_hat = vae.reconstruct(pts)
-        errors.append((len(g), grasp_errors(g_hat, g)))
+        reconstructed.append(g_hat)
+        truth.append(g)
         originals.extend(run_physics_test(hand, objects.get(oid), g, cfg.physics))
         recons.extend(run_physics_test(hand, objects.get(oid), g_hat, cfg.physics))
-    n = sum(k for k, _ in errors)
-    mean = {key: sum(k * e[key] for k, e in errors) / n for key in errors[0][1]}
+    errors = grasp_errors(torch.cat(reconstructed), torch.cat(truth))  # means over every held-out grasp
+    n = int(errors.pop("n"))
     rate = lambda recs: float(np.mean([bool(r.success) for r in recs]))  # noqa: E731
-    out = {"hand": hand.name, "test_objects": len(pool.object_ids), "grasps": n, **mean,
+    out = {"hand": hand.name, "test_objects": len(pool.object_ids), "grasps": n, **errors,
            "success_reconstructed": rate(recons), "success_original": rate(originals)}
     if recons and hasattr(recons[0], "strict_success"):
         out["strict_success_reconstructed"] = float(np.mean([bool(r.strict_success) for r in recons]))

@@ -35,8 +35,11 @@ def vae_eval_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]])
     from g2g.method.runs import read_summary
 
     val = read_summary(inputs["vae"]["vae_dir"]).get("val", {})
-    metrics = {"vae_param_l2": {"value": val.get("param_l2", float("nan")), "unit": "", "n": 0},
-               **{f"vae_{k}": {"value": v, "unit": "", "n": 0} for k, v in val.items() if k != "param_l2"}}
+    n = int(val.get("n", 0))
+    metrics = {"vae_param_l2": {"value": val.get("param_l2", float("nan")),
+                                "stderr": val.get("param_l2_se", float("nan")), "unit": "", "n": n},
+               **{f"vae_{k}": {"value": v, "unit": "", "n": n} for k, v in val.items()
+                  if k not in ("param_l2", "param_l2_se", "n")}}
     atomic_write_text(Path(stage_dir) / "metrics.json", json.dumps({"metrics": metrics}, indent=1) + "\n")
     return {"metrics": metrics}
 

@@ -105,6 +105,30 @@ def test_vae_validation_reports_its_grasp_count_and_standard_error(trained):
     assert check["grasps"] == 3 and "n" not in check and np.isfinite(check["param_l2_se"])
 
 
+def test_compiled_stages_train_like_eager_ones(trained, tmp_path):
+    """`train.vae.compile` / `train.bridge.compile`: the compiled VAE and the compiled bridge (on the fixture's
+    eager VAEs and object encoder, so that the OT pairs are the same) log the eager fixture's losses to float
+    tolerance."""
+    import shutil
+
+    from g2g.experiment import ExperimentConfig
+    from g2g.method import runs
+
+    _, root, out, _ = trained
+    cfg = load_config(ExperimentConfig, None, tiny_overrides(root, tmp_path) + [
+        "train.vae.compile=true", "train.bridge.compile=true"])
+    runs.train_vae(cfg, "target", tmp_path / "compiled-vae")
+    for name in ("vae-human", "vae-allegro", "objects"):
+        shutil.copytree(out / name, tmp_path / name)
+    runs.train_latent_stage(cfg, "bridge")
+
+    def losses(folder):
+        return [json.loads(line)["loss"] for line in (folder / "metrics.jsonl").read_text().splitlines()]
+
+    assert losses(tmp_path / "compiled-vae") == pytest.approx(losses(out / "vae-allegro"), rel=1e-4)
+    assert losses(tmp_path / "bridge") == pytest.approx(losses(out / "bridge"), rel=1e-4)
+
+
 def test_finished_stage_resumes_without_training(trained):
     from g2g.method import runs
 

@@ -249,3 +249,47 @@ def test_transfer_batch_moves_nested_tensors() -> None:
     assert moved["x"].device.type == "meta" and moved["rest"][0][0].device.type == "meta"
     assert moved["rest"][0][1] == 3 and isinstance(moved["rest"][0], tuple)
     assert isinstance(moved["pair"], _Pair) and moved["pair"].a.device.type == "meta" and moved["pair"].tag == "t"
+
+
+class CompiledToy(ToyRegression):
+    def compile_networks(self) -> list[str]:
+        from g2g.train.module import compile_in_place
+
+        return compile_in_place(self, ["net"], "")
+
+
+def test_compile_trains_the_same_weights_and_checkpoints(tmp_path: Path) -> None:
+    """`compile = true`: the same run as eager to float tolerance, with checkpoints a plain module loads; a module
+    that names no networks is refused in one line."""
+    cfg = _cfg(steps=5, lr=1e-2, ema_decay=0.9, ema_start=0, ckpt_every=5)
+    torch.manual_seed(0)
+    eager = ToyRegression(dropout=0.0)
+    torch.manual_seed(0)
+    compiled = CompiledToy(dropout=0.0)
+    Trainer(cfg, tmp_path / "eager").fit(eager)
+    Trainer(dataclasses.replace(cfg, compile=True), tmp_path / "compiled").fit(compiled)
+    assert compiled.state_dict().keys() == eager.state_dict().keys()
+    for key, value in eager.state_dict().items():
+        assert torch.allclose(compiled.state_dict()[key], value, atol=1e-5), key
+    plain = ToyRegression(dropout=0.0)
+    plain.load_state_dict(load_weights(tmp_path / "compiled", ema=False))
+    assert torch.allclose(plain.net[0].weight, compiled.net[0].weight)
+    with pytest.raises(ValueError, match="ToyRegression names no networks to compile"):
+        Trainer(dataclasses.replace(cfg, compile=True), tmp_path / "refused").fit(ToyRegression(dropout=0.0))
+
+
+def test_seeded_init_depends_on_the_seed_alone() -> None:
+    """A model built under seeded_init has the same weights whatever the process drew before, other weights
+    for another seed, and the global generator is left as it was."""
+    from g2g.train.trainer import seeded_init
+
+    def build(seed: int) -> torch.Tensor:
+        with seeded_init(seed):
+            return nn.Linear(4, 3).weight.detach().clone()
+
+    first = build(7)
+    torch.randn(100)  # what an earlier stage in the same worker would leave behind
+    before = torch.random.get_rng_state()
+    assert torch.equal(build(7), first)
+    assert torch.equal(torch.random.get_rng_state(), before)
+    assert not torch.allclose(build(8), first)

@@ -93,6 +93,12 @@ class BridgeModule(TrainModule):
             m.eval()  # frozen parts never leave eval mode (no dropout, fixed norms)
         return self
 
+    def compile_networks(self) -> list[str]:
+        """The trainable nets (v and s, a shared trunk, or the diffusion model's one); the OT coupling stays eager."""
+        from g2g.train.module import compile_in_place
+
+        return compile_in_place(self.nets, [name for name, _ in self.nets.named_children()], "nets")
+
     def _batches(self, dataset: Any, step: int, rank: int, world_size: int) -> list[Any]:
         rng = step_rng(self.seed, step, rank)
         ids = draw_objects(dataset.object_ids, self.objects_per_step, step, rank, world_size, self.seed)

@@ -39,6 +39,12 @@ class ObjectAEModule(TrainModule):
         self.train_pool, self.val_pool = train, val
         self.batch_size, self.seed = batch_size, seed
 
+    def compile_networks(self) -> list[str]:
+        """The point decoders; the encoder's farthest-point sampling and neighbour search stay eager."""
+        from g2g.train.module import compile_in_place
+
+        return compile_in_place(self.autoencoder, ("point_decoder", "coarse_decoder"), "autoencoder")
+
     def train_batch(self, step: int, rank: int, world_size: int, generator: Any = None) -> Any:
         return self.train_pool.draw(self.batch_size, np.random.default_rng([self.seed, step, rank]))
 

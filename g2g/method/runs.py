@@ -91,6 +91,7 @@ def train_vae(cfg: Any, role: str, run_dir: str | Path | None = None) -> dict[st
     """Train the VAE of ``cfg.source_hand`` (role 'source') or ``cfg.target_hand`` ('target'); resumable."""
     from g2g.method.grasp_pool import HandGraspPool
     from g2g.method.vae_stage import VAEModule
+    from g2g.train.trainer import seeded_init
 
     hand_cfg = cfg.source_hand if role == "source" else cfg.target_hand
     hand = build_hand(hand_cfg)
@@ -106,7 +107,8 @@ def train_vae(cfg: Any, role: str, run_dir: str | Path | None = None) -> dict[st
     g_all = torch.as_tensor(train.all_g())
     from g2g.models.vae import HandVAE
 
-    vae = HandVAE(cfg.vae, hand, g_mean=g_all.mean(0), g_std=g_all.std(0))
+    with seeded_init(cfg.train.vae.seed):
+        vae = HandVAE(cfg.vae, hand, g_mean=g_all.mean(0), g_std=g_all.std(0))
     module = VAEModule(vae, train, val, cfg.loader.observation, cfg.train.vae_batch_size, seed=cfg.seed,
                        rotate=cfg.train.vae_rotate)
     start = time.time()
@@ -156,6 +158,7 @@ def train_objects(cfg: Any, run_dir: str | Path | None = None) -> dict[str, Any]
     """Pretrain the object encoder by autoencoding the training objects; resumable."""
     from g2g.method.objects_stage import ObjectAEModule, ObjectCloudPool
     from g2g.models.object_encoder import ObjectAutoencoder
+    from g2g.train.trainer import seeded_init
 
     run_dir = Path(run_dir or stage_dir(cfg, "objects"))
     save_config(cfg, run_dir / "config.toml")
@@ -163,7 +166,8 @@ def train_objects(cfg: Any, run_dir: str | Path | None = None) -> dict[str, Any]
     n = cfg.loader.object_points
     train = ObjectCloudPool(objects, objects.train_ids(), n)
     val = ObjectCloudPool(objects, objects.test_ids(), n, variants=1) if objects.test_ids() else None
-    module = ObjectAEModule(ObjectAutoencoder(cfg.object_encoder), train, val, cfg.train.objects_batch_size, cfg.seed)
+    with seeded_init(cfg.train.objects.seed):
+        module = ObjectAEModule(ObjectAutoencoder(cfg.object_encoder), train, val, cfg.train.objects_batch_size, cfg.seed)
     start = time.time()
     result = _trainer(cfg.train.objects, run_dir).fit(module)
     summary = {"stage": "objects", "train_objects": len(train.ids), "seconds": time.time() - start, "trainer": result}
@@ -270,12 +274,15 @@ def train_latent_stage(cfg: Any, stage: str, run_dir: str | Path | None = None,
     """Train the bridge (``stage='bridge'``) or the diffusion baseline (``'diffusion'``); resumable."""
     from g2g.method.bridge_stage import BridgeModule
     from g2g.method.diffusion_stage import DiffusionModule
+    from g2g.train.trainer import mix_seed, seeded_init
 
     if stage not in ("bridge", "diffusion"):
         raise ValueError(f"stage must be 'bridge' or 'diffusion', got {stage!r}")
     vae_dirs, objects_dir = _stage_inputs(cfg, vae_dirs, objects_dir)
     run_dir = Path(run_dir or stage_dir(cfg, stage))
-    parts = _latent_module_parts(cfg, vae_dirs, objects_dir)
+    train_cfg = cfg.train.bridge if stage == "bridge" else cfg.train.diffusion
+    with seeded_init(train_cfg.seed):  # a joint object encoder is built here too
+        parts = _latent_module_parts(cfg, vae_dirs, objects_dir)
     save_config(cfg, run_dir / "config.toml")
     atomic_write_text(run_dir / "stage.json", json.dumps({
         "stage": stage, "vae_dirs": {k: str(Path(v).resolve()) for k, v in vae_dirs.items()},
@@ -286,15 +293,15 @@ def train_latent_stage(cfg: Any, stage: str, run_dir: str | Path | None = None,
                   planner=parts["planner"], cost_label=parts["cost_label"], latent_cost=parts["latent_cost"],
                   sigma=cfg.bridge.sigma, objects_per_step=cfg.train.objects_per_step, seed=cfg.seed,
                   train_encoder=cfg.object_encoder.pretrain == "joint", obs_cfg=cfg.loader.observation)
-    if stage == "bridge":
-        module = BridgeModule(nets=make_bridge_nets(cfg, parts["object_global_dim"], parts["object_local_dim"]), **common)
-        train_cfg = cfg.train.bridge
-    else:
-        from g2g.bridge.diffusion import GaussianDiffusion
+    with seeded_init(mix_seed(1, train_cfg.seed)):
+        if stage == "bridge":
+            module = BridgeModule(nets=make_bridge_nets(cfg, parts["object_global_dim"], parts["object_local_dim"]),
+                                  **common)
+        else:
+            from g2g.bridge.diffusion import GaussianDiffusion
 
-        module = DiffusionModule(eps_net=make_eps_net(cfg, parts["object_global_dim"], parts["object_local_dim"]),
-                                 diffusion=GaussianDiffusion(cfg.diffusion), **common)
-        train_cfg = cfg.train.diffusion
+            module = DiffusionModule(eps_net=make_eps_net(cfg, parts["object_global_dim"], parts["object_local_dim"]),
+                                     diffusion=GaussianDiffusion(cfg.diffusion), **common)
     start = time.time()
     result = _trainer(train_cfg, run_dir).fit(module)
     summary = {"stage": stage, "train_objects": len(parts["dataset"]), "seconds": time.time() - start,

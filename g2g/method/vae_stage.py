@@ -47,6 +47,12 @@ class VAEModule(TrainModule):
         self.rotate = rotate
         self._val: list[tuple[torch.Tensor, torch.Tensor]] | None = None
 
+    def compile_networks(self) -> list[str]:
+        """The point encoder and the two MLPs; the hand's FK (the mesh loss) stays eager."""
+        from g2g.train.module import compile_in_place
+
+        return compile_in_place(self.vae, ("encoder", "to_latent", "decoder"), "vae")
+
     def train_batch(self, step: int, rank: int, world_size: int, generator: Any = None) -> Any:
         """Surface observations leave the FK to training_step (on the training device); others are observed here."""
         rng = np.random.default_rng([self.seed, step, rank])

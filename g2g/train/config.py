@@ -44,6 +44,12 @@ class TrainerConfig:
     precision: Literal["auto", "fp32", "bf16"] = "auto"
     """Forward/backward precision: 'auto' = bf16 autocast on CUDA and fp32 on CPU; 'bf16' = autocast anywhere."""
 
+    compile: bool = False
+    """torch.compile the networks the step calls (each module names them: the bridge's v and s, the VAE's encoder
+    and MLPs, the object decoders), in place, before the first step; same weights and checkpoints. Worth it on a
+    GPU, where a mid-size bridge step is host-bound: conf/gpu.toml's 0.098 -> 0.080 s on an H100
+    (docs/PERFORMANCE.md); costs a compilation at the start of each run (seconds on the CPU, more on a GPU)."""
+
     device: str = "auto"
     """Torch device: 'auto' (this rank's CUDA device if there is one, else CPU), 'cpu', 'cuda' or 'cuda:N'."""
 
@@ -60,7 +66,8 @@ class TrainerConfig:
     """Also keep this many numbered copies (step_XXXXXXXX.pt) of the latest periodic checkpoints; 0 = last.pt only."""
 
     seed: int = 0
-    """Seed of the run: global RNGs at a fresh start (plus the rank) and each step's batch generator."""
+    """Seed of the run: the model's initial weights (the stages build it under ``seeded_init``), the global RNGs
+    at a fresh start (plus the rank) and each step's batch generator."""
 
     progress: bool = True
     """Show a tqdm progress bar (rank 0 only)."""

@@ -55,6 +55,12 @@ class TrainModule(nn.Module):
         """Move a batch to ``device``: tensors inside dicts, lists, tuples and dataclasses, recursively."""
         return move_to(batch, device)
 
+    def compile_networks(self) -> list[str]:
+        """With the stage's ``compile = true``: compile in place the networks that the training step calls (see
+        :func:`compile_in_place`) and name them. The default compiles nothing, and the Trainer refuses the option
+        for a module that names none."""
+        return []
+
     def on_fit_start(self, trainer: "Trainer") -> None:
         """Called once per ``fit`` after placement and resume, before the first step (e.g. to read trainer.device)."""
 
@@ -73,3 +79,17 @@ def move_to(obj: Any, device: torch.device) -> Any:
         changes = {f.name: move_to(getattr(obj, f.name), device) for f in dataclasses.fields(obj) if f.init}
         return dataclasses.replace(obj, **changes)
     return obj
+
+
+def compile_in_place(parent: nn.Module, names: Iterable[str], prefix: str) -> list[str]:
+    """``torch.compile`` each named submodule of ``parent`` in place (``nn.Module.compile``, static shapes):
+    its parameters and state-dict keys stay as they are, so checkpoints, the EMA and DDP see the same module.
+    Only a module's ``__call__`` is compiled, so name the networks the step calls, not their owners."""
+    done = []
+    for name in names:
+        child = getattr(parent, name, None)
+        if isinstance(child, nn.Module):
+            child.compile(dynamic=False)
+            done.append(f"{prefix}.{name}")
+    return done
+

@@ -89,6 +89,15 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+@contextlib.contextmanager
+def seeded_init(seed: int) -> Iterator[None]:
+    """Build a model inside this block and its initial weights are a function of ``seed`` alone, not of what the
+    process ran before (a sweep worker runs many stages in turn); the global generators are restored after."""
+    with torch.random.fork_rng(devices=[]):  # models are built on the CPU: only its generator is involved
+        torch.default_generator.manual_seed(mix_seed(2, seed))
+        yield
+
+
 def rng_state(device: torch.device) -> dict[str, Any]:
     """This process's global RNG states, in a form ``torch.load(weights_only=True)`` reads back."""
     kind, keys, pos, has_gauss, cached = np.random.get_state()
@@ -238,6 +247,8 @@ class Trainer:
         self.precision = "bf16" if cfg.precision == "bf16" or (cfg.precision == "auto" and self.device.type == "cuda") else "fp32"
         self.module = module.to(self.device)
         module.train()
+        if cfg.compile and not module.compile_networks():
+            raise ValueError(f"compile = true: {type(module).__name__} names no networks to compile")
         runner = distributed.wrap(module, self.device)  # DDP broadcasts rank 0's weights here
         self.optimizer = module.configure_optimizers(cfg)
         self.scheduler = LambdaLR(self.optimizer, LearningRateFactor(cfg.warmup_steps, cfg.steps, cfg.lr_schedule,

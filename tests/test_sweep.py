@@ -241,6 +241,11 @@ def test_stage_ids_of_a_stored_row_are_pinned() -> None:
     ref_ids = {n.label: n.id for n in run_graph(ref)}
     changed = {k for k in ids if ref_ids[k] != ids[k]}
     assert changed == {"translate", "eval"}
+    # torch.compile trains the same models to float tolerance: compiled and eager runs share every stage
+    comp = resolve_run(run, sweep.path)
+    for section in (comp.train.vae, comp.train.objects, comp.train.bridge, comp.train.diffusion):
+        section.compile = True
+    assert {n.label: n.id for n in run_graph(comp)} == ids
 
 
 # ----------------------------------------------------------------------------- runner

@@ -87,6 +87,8 @@ HASH_IRRELEVANT: dict[str, dict[str, Any]] = {
     "refine": {"refine.steps": 0},
     "bridge.backbone.checkpoint": {},
     "diffusion.backbone.checkpoint": {},
+    # torch.compile: the same training to float tolerance (tested), faster; compiled and eager runs share stages
+    **{f"train.{stage}.compile": {} for stage in _TRAINED},
 }
 
 #: Stage kind -> function. Real ones: data (g2g.data synthesis), eval and oracle (g2g.eval.evaluate).

@@ -21,16 +21,17 @@ def grasp_errors(g_hat: torch.Tensor, g: torch.Tensor) -> dict[str, float]:
     g_hat, g = g_hat.double(), g.double()
     R1, R2 = rot6d_to_matrix(g_hat[:, 3:9]), rot6d_to_matrix(g[:, 3:9])
     cos = ((R1.transpose(-1, -2) @ R2).diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2
-    l2 = (g_hat - g).norm(dim=-1)
+    diff = g_hat - g
+    l2 = diff.norm(dim=-1)
     n = l2.numel()
     return {
         "param_l2": float(l2.mean()),
         "param_l2_se": float(l2.std() / n ** 0.5) if n > 1 else float("nan"),
         "n": float(n),
-        "param_mse": float(((g_hat - g) ** 2).mean()),
-        "translation_m": float((g_hat[:, :3] - g[:, :3]).norm(dim=-1).mean()),
+        "param_mse": float((diff ** 2).mean()),
+        "translation_m": float(diff[:, :3].norm(dim=-1).mean()),
         "rotation_rad": float(torch.arccos(cos.clamp(-1, 1)).mean()),
-        "joints_rad": float((g_hat[:, 9:] - g[:, 9:]).abs().mean()),
+        "joints_rad": float(diff[:, 9:].abs().mean()),
     }
 
 

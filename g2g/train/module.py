@@ -92,4 +92,3 @@ def compile_in_place(parent: nn.Module, names: Iterable[str], prefix: str) -> li
             child.compile(dynamic=False)
             done.append(f"{prefix}.{name}")
     return done
-

@@ -21,6 +21,7 @@ from g2g.method.refine import RefineConfig
 from g2g.ot import OTConfig
 from g2g.physics.config import PhysicsTestConfig
 from g2g.train.config import TrainerConfig
+from g2g.relevance import relevant
 
 
 @dataclass
@@ -124,7 +125,7 @@ class ExperimentConfig:
     """The baseline translator used when method = 'baseline' (registry kind 'baseline')."""
     eval: EvalConfig = field(default_factory=EvalConfig)
     """Evaluation: test split, source grasps and samples per object, metrics, the oracle."""
-    refine: RefineConfig = field(default_factory=RefineConfig)
+    refine: RefineConfig = relevant(default_factory=RefineConfig, irrelevant_when={"refine.steps": 0})
     """Test-time refinement of the translated grasps on the object (off by default; beyond the paper)."""
 
     @staticmethod

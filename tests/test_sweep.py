@@ -197,7 +197,7 @@ def test_hashes_share_what_is_equal() -> None:
     assert e["data_source"].id == a["data_target"].id and e["vae_target"].id == a["vae_source"].id
     # worker counts do not change results
     assert {n.label: n.id for n in run_graph(cfg("physics.workers=7"))} == {k: v.id for k, v in a.items()}
-    # fields added later hash as before they existed at their neutral value (HASH_NEUTRAL), and count otherwise
+    # fields added later hash as before they existed at their neutral value (declared on the field: g2g.relevance), and count otherwise
     from g2g.experiments.stages import SPECS as specs, config_view, stage_hash
     from g2g.config import to_dict
     tree = to_dict(cfg())
@@ -217,7 +217,7 @@ def test_hashes_share_what_is_equal() -> None:
 
 def test_stage_ids_of_a_stored_row_are_pinned() -> None:
     """Table 1's pose row at CPU scale keeps the stage ids its stored stages have (runs/cpu-default, the
-    documented reproductions): a config field added without its neutral value in HASH_NEUTRAL orphans every
+    documented reproductions): a config field added without its neutral value (g2g.relevance) orphans every
     stage store (as data.require_unanimous did). A change that alters results on purpose updates the pins."""
     sweep = parse_sweep(ROOT / "sweeps" / "table1.toml", base_preset=ROOT / "conf" / "cpu.toml")
     from g2g.experiments.sweep import resolve_run

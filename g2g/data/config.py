@@ -8,21 +8,19 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from g2g.config import check_ranges, to_dict, to_toml
+from g2g.relevance import relevant
 
-
-#: SynthConfig fields that change where or how fast a dataset is made, not what it holds.
-NOT_DIGESTED = ("device", "threads", "objects", "jobs", "root", "hands")
 
 
 @dataclass
 class SynthConfig:
     """DexGraspNet-style grasp synthesis (annealed MALA on a grasp energy), then the physics test."""
 
-    root: str = "data/g2g-default"
+    root: str = relevant("data/g2g-default", scope=True)
     """Data root the dataset is written to (`g2g data synth --out` overrides it)."""
-    hands: list[str] = field(default_factory=lambda: ["human", "allegro", "shadow"])
+    hands: list[str] = relevant(default_factory=lambda: ["human", "allegro", "shadow"], scope=True)
     """Hands to synthesise for: registered names or hand spec TOML paths (`--hands` overrides it)."""
-    objects: list[str] = field(default_factory=list)
+    objects: list[str] = relevant(default_factory=list, scope=True)
     """Object ids of the experiment's [objects] set to synthesise for; empty = every object of the set."""
     candidates: int = 96
     """Grasp candidates optimised in parallel per (hand, object) in the first round (the most in any round)."""
@@ -80,16 +78,16 @@ class SynthConfig:
     """Std of initial joint noise, as a fraction of each joint's range."""
     seed: int = 0
     """Random seed; each (hand, object, round) gets its own stream derived from it."""
-    device: str = "auto"
+    device: str = relevant("auto", speed=True, legacy=True)
     """Torch device for the optimiser: 'auto' (CUDA when present), 'cpu', 'cuda', 'cuda:1'..."""
-    jobs: int = 0
+    jobs: int = relevant(0, speed=True, legacy=True)
     """(hand, object) pairs made in parallel worker processes, each on 1 torch thread with the physics test
     in-process (0 = one per CPU core; 1 = in this process, physics with its own worker pool)."""
-    threads: int = 0
+    threads: int = relevant(0, speed=True, legacy=True)
     """torch intra-op threads with jobs = 1 (0 = the CPUs this process may run on, not torch's host-wide default)."""
     require_strict: bool = False
     """Count as valid (the files' `success`) only strictly successful grasps: six pushes AND penetration AND settle drift within PhysicsTestConfig's strict_* bounds."""
-    require_unanimous: bool = False
+    require_unanimous: bool = relevant(False, neutral=False)
     """Count as valid only grasps whose every ensemble run passed (strictly, with require_strict); needs physics.ensemble >= 3. Drops the coin-toss grasps whose verdict a solver change flips (physics README, "Verdict flips"), at ensemble x the physics cost."""
 
     def __post_init__(self) -> None:
@@ -109,13 +107,10 @@ class SynthConfig:
         return to_toml(self)
 
     def digest(self) -> str:
-        """Short hash of the fields that change what is generated (not device/threads/objects)."""
-        data = to_dict(self)
-        for key in NOT_DIGESTED:
-            data.pop(key, None)
-        for flag in ("require_strict", "require_unanimous"):  # off: the digest of datasets made before it existed
-            if not data.get(flag):
-                data.pop(flag, None)
+        """Short hash of the fields that change what one grasp file holds (g2g.relevance: no speed or scope fields)."""
+        from g2g.relevance import content_tree
+
+        data = content_tree(SynthConfig, to_dict(self))
         return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
 
 

@@ -20,7 +20,6 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from g2g.data.config import NOT_DIGESTED as NOT_DIGESTED_DATA
 from g2g.data.config import SynthConfig
 from g2g.data.energy import TERMS, EnergyContext, grasp_energy, make_context
 from g2g.data.storage import (
@@ -197,8 +196,14 @@ def dataset_tables(cfg: SynthConfig, objects: Any, pcfg: Any) -> dict[str, Any]:
     return {"data": to_dict(cfg), "objects": object_set_table(objects), "physics": to_dict(pcfg)}
 
 
-#: Physics-test fields that change how fast the test runs, not its outcome (each grasp has its own scene).
-PHYSICS_NOT_DIGESTED = ("workers", "batch_size")
+def digested_tables(cfg: SynthConfig, objects: Any, pcfg: Any) -> dict[str, Any]:
+    """The dataset tables without the fields that do not decide a root's content (g2g.relevance)."""
+    from g2g.physics.config import PhysicsTestConfig
+    from g2g.relevance import content_tree
+
+    tables = dataset_tables(cfg, objects, pcfg)
+    return {"data": content_tree(SynthConfig, tables["data"]), "objects": tables["objects"],
+            "physics": content_tree(PhysicsTestConfig, tables["physics"])}
 
 
 def dataset_digest(cfg: SynthConfig, objects: Any, pcfg: Any) -> str:
@@ -206,13 +211,7 @@ def dataset_digest(cfg: SynthConfig, objects: Any, pcfg: Any) -> str:
     import hashlib
     import json
 
-    from g2g.data.config import NOT_DIGESTED
-
-    tables = dataset_tables(cfg, objects, pcfg)
-    for key in NOT_DIGESTED:
-        tables["data"].pop(key, None)
-    for key in PHYSICS_NOT_DIGESTED:
-        tables["physics"].pop(key, None)
+    tables = digested_tables(cfg, objects, pcfg)
     return hashlib.sha1(json.dumps(tables, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
 
@@ -368,10 +367,8 @@ def _check_root_config(out_dir: Path, cfg: SynthConfig, objects: Any, pcfg: Any,
         except ConfigError as err:
             raise DatasetError(f"{path}: cannot read the config this data root was made with ({err})") from None
         if dataset_digest(*old) != dataset_digest(cfg, objects, pcfg):
-            a, b = dataset_tables(*old), dataset_tables(cfg, objects, pcfg)
-            skip = {("data", k) for k in NOT_DIGESTED_DATA} | {("physics", k) for k in PHYSICS_NOT_DIGESTED}
-            diff = sorted(f"{t}.{k}" for t in a for k in set(a[t]) | set(b[t])
-                          if (t, k) not in skip and a[t].get(k) != b[t].get(k))
+            a, b = digested_tables(*old), digested_tables(cfg, objects, pcfg)
+            diff = sorted(f"{t}.{k}" for t in a for k in set(a[t]) | set(b[t]) if a[t].get(k) != b[t].get(k))
             raise DatasetError(
                 f"{out_dir} was made with a different synth config (differs in: {', '.join(diff)}); "
                 "use another data root, or resume=False (--no-resume) to redo every pair"

@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from g2g.relevance import relevant
+
 
 @dataclass
 class EvalConfig:
@@ -28,7 +30,7 @@ class EvalConfig:
     """Per-metric Config fields, e.g. [eval.options.gwh_iou_6d] num_samples = 20000."""
     oracle: bool = True
     """Also score the target hand's own dataset grasps on the same objects (the best the data allows)."""
-    physics_workers: int = 0
+    physics_workers: int = relevant(0, speed=True, legacy=True)
     """Worker processes of the physics test (0 = physics.workers)."""
     contact_threshold: float = 0.005
     """Distance (m) under which an object surface sample belongs to a grasp's contact map."""

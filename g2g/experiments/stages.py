@@ -66,30 +66,25 @@ SPECS: dict[str, StageSpec] = {
                         exclude=("eval.oracle", "eval.physics_workers", "physics.workers")),
 }
 
-_TRAINED = ("vae", "objects", "bridge", "diffusion")  # the [train.*] sections, one TrainerConfig each
+# Which fields of those paths matter (speed fields, values neutral to stages stored before a field existed,
+# fields irrelevant while others have given values) is declared on each field: g2g.relevance.
 
-#: Fields added after stage stores existed, at the value that reproduces what ran before they existed:
-#: dotted path -> neutral value. At that value the field is left out of stage hashes, so adding it does not
-#: orphan the stages already computed. A neutral value must never change; a new behaviour gets a new value.
-HASH_NEUTRAL: dict[str, Any] = {
-    "physics.ensemble": 1,
-    "data.require_unanimous": False,
-    **{f"train.{stage}.lr_schedule": "constant" for stage in _TRAINED},
-}
 
-#: Fields that cannot matter while other fields have given values: dotted path -> {path: value}; {} = never
-#: (activation checkpointing recomputes the same activations: it changes memory and time, not results).
-HASH_IRRELEVANT: dict[str, dict[str, Any]] = {
-    "physics.ensemble_jitter": {"physics.ensemble": 1},
-    **{f"train.{stage}.final_lr_ratio": {f"train.{stage}.lr_schedule": "constant"} for stage in _TRAINED},
-    # off: the translations as before refinement existed (its energy weights, [data], reach the translate hash
-    # through the data stages it reads)
-    "refine": {"refine.steps": 0},
-    "bridge.backbone.checkpoint": {},
-    "diffusion.backbone.checkpoint": {},
-    # torch.compile: the same training to float tolerance (tested), faster; compiled and eager runs share stages
-    **{f"train.{stage}.compile": {} for stage in _TRAINED},
-}
+def check_specs(specs: dict[str, StageSpec] | None = None) -> None:
+    """Raise ValueError on a SPECS path that names no field of ExperimentConfig (a misspelt path would
+    otherwise hash as null, silently)."""
+    from g2g.experiment import ExperimentConfig
+    from g2g.relevance import check_path
+
+    for kind, spec in (specs or SPECS).items():
+        for path in (*spec.include, *spec.exclude):
+            if path == "hand":
+                continue
+            try:
+                check_path(ExperimentConfig, path)
+            except ValueError as err:
+                raise ValueError(f"stage spec {kind!r}: {err}") from None
+
 
 #: Stage kind -> function. Real ones: data (g2g.data synthesis), eval and oracle (g2g.eval.evaluate).
 #: The method stages (vae, vae_eval, object_encoder, fit_*, translate) are filled in by the method.
@@ -134,19 +129,35 @@ def _drop(tree: dict[str, Any], dotted: str) -> None:
 
 
 def config_view(cfg_tree: dict[str, Any], spec: StageSpec, hand: Any = None) -> dict[str, Any]:
-    """The part of a config tree that determines a stage (the ``hand`` path is this node's hand config)."""
-    import copy
+    """The part of a config tree that determines a stage (the ``hand`` path is this node's hand config).
 
+    Fields declared not to matter (g2g.relevance) are left out as if they did not exist, a whole included
+    section too; a spec's excluded sub-paths stay as null (what the stage does not read)."""
+    from g2g.experiment import ExperimentConfig
+    from g2g.relevance import stage_tree
+
+    tree = stage_tree(ExperimentConfig, cfg_tree)
+    hand_tree = stage_tree(_hand_config_class(hand), hand)
     view: dict[str, Any] = {}
     for path in spec.include:
-        view[path] = copy.deepcopy(hand if path == "hand" else get_path(cfg_tree, path))
-    unhashed = [p for p, v in HASH_NEUTRAL.items() if get_path(cfg_tree, p) == v]
-    unhashed += [p for p, when in HASH_IRRELEVANT.items() if all(get_path(cfg_tree, g) == v for g, v in when.items())]
+        if path == "hand":
+            view[path] = hand_tree
+        elif get_path(tree, path) is not None or get_path(cfg_tree, path) is None:
+            view[path] = get_path(tree, path)  # present, or absent from the config itself: null
     for path in spec.exclude:
         _leave_out(view, path, keep_key=True)
-    for path in unhashed:  # as if the field did not exist: a whole included section goes from the view
-        _leave_out(view, path, keep_key=False)
     return view
+
+
+def _hand_config_class(hand: Any) -> type | None:
+    if not isinstance(hand, dict) or "name" not in hand:
+        return None
+    from g2g import registry
+
+    try:
+        return registry.get("hand", hand["name"]).config_cls
+    except Exception:  # noqa: BLE001 - an unknown hand hashes its table as given
+        return None
 
 
 def _leave_out(view: dict[str, Any], path: str, keep_key: bool) -> None:
@@ -249,3 +260,6 @@ def _order(terminals: list[StageNode]) -> list[StageNode]:
     for t in terminals:
         visit(t)
     return out
+
+
+check_specs()  # at import: a misspelt SPECS path fails here, not as a silent null in every hash

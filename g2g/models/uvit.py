@@ -27,6 +27,7 @@ from g2g.config import ComponentConfig
 from g2g.models.condition import BridgeCondition
 from g2g.models.layers import batch_times, sinusoidal_embedding
 from g2g.registry import register
+from g2g.relevance import relevant
 
 TOKEN_TYPES = ("time", "hand", "object_global", "object_local", "anchor")
 
@@ -68,7 +69,7 @@ class UViTConfig(ComponentConfig):
     xyz_scale: float = 10.0
     """Anchor and local-token coordinates (metres) are multiplied by this before their projection."""
 
-    checkpoint: bool = False
+    checkpoint: bool = relevant(False, speed=True)
     """Activation checkpointing in training: keep only each block's input and recompute the block in the backward
     pass (torch.utils.checkpoint). Same gradients, about a third more compute, a fraction of the memory: the
     paper's batch of 512 at 520 tokens needs ~170 GB of activations without it (docs/PERFORMANCE.md, P4)."""

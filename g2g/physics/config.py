@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from g2g.relevance import relevant
+
 #: Push directions, in this order everywhere (records, displacement vectors).
 DIRECTIONS: tuple[str, ...] = ("+x", "-x", "+y", "-y", "+z", "-z")
 
@@ -132,16 +134,16 @@ class PhysicsTestConfig:
     early_pass: bool = False
     """Opt-in speed-up, NOT the paper's protocol: end a push after >= 20 steps once displacement + 3 x speed x remaining time < threshold/4."""
 
-    ensemble: int = 1
+    ensemble: int = relevant(1, neutral=1)
     """Verdict by majority over this many runs of each grasp (odd): run 0 is the grasp as stored, run m >= 1 has the hand root shifted by `ensemble_jitter` along a fixed direction (ENSEMBLE_DIRECTIONS). 1 = the paper's single run. Settling picks one of several nearby contact configurations for grasps that need it to find their contacts, so one run's verdict on such a grasp is a coin toss that any solver change re-tosses; the majority is the verdict's mode (k x the cost; physics README, "Verdict flips")."""
 
-    ensemble_jitter: float = 0.0005
+    ensemble_jitter: float = relevant(0.0005, irrelevant_when={"ensemble": 1})
     """Hand root shift (m) of ensemble runs m >= 1: well below the stored grasps' own millimetres of overlap."""
 
-    batch_size: int = 16
+    batch_size: int = relevant(16, speed=True, legacy=True)
     """Grasps per task sent to a worker process (each grasp still gets its own fresh scene)."""
 
-    workers: int = 0
+    workers: int = relevant(0, speed=True, legacy=True)
     """Worker processes; 0 = one per CPU core, 1 = run in this process."""
 
     def __post_init__(self) -> None:

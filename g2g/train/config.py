@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from g2g.relevance import relevant
+
 
 @dataclass
 class TrainerConfig:
@@ -25,11 +27,11 @@ class TrainerConfig:
     warmup_steps: int = 0
     """Linear learning-rate warm-up: step s (0-based) uses lr * min(1, (s + 1) / warmup_steps); 0 = none."""
 
-    lr_schedule: Literal["constant", "cosine"] = "constant"
+    lr_schedule: Literal["constant", "cosine"] = relevant("constant", neutral="constant")
     """After the warm-up: 'constant' keeps the peak lr to the end; 'cosine' anneals it along half a cosine to
     lr * final_lr_ratio at the last step (a regressor's last digits of precision come at small steps)."""
 
-    final_lr_ratio: float = 0.01
+    final_lr_ratio: float = relevant(0.01, irrelevant_when={"lr_schedule": "constant"})
     """With lr_schedule = 'cosine': the last step's lr as a fraction of the peak lr."""
 
     grad_clip: float = 1.0
@@ -44,7 +46,7 @@ class TrainerConfig:
     precision: Literal["auto", "fp32", "bf16"] = "auto"
     """Forward/backward precision: 'auto' = bf16 autocast on CUDA and fp32 on CPU; 'bf16' = autocast anywhere."""
 
-    compile: bool = False
+    compile: bool = relevant(False, speed=True)
     """torch.compile the networks the step calls (each module names them: the bridge's v and s, the VAE's encoder
     and MLPs, the object decoders), in place, before the first step; same weights and checkpoints. Worth it on a
     GPU, where a mid-size bridge step is host-bound: conf/gpu.toml's 0.098 -> 0.080 s on an H100

@@ -2,7 +2,7 @@
 
     python bench/bench_flips.py --root data/g2g-default --n 100            # the default protocol
     python bench/bench_flips.py --set relax_steps=0                          # the old protocol (before)
-    python bench/bench_flips.py --set substeps=4 --set position_iterations=16
+    python bench/bench_flips.py --set substeps=4 --set sapien.position_iterations=16
     python bench/bench_flips.py --ensemble 5                                 # majority verdicts of 1, 3, 5 runs
 
 Takes ``--n`` stored grasps per hand (uniformly at random over the dataset's grasp files, seed
@@ -39,7 +39,7 @@ def variants(b: PhysicsTestConfig) -> dict[str, PhysicsTestConfig]:
         "dt / 2 (same time)": rep(b, timestep=b.timestep / 2, settle_steps=2 * b.settle_steps,
                                   settle_min_steps=2 * b.settle_min_steps, push_steps=2 * b.push_steps,
                                   relax_steps=2 * b.relax_steps),
-        "iterations x2": rep(b, position_iterations=2 * b.position_iterations),
+        "iterations x2": rep(b, sapien=rep(b.sapien, position_iterations=2 * b.sapien.position_iterations)),
         "density x0.5": rep(b, density=0.5 * b.density),
         "density x2": rep(b, density=2.0 * b.density),
     }
@@ -64,16 +64,14 @@ def sample(root: Path, hand: str, n: int, seed: int) -> list[tuple[str, np.ndarr
     return out
 
 
-def _parse_set(items: list[str]) -> dict:
-    kw = {}
-    types = {f.name: f.type for f in dataclasses.fields(PhysicsTestConfig)}
-    for it in items:
-        k, v = it.split("=", 1)
-        if k not in types:
-            raise SystemExit(f"error: --set {it}: unknown PhysicsTestConfig field {k!r}")
-        t = type(getattr(PhysicsTestConfig(), k))
-        kw[k] = (v.lower() in ("1", "true", "yes")) if t is bool else t(v)
-    return kw
+def _parse_set(base: PhysicsTestConfig, items: list[str]) -> PhysicsTestConfig:
+    """``base`` with ``KEY=VALUE`` overrides of PhysicsTestConfig (dotted for an engine's table)."""
+    from g2g.config import ConfigError, apply_overrides, from_dict, to_dict
+
+    try:
+        return from_dict(PhysicsTestConfig, apply_overrides(to_dict(base), list(items)), "--set")
+    except ConfigError as err:
+        raise SystemExit(f"error: {err}") from None
 
 
 def unanimous_flips(runs: dict[str, list[str]]) -> dict[str, dict[str, int]]:
@@ -132,7 +130,7 @@ def main() -> None:
     from g2g.hands import load_hand
     from g2g.objects import load_object_set
 
-    base = dataclasses.replace(PhysicsTestConfig(workers=args.workers), **_parse_set(args.set), ensemble=args.ensemble)
+    base = dataclasses.replace(_parse_set(PhysicsTestConfig(workers=args.workers), args.set), ensemble=args.ensemble)
     objs = load_object_set(json.loads((args.root / "manifest.json").read_text()).get("object_set", "procedural"))
     start_pool(args.workers)
     result = {"base": dataclasses.asdict(base), "hands": {}}

@@ -229,6 +229,9 @@ def from_dict(cls: type[T], data: dict[str, Any], source: str = "<dict>", sectio
     """
     if not isinstance(data, dict):
         raise ConfigError(f"expected a table at {_where(source, section)}, got {type(data).__name__}")
+    moved = getattr(cls, "MOVED_KEYS", None)
+    if moved:
+        data = _move_keys(data, moved, source, section)
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     kwargs: dict[str, Any] = {}
@@ -248,6 +251,24 @@ def from_dict(cls: type[T], data: dict[str, Any], source: str = "<dict>", sectio
         return cls(**kwargs)
     except (TypeError, ValueError) as err:
         raise ConfigError(f"invalid config at {_where(source, section)}: {err}") from None
+
+
+def _move_keys(data: dict[str, Any], moved: dict[str, tuple[str, str]], source: str, section: str) -> dict[str, Any]:
+    """A table with keys that moved into a sub-table (``cls.MOVED_KEYS``: old key -> (table, key)) put there,
+    so files written before the move and ``--set`` lines of the old name still load. Given in both places, the
+    old key wins: it is what a user wrote or an old file holds, while the table is often the defaults merged in."""
+    if not any(k in data for k in moved):
+        return data
+    data = dict(data)
+    for old, (table, key) in moved.items():
+        if old not in data:
+            continue
+        sub = data.get(table, {})
+        if not isinstance(sub, dict):
+            raise ConfigError(f"expected a table at {_where(source, f'{section}.{table}' if section else table)}, "
+                              f"got {type(sub).__name__}")
+        data[table] = {**sub, key: data.pop(old)}
+    return data
 
 
 def _component_from_dict(kind: str, fld: dataclasses.Field, value: Any, source: str, section: str) -> Any:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any, Callable
 
-KINDS: tuple[str, ...] = ("hand", "object_set", "cost", "backbone", "sampler", "baseline", "metric")
+KINDS: tuple[str, ...] = ("hand", "object_set", "cost", "backbone", "sampler", "baseline", "metric", "physics_engine")
 
 # Package whose modules are imported to discover the built-ins of each kind.
 _BUILTIN_PACKAGES: dict[str, str] = {
@@ -31,6 +31,7 @@ _BUILTIN_PACKAGES: dict[str, str] = {
     "sampler": "g2g.bridge",
     "baseline": "g2g.baselines",
     "metric": "g2g.eval",
+    "physics_engine": "g2g.physics.engines",
 }
 
 PLUGIN_GROUP = "g2g.plugins"

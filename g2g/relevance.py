@@ -22,7 +22,8 @@ declaration is a *result* field: any change to it changes what is computed, so i
   left out as if absent, so adding it orphans nothing. A neutral value never changes: a new behaviour
   gets a new value.
 * ``irrelevant_when={path: value}``: cannot matter while those fields (paths relative to the dataclass
-  that declares this field) have those values; then it is left out.
+  that declares this field) have those values; then it is left out. ``only_when={path: values}``: the
+  converse, it matters only while each field has one of the values (an engine's table, for that engine).
 * ``flatten``: a nested table (an engine's own settings) whose fields enter digests as if they were
   fields of the parent (they were, before the table existed).
 """
@@ -51,6 +52,7 @@ class Relevance:
     legacy: bool = False
     neutral: Any = _UNSET
     irrelevant_when: tuple[tuple[str, Any], ...] = ()
+    only_when: tuple[tuple[str, tuple[Any, ...]], ...] = ()
     flatten: bool = False
 
     @property
@@ -62,7 +64,8 @@ RESULT = Relevance()
 
 
 def relevance_metadata(*, speed: bool = False, scope: bool = False, legacy: bool = False, neutral: Any = _UNSET,
-                       irrelevant_when: dict[str, Any] | None = None, flatten: bool = False) -> dict[str, Relevance]:
+                       irrelevant_when: dict[str, Any] | None = None, only_when: dict[str, Any] | None = None,
+                       flatten: bool = False) -> dict[str, Relevance]:
     """The field metadata entry of a relevance declaration (for ``dataclasses.field(metadata=...)``)."""
     if speed and scope:
         raise ValueError("a field is either speed or scope, not both")
@@ -70,7 +73,8 @@ def relevance_metadata(*, speed: bool = False, scope: bool = False, legacy: bool
         raise ValueError("legacy applies to speed fields only")
     kind: Literal["result", "speed", "scope"] = "speed" if speed else "scope" if scope else "result"
     when = tuple(sorted((irrelevant_when or {}).items()))
-    return {RELEVANCE_KEY: Relevance(kind, legacy, neutral, when, flatten)}
+    only = tuple(sorted((k, tuple(v) if isinstance(v, (tuple, list)) else (v,)) for k, v in (only_when or {}).items()))
+    return {RELEVANCE_KEY: Relevance(kind, legacy, neutral, when, only, flatten)}
 
 
 def relevant(default: Any = MISSING, *, default_factory: Any = MISSING, metadata: dict[str, Any] | None = None,
@@ -155,6 +159,9 @@ def _apply(cls: type | None, tree: Any, purpose: Literal["content", "stage"]) ->
             continue
         if rel.irrelevant_when and all(_get(tree, p) == v for p, v in rel.irrelevant_when):
             continue
+        if rel.only_when and not all(_get(tree, p) in vs or (_get(tree, p) is _UNSET and _field_default(fields, p) in vs)
+                                     for p, vs in rel.only_when):
+            continue
         if rel.kind == "speed":
             if purpose == "stage" and rel.legacy:
                 out[key] = _default_value(fld)
@@ -167,6 +174,12 @@ def _apply(cls: type | None, tree: Any, purpose: Literal["content", "stage"]) ->
         else:
             out[key] = child
     return out
+
+
+def _field_default(fields: dict[str, dataclasses.Field], dotted: str) -> Any:
+    """The default of a sibling field (a condition on a field absent from the tree holds at its default)."""
+    fld = fields.get(dotted)
+    return _default_value(fld) if fld is not None else _UNSET
 
 
 def _default_value(fld: dataclasses.Field) -> Any:

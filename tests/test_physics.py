@@ -21,6 +21,7 @@ import trimesh
 
 from g2g.geometry import pose_from_g, transform_points
 from g2g.physics import PhysicsRecord, PhysicsTestConfig, run_physics_test, success_rate
+from g2g.physics.config import SapienEngineConfig
 
 R = 0.03  # cylinder radius = finger base offset
 HALF_LEN = 0.03  # cylinder half length (axis x)
@@ -280,8 +281,8 @@ def test_every_trial_starts_from_the_same_state(setup):
     hand, obj = setup
     g = np.stack([grasp(POWER), grasp([1.4, 1.6, 1.5, 1.7])])
     still = dict(workers=1, push_accel=0.0, early_stop=False)
-    legacy_solver = dict(max_depenetration_velocity=1000.0, velocity_iterations=0)  # the settings of the audit
-    old = run_physics_test(hand, obj, g, PhysicsTestConfig(relax_steps=0, **legacy_solver, **still))
+    legacy_solver = SapienEngineConfig(max_depenetration_velocity=1000.0, velocity_iterations=0)  # the audit's settings
+    old = run_physics_test(hand, obj, g, PhysicsTestConfig(relax_steps=0, sapien=legacy_solver, **still))
     new = run_physics_test(hand, obj, g, PhysicsTestConfig(**still))
     for o, n in zip(old, new):
         assert min(o.displacement[1:]) > 5 * o.displacement[0] and min(o.displacement[1:]) > 1e-4  # the jump

@@ -120,8 +120,11 @@ def test_trees_by_hand_computation() -> None:
     tree = to_dict(PhysicsTestConfig())
     content = content_tree(PhysicsTestConfig, tree)
     stage = stage_tree(PhysicsTestConfig, tree)
-    expected_content = {k: v for k, v in tree.items() if k not in {"batch_size", "workers", "ensemble", "ensemble_jitter"}}
-    assert content == expected_content
+    flat = {**{k: v for k, v in tree.items() if k not in {"sapien", "mujoco", "engine"}}, **tree["sapien"]}
+    expected_content = {k: v for k, v in flat.items() if k not in {"batch_size", "workers", "ensemble", "ensemble_jitter"}}
+    assert content == expected_content  # the engine tables: SAPIEN's flattened (its keys were [physics] keys), MuJoCo's out
+    mj = content_tree(PhysicsTestConfig, {**tree, "engine": "mujoco"})
+    assert mj["engine"] == "mujoco" and mj["mujoco"] == tree["mujoco"]
     assert stage == {**expected_content, "batch_size": 16, "workers": 0}  # legacy speed fields at their defaults
     tree["workers"] = 7
     assert stage_tree(PhysicsTestConfig, tree)["workers"] == 0

@@ -1,7 +1,7 @@
 """Grasp datasets: synthesis, storage, the MultiGripperGrasp reader, observations, training batches.
 
     from g2g.data import SynthConfig, synthesize, GraspDataset, load_grasps, read_mgg_file, observe
-    synthesize(SynthConfig(), "data/g2g-default", ["human", "allegro", "shadow"])
+    synthesize(SynthConfig(), "data/g2g-default", ["human", "allegro", "shadow"], physics_config=PhysicsTestConfig())
     for batch in GraspDataset("data/g2g-default", "human", "allegro", "train"):
         batch.source.observation.hand_points, batch.target.g, batch.source.descriptors["gwh"]
 

@@ -216,10 +216,10 @@ def dataset_digest(cfg: SynthConfig, objects: Any, pcfg: Any) -> str:
 
 
 def physics_test(hand: Any, obj: Any, g: torch.Tensor, pcfg: Any) -> list[Any]:
-    """Run the physics module's test on grasps g (N, 9+dof)."""
-    from g2g.physics import run_physics_test
+    """Judge grasps g (N, 9+dof) with the dataset's physics config (g2g.physics.judging)."""
+    from g2g.physics.judging import judge
 
-    return list(run_physics_test(hand, obj, g.detach().cpu(), pcfg))
+    return list(judge(hand, obj, g.detach().cpu(), pcfg))
 
 
 # ----------------------------------------------------------------------------- one (hand, object)
@@ -257,9 +257,7 @@ def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", obje
         if getattr(fast, "grid", None) is not None:
             fast.grid.to(device)
     if physics is None and physics_config is None:
-        from g2g.physics.config import PhysicsTestConfig
-
-        physics_config = PhysicsTestConfig()
+        raise TypeError("synthesize_pair needs physics_config (the [physics] table) or a physics callable: no silent default")
     pcfg = physics_config if physics is None else None
     run_physics = physics or (lambda h, o, g: physics_test(h, o, g, pcfg))
     gs, succ, rounds, recs, energies = [], [], [], [], {k: [] for k in (*TERMS, "total")}
@@ -473,7 +471,8 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[
     """Make (or finish) a dataset: every (hand, object) pair not yet on disk. Returns a summary.
 
     ``objects``: the object-set Config (the experiment's [objects]; default: the procedural set);
-    ``physics_config``: the PhysicsTestConfig (the experiment's [physics]; default: its defaults);
+    ``physics_config``: the PhysicsTestConfig (the experiment's [physics]; required unless ``physics``, a
+    replacement test, is given);
     ``out_dir``/``hands`` default to ``cfg.root``/``cfg.hands``; a hand is a name or a spec path.
     Pairs run in ``cfg.jobs`` worker processes (0 = one per core); each finished pair is written
     atomically and the manifest rewritten, so an interrupted run resumes where it stopped. Everything
@@ -488,7 +487,9 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[
     from g2g.physics.config import PhysicsTestConfig
 
     objects = objects if objects is not None else default_objects()
-    pcfg = physics_config if physics_config is not None else PhysicsTestConfig()
+    if physics_config is None and physics is None:
+        raise TypeError("synthesize needs physics_config (the experiment's [physics] table): no silent default")
+    pcfg = physics_config if physics_config is not None else PhysicsTestConfig()  # with a replacement test only
     if cfg.require_unanimous and physics is None and pcfg.ensemble < 3:
         raise DatasetError(f"data.require_unanimous needs physics.ensemble >= 3 (got {pcfg.ensemble}): "
                            "a single run is always unanimous")

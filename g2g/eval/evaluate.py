@@ -270,12 +270,12 @@ class _Inputs:
         return self._cache[name]
 
     def _make_records(self) -> list[Any]:
-        from g2g.physics.runner import run_physics_tests
+        from g2g.physics.judging import judge_many
 
         self.progress(f"physics test of {sum(it.num_sources * it.k for it in self.items)} grasps")
         jobs = [(self.objects.get(it.object_id), it.target_g.reshape(-1, it.target_g.shape[-1])) for it in self.items]
         workers = self.cfg.physics_workers or None
-        return [r for recs in run_physics_tests(self.tgt_hand, jobs, self.physics_cfg, workers) for r in recs]
+        return [r for recs in judge_many(self.tgt_hand, jobs, self.physics_cfg, workers) for r in recs]
 
     def _make_strict_records(self) -> list[dict[str, bool]]:
         return [{"success": bool(_strict_of(r))} for r in self.get("records")]
@@ -441,7 +441,8 @@ def evaluate(cfg: EvalConfig, physics_cfg: Any, source_hand: Any, target_hand: A
         start += m
     info = {"source_hand": src.name, "target_hand": tgt.name, "objects": [it.object_id for it in items],
             "num_sources": sum(it.num_sources for it in items),
-            "samples_per_grasp": items[0].k if items else 0, "num_grasps": n, "eval_seconds": time.time() - t0}
+            "samples_per_grasp": items[0].k if items else 0, "num_grasps": n, "eval_seconds": time.time() - t0,
+            "physics_engine": getattr(physics_cfg, "engine", "")}
     return EvalResult(results, records, per_object, info)
 
 

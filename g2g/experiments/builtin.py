@@ -9,7 +9,6 @@ as far as these stages read it: data -> {"root": data root}; translate -> {"tran
 
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 from typing import Any
 
@@ -28,11 +27,7 @@ def data_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> 
 
     hand = _hand_name(inputs["stage"]["hand"])
     root = Path(getattr(cfg.data, "root", "") or Path(stage_dir) / "data")
-    kwargs: dict[str, Any] = {}
-    params = inspect.signature(synthesize).parameters
-    if "objects" in params:  # synthesis reads [objects] and [physics] of the experiment directly
-        kwargs.update(objects=cfg.objects, physics_config=cfg.physics)
-    summary = synthesize(cfg.data, root, [hand], resume=True, **kwargs)
+    summary = synthesize(cfg.data, root, [hand], resume=True, objects=cfg.objects, physics_config=cfg.physics)
     if summary.get("errors"):
         raise RuntimeError(f"{len(summary['errors'])} (hand, object) pair(s) failed; re-run the sweep to retry them")
     return {"root": str(root), "hand": hand, "pairs": summary.get("pairs")}

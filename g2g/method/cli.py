@@ -187,9 +187,9 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
     if rerun:
         _write_rerun(Path(rerun), out, obs, result, translator, objects)
     if physics:
-        from g2g.physics import run_physics_test
+        from g2g.physics.judging import judge
 
-        records = run_physics_test(translator.target_hand, obj, result.g.reshape(-1, result.g.shape[-1]), cfg.physics)
+        records = judge(translator.target_hand, obj, result.g.reshape(-1, result.g.shape[-1]), cfg.physics)
         rec_path = out.with_suffix(".physics.jsonl")
         from g2g.atomic import atomic_write_text
 

@@ -23,7 +23,7 @@ def compare_on_test(bridge_dir: str | Path, per_object: int = 8, samples: int = 
     from g2g.method.runs import load_latent_stage
     from g2g.method.translators import load_translator
     from g2g.objects import load_object_set
-    from g2g.physics import run_physics_test
+    from g2g.physics.judging import judge
     from g2g.translator import TranslationQuery
 
     bridge = load_translator(bridge_dir, device, steps=steps)
@@ -54,7 +54,7 @@ def compare_on_test(bridge_dir: str | Path, per_object: int = 8, samples: int = 
         t0 = time.time()
         recs = []
         for oid, g in items:
-            recs.extend(run_physics_test(parts["tgt_hand"], objects.get(oid), parts["tgt_hand"].clamp(g.double()).float(),
+            recs.extend(judge(parts["tgt_hand"], objects.get(oid), parts["tgt_hand"].clamp(g.double()).float(),
                                          cfg.physics))
         n = len(recs)
         row = {"grasps": n, "success": float(np.mean([bool(r.success) for r in recs])),
@@ -76,7 +76,7 @@ def vae_reconstruction_check(vae_dir: str | Path, per_object: int = 8, seed: int
     from g2g.method.runs import load_vae, read_run_config
     from g2g.method.vae_stage import grasp_errors
     from g2g.objects import load_object_set
-    from g2g.physics import run_physics_test
+    from g2g.physics.judging import judge
 
     cfg = read_run_config(vae_dir)
     vae, hand = load_vae(vae_dir)
@@ -92,8 +92,8 @@ def vae_reconstruction_check(vae_dir: str | Path, per_object: int = 8, seed: int
             g_hat = vae.reconstruct(pts)
         reconstructed.append(g_hat)
         truth.append(g)
-        originals.extend(run_physics_test(hand, objects.get(oid), g, cfg.physics))
-        recons.extend(run_physics_test(hand, objects.get(oid), g_hat, cfg.physics))
+        originals.extend(judge(hand, objects.get(oid), g, cfg.physics))
+        recons.extend(judge(hand, objects.get(oid), g_hat, cfg.physics))
     errors = grasp_errors(torch.cat(reconstructed), torch.cat(truth))  # means over every held-out grasp
     n = int(errors.pop("n"))
     rate = lambda recs: float(np.mean([bool(r.success) for r in recs]))  # noqa: E731

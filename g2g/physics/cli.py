@@ -93,7 +93,7 @@ def physics_test_command(hand: str, object_set_cfg: Any, grasps_file: Path, cfg:
     """Run the physics test on a grasps file; write JSONL records; print the success rate."""
     from g2g.hands import load_hand
     from g2g.objects import load_object_set
-    from g2g.physics.runner import run_physics_tests
+    from g2g.physics.judging import judge_many
 
     grasps_file = Path(grasps_file)
     try:
@@ -112,7 +112,7 @@ def physics_test_command(hand: str, object_set_cfg: Any, grasps_file: Path, cfg:
         return 2
 
     jobs = [(objects.get(oid), g) for oid, (g, _) in groups.items()]
-    results = run_physics_tests(hand_model, jobs, cfg)
+    results = judge_many(hand_model, jobs, cfg)
     records: list[PhysicsRecord] = []
     per_object = {}
     for (oid, (_, rows)), recs in zip(groups.items(), results):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from g2g.relevance import relevant
 
@@ -18,8 +19,91 @@ ENSEMBLE_DIRECTIONS: tuple[tuple[float, float, float], ...] = (
 
 
 @dataclass
+class SapienEngineConfig:
+    """Settings of the SAPIEN (CPU PhysX) engine alone; the protocol lives in [physics]."""
+
+    position_iterations: int = 8
+    """PhysX solver position iterations."""
+
+    velocity_iterations: int = 1
+    """PhysX solver velocity iterations (GenDexGrasp: 0; 1 halves allegro's verdict flips under solver changes, physics README)."""
+
+    friction_every_iteration: bool = True
+    """PhysX TGS: solve friction in every position iteration (SAPIEN's default) instead of only the last ones (PhysX's default)."""
+
+    enhanced_determinism: bool = False
+    """PhysX enhanced determinism (not needed: every grasp gets a fresh scene)."""
+
+    contact_offset: float = 0.002
+    """PhysX contact offset (m) of every shape."""
+
+    max_depenetration_velocity: float = 0.05
+    """Cap on the speed (m/s) PhysX uses to push interpenetrating bodies apart. GenDexGrasp: 1000 (instant), which kicks
+    the object out of a stored grasp's millimetres of overlap in one step, in a direction set by solver details; 0.05
+    resolves 5 mm in about 0.1 s (physics README, "Verdict flips")."""
+
+    bounce_threshold: float = 0.2
+    """Relative speed (m/s) below which contacts do not bounce (GenDexGrasp: 0.2)."""
+
+    def __post_init__(self) -> None:
+        from g2g.config import check_ranges
+
+        check_ranges(self, position_iterations=">=1", velocity_iterations=">=0", contact_offset=">=0",
+                     max_depenetration_velocity=">0", bounce_threshold=">=0")
+
+
+@dataclass
+class MujocoEngineConfig:
+    """Settings of the MuJoCo engines (CPU MuJoCo and MuJoCo Warp: one MJCF scene); the protocol lives in [physics].
+
+    Defaults measured on 38 stored allegro grasps against SAPIEN's verdicts: MuJoCo's default soft friction
+    (impratio 1) lets held objects creep out (7 vs 20 passes, 61 % agreement); impratio 10 with contacts as
+    stiff as the step allows (solref time constant = 2 physics steps) gives 19 vs 20 passes and 76 % (impratio
+    50: 71 %). multiccd gives several contacts per convex pair."""
+
+    impratio: float = relevant(10.0)
+    """Ratio of frictional to normal constraint impedance (MuJoCo's impratio; > 1 makes friction stiffer)."""
+    solref_steps: float = relevant(2.0)
+    """Contact solref time constant in physics steps (timestep / substeps each); MuJoCo needs >= 2 for stability."""
+    solref_damping: float = relevant(1.0)
+    """Contact solref damping ratio (1 = critical)."""
+    solimp: tuple[float, float, float] = relevant((0.9, 0.95, 0.001))
+    """Contact solimp (dmin, dmax, width in m): MuJoCo's default impedance curve."""
+    margin: float = relevant(0.0)
+    """Contact margin (m): geoms closer than this already generate contacts."""
+    cone: Literal["elliptic", "pyramidal"] = relevant("elliptic")
+    """Friction cone model."""
+    iterations: int = relevant(50)
+    """Constraint solver iterations (Newton)."""
+    multiccd: bool = relevant(True)
+    """Several contacts per convex-convex pair (multi-point CCD) instead of one."""
+
+    def __post_init__(self) -> None:
+        from g2g.config import check_ranges
+
+        check_ranges(self, impratio=">=1", solref_steps=">0", solref_damping=">0", margin=">=0", iterations=">=1")
+        if not (0 < self.solimp[0] <= self.solimp[1] < 1 and self.solimp[2] > 0):
+            raise ValueError(f"'solimp' must be (dmin, dmax, width) with 0 < dmin <= dmax < 1 and width > 0, got {self.solimp!r}")
+
+
+#: PhysicsTestConfig keys that moved into an engine's table: old flat key -> (table, key). Files written
+#: before the move (data roots' synth.toml, stage configs, pretrained packages) and `--set physics.KEY`
+#: still load.
+MOVED_KEYS: dict[str, tuple[str, str]] = {name: ("sapien", name) for name in (
+    "position_iterations", "velocity_iterations", "friction_every_iteration", "enhanced_determinism",
+    "contact_offset", "max_depenetration_velocity", "bounce_threshold")}
+
+
+@dataclass
 class PhysicsTestConfig:
-    """SAPIEN (CPU PhysX) grasp success test: settle, then six pushes from the same settled state."""
+    """The six-push grasp success test: settle, then six pushes from the same settled state.
+
+    The fields here are the protocol, the same for every engine; each engine's own settings are in its
+    table ([physics.sapien], [physics.mujoco]). ``engine`` picks who judges (g2g.physics.judging)."""
+
+    engine: str = relevant("sapien", neutral="sapien")
+    """Physics engine that runs the protocol (registry kind 'physics_engine'): 'sapien' (CPU PhysX, the tables'
+    judge), 'mujoco' (CPU MuJoCo, the cross-check) or 'mujoco_warp' (MuJoCo Warp on the GPU)."""
 
     timestep: float = 1.0 / 60.0
     """Control step in seconds (GenDexGrasp/IsaacGym dt); each one is split into `substeps` PhysX steps."""
@@ -87,29 +171,6 @@ class PhysicsTestConfig:
     object_angular_damping: float = 100.0
     """Object angular damping."""
 
-    position_iterations: int = 8
-    """PhysX solver position iterations."""
-
-    velocity_iterations: int = 1
-    """PhysX solver velocity iterations (GenDexGrasp: 0; 1 halves allegro's verdict flips under solver changes, physics README)."""
-
-    friction_every_iteration: bool = True
-    """PhysX TGS: solve friction in every position iteration (SAPIEN's default) instead of only the last ones (PhysX's default)."""
-
-    enhanced_determinism: bool = False
-    """PhysX enhanced determinism (not needed: every grasp gets a fresh scene)."""
-
-    contact_offset: float = 0.002
-    """PhysX contact offset (m) of every shape."""
-
-    max_depenetration_velocity: float = 0.05
-    """Cap on the speed (m/s) PhysX uses to push interpenetrating bodies apart. GenDexGrasp: 1000 (instant), which kicks
-    the object out of a stored grasp's millimetres of overlap in one step, in a direction set by solver details; 0.05
-    resolves 5 mm in about 0.1 s (physics README, "Verdict flips")."""
-
-    bounce_threshold: float = 0.2
-    """Relative speed (m/s) below which contacts do not bounce (GenDexGrasp: 0.2)."""
-
     hand_self_collision: bool = False
     """Whether links of the hand collide with each other."""
 
@@ -146,6 +207,13 @@ class PhysicsTestConfig:
     workers: int = relevant(0, speed=True, legacy=True)
     """Worker processes; 0 = one per CPU core, 1 = run in this process."""
 
+    sapien: SapienEngineConfig = relevant(default_factory=SapienEngineConfig, flatten=True)
+    """SAPIEN (PhysX) settings; they were [physics] keys before the engine tables, and still load from there."""
+    mujoco: MujocoEngineConfig = relevant(default_factory=MujocoEngineConfig, only_when={"engine": ("mujoco", "mujoco_warp")})
+    """MuJoCo contact and solver settings (CPU MuJoCo and MuJoCo Warp)."""
+
+    MOVED_KEYS = MOVED_KEYS
+
     def __post_init__(self) -> None:
         from g2g.config import check_ranges
 
@@ -154,10 +222,15 @@ class PhysicsTestConfig:
             push_accel=">=0", push_steps=">=1", threshold=">0", stiffness=">=0", damping=">=0",
             max_joint_velocity=">0", hand_density=">=0", armature=">=0", force_limit=">0", squeeze_distance=">=0",
             friction=">=0", density=">0", object_linear_damping=">=0", object_angular_damping=">=0",
-            position_iterations=">=1", velocity_iterations=">=0", contact_offset=">=0",
-            max_depenetration_velocity=">0", bounce_threshold=">=0", flung_distance=">0", batch_size=">=1", workers=">=0",
+            flung_distance=">0", batch_size=">=1", workers=">=0",
             ensemble=">=1", ensemble_jitter=">=0",
         )
         if self.ensemble % 2 == 0 or self.ensemble > len(ENSEMBLE_DIRECTIONS) + 1:
             raise ValueError(f"'ensemble' must be an odd number from 1 to {len(ENSEMBLE_DIRECTIONS) + 1}, "
                              f"got {self.ensemble!r}")
+        from g2g import registry
+
+        if self.engine not in registry.names("physics_engine"):  # check before any work, naming the known ones
+            known = registry.names("physics_engine")
+            raise ValueError(f"'engine' must be a registered physics engine{registry.suggest(self.engine, known)}; "
+                             f"known: {', '.join(known)}; got {self.engine!r}")

@@ -30,13 +30,7 @@ from g2g.physics.record import PhysicsRecord
 
 __all__ = ["run_mujoco_test", "hand_mjcf"]
 
-# Contact settings (measured on 38 stored allegro grasps against SAPIEN's verdicts): MuJoCo's default
-# soft friction (impratio 1) lets held objects creep out (7 vs 20 passes, 61 % agreement); impratio
-# 10 with contacts as stiff as the step allows (solref time constant = 2 physics steps) gives 19 vs
-# 20 passes and 76 % agreement (impratio 50: 71 %). multiccd gives several contacts per convex pair.
-_IMPRATIO = 10.0
-_SOLREF_STEPS = 2.0
-_FLAGS = '<flag multiccd="enable"/>'
+# Contact settings: [physics.mujoco] (MujocoEngineConfig; its docstring says how the defaults were measured).
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
@@ -123,12 +117,17 @@ def _scene_xml(hand_xml: str, act: str, root7: np.ndarray, parts: tuple[str, ...
     I = np.asarray(inertia, float).reshape(3, 3)
     full = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
     density = cfg.hand_density if cfg.hand_density > 0 else 1000.0
+    mj = cfg.mujoco
+    dt = cfg.timestep / cfg.substeps
+    flags = '<flag multiccd="enable"/>' if mj.multiccd else ""
+    contact = (f'friction="{cfg.friction} 0.005 0.0001" solref="{mj.solref_steps * dt:.9g} {mj.solref_damping:.9g}" '
+               f'solimp="{_fmt(mj.solimp)}" margin="{mj.margin:.9g}"')
     return f"""<mujoco model="g2g_judge">
   <compiler angle="radian" inertiafromgeom="true" boundmass="0.01" boundinertia="1e-6"/>
-  <option timestep="{cfg.timestep / cfg.substeps:.9g}" gravity="0 0 0" integrator="implicitfast" cone="elliptic" impratio="{_IMPRATIO}" iterations="50">{_FLAGS}</option>
+  <option timestep="{dt:.9g}" gravity="0 0 0" integrator="implicitfast" cone="{mj.cone}" impratio="{mj.impratio:.9g}" iterations="{mj.iterations}">{flags}</option>
   <default>
-    <default class="hand"><geom contype="1" conaffinity="2" density="{density}" friction="{cfg.friction} 0.005 0.0001" solref="{_SOLREF_STEPS * cfg.timestep / cfg.substeps:.9g} 1"/></default>
-    <default class="object"><geom contype="2" conaffinity="1" friction="{cfg.friction} 0.005 0.0001" solref="{_SOLREF_STEPS * cfg.timestep / cfg.substeps:.9g} 1"/></default>
+    <default class="hand"><geom contype="1" conaffinity="2" density="{density}" {contact}/></default>
+    <default class="object"><geom contype="2" conaffinity="1" {contact}/></default>
   </default>
   <asset>{meshes}</asset>
   <worldbody>
@@ -215,7 +214,8 @@ def run_mujoco_test(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig | N
     """The six-push test of grasps (N, 9 + dof) in MuJoCo, in this process; records as run_physics_test's."""
     from g2g.physics.runner import ensemble_roots, majority, object_spec, prepare, record_from_run
 
-    cfg = cfg or PhysicsTestConfig()
+    if cfg is None:
+        raise ValueError("run_mujoco_test needs a physics config (PhysicsTestConfig): no silent defaults")
     if isinstance(hand, str):
         from g2g.hands import load_hand
 

@@ -59,6 +59,8 @@ class PhysicsRecord:
     """Object id."""
     hand: str = ""
     """Hand name."""
+    engine: str = ""
+    """Physics engine that judged it ([physics] engine: sapien, mujoco, mujoco_warp; '' = made before records said)."""
     settle_steps: int = 0
     """Control steps the settling took."""
     runs: str = ""

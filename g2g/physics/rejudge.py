@@ -26,9 +26,10 @@ from g2g.physics.record import valid_verdicts
 
 
 def _digest(cfg: PhysicsTestConfig, require_strict: bool, require_unanimous: bool = False) -> str:
-    d = dataclasses.asdict(cfg)
-    for k in ("workers", "batch_size"):
-        d.pop(k, None)
+    from g2g.config import to_dict
+    from g2g.relevance import content_tree
+
+    d = content_tree(PhysicsTestConfig, to_dict(cfg))  # what decides a verdict (g2g.relevance)
     d["require_strict"] = require_strict
     if require_unanimous:  # off: the digest of re-judged files made before the option existed
         d["require_unanimous"] = True
@@ -43,9 +44,10 @@ def rejudge_dataset(root: Path, out: Path | None = None, cfg: PhysicsTestConfig 
     from g2g.data.storage import DatasetError, load_grasps, read_manifest, records_to_columns, save_grasps, write_manifest
     from g2g.hands import load_hand
     from g2g.objects import load_object_set
-    from g2g.physics.runner import run_physics_tests
+    from g2g.physics.judging import judge_many
 
-    cfg = cfg or PhysicsTestConfig()
+    if not isinstance(cfg, PhysicsTestConfig):
+        raise TypeError("rejudge_dataset needs the physics config to judge with (a PhysicsTestConfig): no silent default")
     if require_unanimous and cfg.ensemble < 3:
         raise ValueError(f"--require-unanimous needs physics.ensemble >= 3 (got {cfg.ensemble}): a single run is always unanimous")
     root, out = Path(root), Path(out or root)
@@ -78,7 +80,7 @@ def rejudge_dataset(root: Path, out: Path | None = None, cfg: PhysicsTestConfig 
                 except DatasetError:
                     pass
             rs = load_grasps(root / rel)
-            recs = run_physics_tests(hand, [(objset.get(oid), rs.g)], cfg)[0]
+            recs = judge_many(hand, [(objset.get(oid), rs.g)], cfg)[0]
             cols = records_to_columns(recs, len(rs))
             before = np.asarray(rs.success, bool)
             cols["success_before"] = before

@@ -290,10 +290,12 @@ atexit.register(shutdown_pool)
 
 # ---------------------------------------------------------------------- API
 
-def run_physics_tests(hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTestConfig | None = None,
+def run_physics_tests(hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTestConfig,
                       workers: int | None = None) -> list[list[PhysicsRecord]]:
-    """Several objects at once (one pool for all): jobs = [(obj, grasps), ...] -> records per job."""
-    cfg = cfg or PhysicsTestConfig()
+    """The SAPIEN engine: several objects at once (one pool for all), jobs = [(obj, grasps), ...] -> records per
+    job. Callers go through g2g.physics.judging, which picks the engine [physics] names."""
+    if not isinstance(cfg, PhysicsTestConfig):
+        raise TypeError("run_physics_tests needs a PhysicsTestConfig (the [physics] table): no silent default")
     if isinstance(hand, str):
         from g2g.hands import load_hand
 
@@ -391,7 +393,7 @@ def majority(runs: list[PhysicsRecord]) -> PhysicsRecord:
     return dataclasses.replace(rep, runs=letters)
 
 
-def run_physics_test(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig | None = None,
+def run_physics_test(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig,
                      workers: int | None = None) -> list[PhysicsRecord]:
     """Six-push success test of every grasp (N, param_dim) of ``hand`` on ``obj``; one record per row.
 

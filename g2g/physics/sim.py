@@ -68,18 +68,18 @@ def _configure_physx(cfg: PhysicsTestConfig) -> None:
 
     px.set_scene_config(
         gravity=np.zeros(3, dtype=np.float32),
-        bounce_threshold=cfg.bounce_threshold,
+        bounce_threshold=cfg.sapien.bounce_threshold,
         enable_pcm=True,
         enable_tgs=True,
         enable_ccd=False,
-        enable_enhanced_determinism=cfg.enhanced_determinism,
-        enable_friction_every_iteration=cfg.friction_every_iteration,
+        enable_enhanced_determinism=cfg.sapien.enhanced_determinism,
+        enable_friction_every_iteration=cfg.sapien.friction_every_iteration,
         cpu_workers=0,
     )
-    px.set_shape_config(contact_offset=cfg.contact_offset, rest_offset=0.0)
+    px.set_shape_config(contact_offset=cfg.sapien.contact_offset, rest_offset=0.0)
     px.set_body_config(
-        solver_position_iterations=cfg.position_iterations,
-        solver_velocity_iterations=cfg.velocity_iterations,
+        solver_position_iterations=cfg.sapien.position_iterations,
+        solver_velocity_iterations=cfg.sapien.velocity_iterations,
         sleep_threshold=0.0,
     )
     px.set_default_material(cfg.friction, cfg.friction, 0.0)
@@ -123,8 +123,8 @@ class GraspScene:
 
         art = _articulation_builder(self.scene, hand.urdf_path, cfg).build(fix_root_link=True)
         art.set_name("hand")
-        art.set_solver_position_iterations(cfg.position_iterations)
-        art.set_solver_velocity_iterations(cfg.velocity_iterations)
+        art.set_solver_position_iterations(cfg.sapien.position_iterations)
+        art.set_solver_velocity_iterations(cfg.sapien.velocity_iterations)
         art.set_sleep_threshold(0.0)
         self._hand_ids = set()
         for link in art.links:
@@ -135,7 +135,7 @@ class GraspScene:
             for shape in link.collision_shapes:
                 # word2 bit 1 + same word3 id on every hand shape = no hand self-collision
                 shape.set_collision_groups([1, 1, 0 if cfg.hand_self_collision else 1, 1])
-                shape.set_contact_offset(cfg.contact_offset)
+                shape.set_contact_offset(cfg.sapien.contact_offset)
                 shape.set_rest_offset(0.0)
         self.joints = list(art.active_joints)
         for j in self.joints:
@@ -163,13 +163,13 @@ class GraspScene:
         oc.set_linear_damping(cfg.object_linear_damping)
         oc.set_angular_damping(cfg.object_angular_damping)
         oc.set_disable_gravity(True)
-        oc.set_max_depenetration_velocity(cfg.max_depenetration_velocity)
+        oc.set_max_depenetration_velocity(cfg.sapien.max_depenetration_velocity)
         oc.set_sleep_threshold(0.0)
-        oc.set_solver_position_iterations(cfg.position_iterations)
-        oc.set_solver_velocity_iterations(cfg.velocity_iterations)
+        oc.set_solver_position_iterations(cfg.sapien.position_iterations)
+        oc.set_solver_velocity_iterations(cfg.sapien.velocity_iterations)
         for shape in oc.collision_shapes:
             shape.set_collision_groups([1, 1, 0, 2])
-            shape.set_contact_offset(cfg.contact_offset)
+            shape.set_contact_offset(cfg.sapien.contact_offset)
             shape.set_rest_offset(0.0)
         self._obj_id = oc.entity.per_scene_id
         self.obj = oc
@@ -214,7 +214,7 @@ class GraspScene:
         for c in self.scene.get_contacts():
             ids = {b.entity.per_scene_id for b in c.bodies}
             if self._obj_id in ids and ids & self._hand_ids:
-                n += sum(1 for p in c.points if p.separation <= self.cfg.contact_offset)
+                n += sum(1 for p in c.points if p.separation <= self.cfg.sapien.contact_offset)
         return n
 
     # ------------------------------------------------------------------ main entry

@@ -17,10 +17,8 @@ import ast
 import json
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 from g2g import registry

@@ -7,18 +7,13 @@ import dataclasses
 import json
 import sys
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import g2g
 from g2g import registry
 from g2g.config import ConfigError, field_docs, load_config, save_config, to_toml
 
-# Subcommands that later pieces of the roadmap fill in. Each says so and exits non-zero until then.
-_NOT_YET: dict[str, str] = {
-}
-
 EXIT_USAGE = 2
-EXIT_NOT_IMPLEMENTED = 3
 
 
 class CLIError(Exception):
@@ -402,14 +397,6 @@ def cmd_view(args: argparse.Namespace) -> int:
                         log_only=args.log_only)
 
 
-def _not_yet(name: str) -> Callable[[argparse.Namespace], int]:
-    def run(args: argparse.Namespace) -> int:
-        print(f"g2g {name}: not implemented yet ({_NOT_YET[name]} lands in a later milestone)", file=sys.stderr)
-        return EXIT_NOT_IMPLEMENTED
-
-    return run
-
-
 # ----------------------------------------------------------------------------- parser
 
 
@@ -605,11 +592,6 @@ def build_parser() -> argparse.ArgumentParser:
     from g2g.bench.cli import add_parser as add_bench_parser
 
     add_bench_parser(sub)
-
-    for name, what in _NOT_YET.items():
-        p = sub.add_parser(name, help=f"{what} (not implemented yet)")
-        p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
-        p.set_defaults(func=_not_yet(name))
     return parser
 
 
@@ -650,9 +632,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if "--print-config" in argv:
         _relax_required(parser)
-    args, extra = parser.parse_known_args(argv)
-    if extra and args.command not in _NOT_YET:  # placeholders accept any arguments until they land
-        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return EXIT_USAGE

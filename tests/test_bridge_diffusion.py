@@ -11,13 +11,7 @@ from g2g.bridge.diffusion import DiffusionConfig, GaussianDiffusion, betas_for
 from g2g.config import field_docs
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors: more intra-op threads only spin against other processes on a loaded 2-core machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tiny tensors (conftest.py)
 
 
 def test_config_documented_and_validated() -> None:

@@ -12,13 +12,7 @@ from g2g.bridge.samplers import EulerMaruyamaConfig, SamplerConfig
 from g2g.config import make_component_config
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors: more intra-op threads only spin against other processes on a loaded 2-core machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tiny tensors (conftest.py)
 
 
 def _sampler(name: str, **fields):

@@ -10,13 +10,7 @@ from g2g.bridge import sf2m
 SIGMA = 0.3
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors: more intra-op threads only spin against other processes on a loaded 2-core machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tiny tensors (conftest.py)
 
 
 def _pairs(dtype: torch.dtype = torch.float64, b: int = 64, z: int = 5) -> tuple[torch.Tensor, torch.Tensor]:

@@ -1,4 +1,4 @@
-"""The g2g console script: listing, errors, unimplemented commands, --print-config."""
+"""The g2g console script: listing, errors, --print-config."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from g2g import __version__
-from g2g.cli import EXIT_NOT_IMPLEMENTED, _NOT_YET, main
+from g2g.cli import main
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
@@ -42,12 +42,6 @@ def test_list_one_kind_plain(capsys: pytest.CaptureFixture) -> None:
     assert main(["list", "hand"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("hand:") and "allegro" in out and "cost:" not in out
-
-
-@pytest.mark.parametrize("command", sorted(_NOT_YET))
-def test_unimplemented_commands_say_so(command: str, capsys: pytest.CaptureFixture) -> None:
-    assert main([command]) == EXIT_NOT_IMPLEMENTED
-    assert "not implemented yet" in capsys.readouterr().err
 
 
 def test_print_config_is_valid_and_loadable(tmp_path, capsys: pytest.CaptureFixture) -> None:

@@ -259,7 +259,7 @@ def test_contact_sample_path_equals_dense_and_loop(reduction: str) -> None:
     ds, dt = cost.descriptor(GraspBatch(contacts=cs)), cost.descriptor(GraspBatch(contacts=ct))
     assert "df" in ds and ds["valid"].tolist() == [True, True, False, True, True, True]
     fast = cost.matrix(ds, dt)
-    strip = lambda d: {k: d[k] for k in ("points", "valid", "count")}
+    strip = lambda d: {k: d[k] for k in ("points", "valid", "count")}  # noqa: E731
     dense = cost.matrix(strip(ds), strip(dt))
     torch.testing.assert_close(fast, dense, rtol=1e-4, atol=1e-9)
     P, Q = ds["points"].double().numpy(), dt["points"].double().numpy()

@@ -48,7 +48,6 @@ def test_worker_progress_reaches_the_parent(root):
 
 def test_synth_workers_report_progress_and_die_with_their_parent(tmp_path):
     """`jobs = 2`: the parent hears a worker mid-pair; after SIGKILL of the parent its workers exit."""
-    import multiprocessing as mp
     import os
     import signal
     import subprocess

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from g2g.eval.config import EvalConfig
-from g2g.eval.evaluate import (EvalError, ObjectTranslations, evaluate, oracle_translations, read_translations,
+from g2g.eval.evaluate import (EvalError, evaluate, oracle_translations, read_translations,
                                score, select_source_grasps, write_outputs, write_translations)
 from g2g.physics.config import PhysicsTestConfig
 

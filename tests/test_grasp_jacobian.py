@@ -3,9 +3,6 @@
 import math
 
 import pytest
-
-import numpy as np
-import pytest
 import torch
 
 from g2g.geometry import pose_from_g

@@ -16,7 +16,7 @@ import trimesh
 
 from g2g import config as gconfig
 from g2g import registry
-from g2g.objects import GraspObject, MeshSDF, ObjectSetError, load_object_set
+from g2g.objects import GraspObject, ObjectSetError, load_object_set
 from g2g.objects.mesh_dir import MeshDirConfig
 from g2g.objects.procedural import SHAPES, ProceduralConfig
 from g2g.objects.sdf import BoxSDF, CapsuleSDF, CylinderSDF, SphereSDF, TorusSDF

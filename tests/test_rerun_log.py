@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from g2g.eval.evaluate import ObjectTranslations, write_translations
 from g2g.viz.rerun_log import log_translations, read_rrd_summary

@@ -14,7 +14,6 @@ from pathlib import Path
 
 import pytest
 
-from g2g.experiments import runner as runner_mod
 from g2g.experiments.runner import format_plan, plan_sweep, run_sweep
 from g2g.experiments.stages import SPECS, run_graph
 from g2g.experiments.sweep import SweepError, parse_sweep, validate_sweep

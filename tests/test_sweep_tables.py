@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import pytest
 
-from g2g.experiments.sweep import SweepError, parse_sweep, validate_sweep
+from g2g.experiments.sweep import parse_sweep, validate_sweep
 
 SWEEPS = Path(__file__).resolve().parent.parent / "sweeps"
 TASKS = ["HA", "HS", "SA"]
@@ -24,8 +23,6 @@ EXPECTED = {  # table: (rows, columns, metrics)
     8: (["rfp", "diffusion", "ours-contact", "ours-gwh"], EXTRA, ["diversity"]),
     9: (["rfp", "diffusion", "ours-contact", "ours-gwh"], EXTRA, ["gwh_iou_6d"]),
 }
-# Config keys the method adds after the merge (SCHEMA.md); until they exist, validation says so.
-PENDING = ("method", "baseline", "diffusion", "vae", "object_encoder", "train", "sampler")
 
 
 @pytest.mark.parametrize("table", sorted(EXPECTED))
@@ -68,14 +65,8 @@ def test_paper_numbers_cover_every_table_row() -> None:
 @pytest.mark.parametrize("table", sorted(EXPECTED))
 @pytest.mark.parametrize("smoke", [False, True])
 def test_every_run_config_validates(table: int, smoke: bool) -> None:
-    """validate_sweep on every file; keys the method has not added yet are reported as a skip, never a pass."""
-    try:
-        validate_sweep(SWEEPS / f"table{table}.toml", smoke=smoke)
-    except SweepError as err:
-        key = re.search(r"unknown key '([^']+)'", str(err))
-        if key and key.group(1) in PENDING:
-            pytest.skip(f"config key {key.group(1)!r} not in ExperimentConfig yet (SCHEMA.md): {err}")
-        raise
+    """validate_sweep on every file: every run's config is a valid ExperimentConfig."""
+    validate_sweep(SWEEPS / f"table{table}.toml", smoke=smoke)
 
 
 @pytest.mark.parametrize("table", sorted(EXPECTED))

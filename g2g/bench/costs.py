@@ -55,7 +55,6 @@ def synthetic_grasps(n: int, seed: int, radius: float = 0.05, num_object_points:
     hp = torch.gather(pts, 1, idx[..., None].expand(n, K, 3))
     mask = torch.arange(K)[None, :] < cmap.sum(1)[:, None]
     nrm = torch.gather(on[None].expand(n, -1, -1), 1, idx[..., None].expand(n, K, 3))
-    z = torch.zeros(n, 1)
     contacts = GraspContacts(hand_points=hp, mask=mask, normals=nrm, point_index=idx, link_index=torch.full_like(idx, -1),
                              object_points=op, object_normals=on, contact_map=cmap,
                              anchors=hp[:, :5], anchor_valid=mask[:, :5])
@@ -177,7 +176,7 @@ def run(argv: list[str] | None = None) -> dict:
         res["costs"][name] = {"descriptor_s": t_desc, "matrix_s": t_mat}
         print(f"{name:<10} {t_desc:>26.4f} {t_mat:>16.4f}")
         if name == "contact":  # the same matrix by the dense path (all K x K point distances)
-            strip = lambda d: {k: d[k] for k in ("points", "valid", "count")}
+            strip = lambda d: {k: d[k] for k in ("points", "valid", "count")}  # noqa: E731
             t_dense, Md = timeit(lambda: cost.matrix(strip(ds), strip(dt)), 1)
             err = float((Md - M).abs().max() / M.abs().max())
             res["costs"]["contact_dense"] = {"matrix_s": t_dense, "max_rel_diff_vs_sample_path": err}

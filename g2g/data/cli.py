@@ -28,9 +28,6 @@ import numpy as np
 from g2g.data.config import SynthConfig
 from g2g.data.storage import DatasetError, load_grasps
 
-DEFAULT_ROOT = Path("data/g2g-default")
-DEFAULT_HANDS = ["human", "allegro", "shadow"]
-
 
 def synth_command(cfg: SynthConfig, out_dir: Path | None = None, hands: list[str] | None = None, resume: bool = True,
                   objects: Any = None, physics_config: Any = None) -> int:

@@ -22,7 +22,6 @@ Keys of a grasp file (FORMAT_VERSION 1)::
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 import os
 import time
@@ -314,10 +313,3 @@ def available(root: Path) -> dict[str, list[str]]:
     for path in sorted((Path(root) / "grasps").glob("*/*.npz")):
         out.setdefault(path.parent.name, []).append(path.stem)
     return out
-
-
-def bytes_of(arrays: dict[str, np.ndarray]) -> int:
-    """Compressed size of some arrays (for the docs' size estimates)."""
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    return buf.tell()

@@ -95,8 +95,8 @@ HASH_IRRELEVANT: dict[str, dict[str, Any]] = {
 #: The method stages (vae, vae_eval, object_encoder, fit_*, translate) are filled in by the method.
 STAGES: dict[str, StageFn] = {}
 
-#: Modules imported before a sweep runs, so their ``STAGES[kind] = fn`` lines take effect.
-#: The method adds its own (e.g. "g2g.train.stages"); a missing module is skipped.
+#: Modules imported before a sweep runs, so their ``STAGES[kind] = fn`` lines take effect: the built-in
+#: stages (data, eval, oracle) and the method's (g2g.method.stages).
 STAGE_MODULES: list[str] = ["g2g.experiments.builtin", "g2g.method.stages"]
 
 

@@ -311,7 +311,6 @@ def build_human():
     abd = {"index": (-0.35, 0.35), "middle": (-0.30, 0.30), "ring": (-0.30, 0.30), "little": (-0.45, 0.30)}
     flex_limits = [(-0.35, 1.57), (0.0, 1.75), (0.0, 1.40)]  # MCP, PIP, DIP
     palm_half_thickness = 0.013
-    rx = (-math.pi / 2, 0.0, 0.0)  # local z -> +y (bone direction)
 
     links = [
         Link(

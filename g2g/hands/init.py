@@ -359,7 +359,7 @@ def draft_spec(urdf_path: str | Path, spec_path: str | Path, name: str | None = 
 
 def format_link_frames(draft: Draft) -> str:
     """Link origins and axes in palm coordinates (cm), one line per link."""
-    lines = [f"link frames in palm coordinates of the drafted spec (open hand; cm; +y fingers, +z out of the palm):"]
+    lines = ["link frames in palm coordinates of the drafted spec (open hand; cm; +y fingers, +z out of the palm):"]
     for link, T in draft.link_frames.items():
         o = 100 * T[:3, 3]
         lines.append(f"  {link:<24} origin ({o[0]:+7.2f} {o[1]:+7.2f} {o[2]:+7.2f})  "

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path

@@ -17,7 +17,6 @@ Nh and No must be the model's ``loader.observation.hand_points`` / ``object_poin
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -292,8 +291,3 @@ def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: s
                      source_g=np.asarray(rs.g[idx], np.float32))
     print(f"{len(idx)} observed {hand.name} grasps of {rs.object_id} -> {out}")
     return 0
-
-
-def main_error(err: Exception) -> int:
-    print(f"g2g: error: {err}", file=sys.stderr)
-    return 2

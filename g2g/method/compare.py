@@ -20,7 +20,6 @@ def compare_on_test(bridge_dir: str | Path, per_object: int = 8, samples: int = 
     from g2g.data.observe import observe
     from g2g.method.grasp_pool import HandGraspPool
     from g2g.method.references import PalmCopyTranslator, RandomLatentTranslator
-    from g2g.method.runs import load_latent_stage
     from g2g.method.translators import load_translator
     from g2g.objects import load_object_set
     from g2g.physics import run_physics_test

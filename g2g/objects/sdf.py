@@ -30,7 +30,6 @@ error (measured below 0.3 mm at the default resolutions).
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -404,14 +403,6 @@ class MeshSDF(SDF):
 
     def sdf(self, points: torch.Tensor) -> torch.Tensor:
         return self.sdf_and_normal(points)[0]
-
-    @property
-    def sample_spacing(self) -> float:
-        """Rough covering radius of the dense surface sample (m): the worst-case |sdf| over-estimate."""
-        area = 0.5 * np.linalg.norm(
-            np.cross(self._tris[:, 1] - self._tris[:, 0], self._tris[:, 2] - self._tris[:, 0]), axis=1
-        ).sum()
-        return float(math.sqrt(area / len(self._samples)))
 
 
 def _face_angles(tris: np.ndarray) -> np.ndarray:

@@ -375,6 +375,36 @@ def read_toml(path: str | os.PathLike) -> dict[str, Any]:
         raise ConfigError(f"cannot parse {path}: {err}") from None
 
 
+def read_preset(path: str | os.PathLike) -> dict[str, Any]:
+    """A config TOML with its ``extends`` resolved, so a preset holds only its differences from another.
+
+    ``extends = "base.toml"`` (or a list of such paths, relative to the file): each named file is read the
+    same way and merged in order, then this file's own keys on top (later entries override earlier ones).
+    A missing file or a cycle is one ConfigError line naming the file."""
+    return _read_extending(Path(path), ())
+
+
+def _read_extending(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
+    data = read_toml(path)
+    parents = data.pop("extends", [])
+    if isinstance(parents, str):
+        parents = [parents]
+    if not isinstance(parents, list) or not all(isinstance(p, str) for p in parents):
+        raise ConfigError(f"{path}: key 'extends' must be a path or a list of paths (relative to the file), "
+                          f"got {parents!r}")
+    chain = chain + (path.resolve(),)
+    merged: dict[str, Any] = {}
+    for rel in parents:
+        parent = path.parent / rel
+        if parent.resolve() in chain:
+            cycle = " -> ".join(str(p) for p in chain[chain.index(parent.resolve()):] + (parent.resolve(),))
+            raise ConfigError(f"{path}: extends {rel!r}: a cycle ({cycle})")
+        if not parent.is_file():
+            raise ConfigError(f"{path}: extends {rel!r}: file not found: {parent}")
+        merged = _merge(merged, _read_extending(parent, chain))
+    return _merge(merged, data)
+
+
 def parse_override(text: str) -> tuple[list[str], Any]:
     """'a.b.c=VALUE' -> (['a','b','c'], value). VALUE is TOML (1e-2, true, [1,2], "s") or a bare string."""
     if "=" not in text:
@@ -412,12 +442,12 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
 
 
 def load_config(cls: type[T], path: str | os.PathLike | None = None, overrides: list[str] | None = None) -> T:
-    """Defaults of ``cls``, updated by the TOML file at ``path``, then by ``--set`` overrides."""
+    """Defaults of ``cls``, updated by the TOML file at ``path`` (its ``extends`` resolved), then by ``--set``."""
     base = to_dict(cls())
     source = "defaults"
     before_load = getattr(cls, "before_load", None)  # a hook that must see raw keys first (e.g. search folders)
     if path is not None:
-        file_data = read_toml(path)
+        file_data = read_preset(path)
         if before_load is not None:
             before_load(apply_overrides(file_data, [o for o in overrides or [] if "=" in o]), str(path))
         from_dict(cls, file_data, str(path))  # validate the file on its own, so errors name it

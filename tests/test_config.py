@@ -18,6 +18,7 @@ from g2g.config import (
     field_docs,
     from_dict,
     load_config,
+    read_preset,
     save_config,
     to_toml,
 )
@@ -177,6 +178,56 @@ def test_syntax_error_and_missing_file_name_the_file(tmp_path: Path) -> None:
         load_config(_Outer, bad)
     with pytest.raises(ConfigError, match="not found"):
         load_config(_Outer, tmp_path / "missing.toml")
+
+
+def test_extends_merges_parents_in_order_then_the_file(tmp_path: Path) -> None:
+    """extends: a path or a list, relative to the file; later entries override earlier, the file's keys last."""
+    (tmp_path / "base").mkdir()
+    (tmp_path / "base" / "a.toml").write_text('seed = 1\nout = "a"\n[inner]\nsigma = 0.5\nsteps = 7\n')
+    (tmp_path / "b.toml").write_text('extends = "base/a.toml"\nout = "b"\n[inner]\nsteps = 8\n')
+    (tmp_path / "c.toml").write_text('seed = 3\n[inner.widget]\nname = "test_gadget"\nteeth = 5\n')
+    child = tmp_path / "child.toml"
+    child.write_text('extends = ["b.toml", "c.toml"]\nlimit = 2.0\n[inner]\nsigma = 0.25\n')
+    cfg = load_config(_Outer, child)
+    # by hand: a, then b over it, then c, then the child's own keys
+    assert (cfg.seed, cfg.out, cfg.limit, cfg.inner.sigma, cfg.inner.steps) == (3, "b", 2.0, 0.25, 8)
+    assert isinstance(cfg.inner.widget, _GadgetConfig) and cfg.inner.widget.teeth == 5
+    assert read_preset(child) == {"seed": 3, "out": "b", "limit": 2.0,
+                                  "inner": {"sigma": 0.25, "steps": 8, "widget": {"name": "test_gadget", "teeth": 5}}}
+    # a diamond (two parents sharing one) is no cycle
+    (tmp_path / "d.toml").write_text('extends = ["b.toml", "base/a.toml"]\n')
+    assert load_config(_Outer, tmp_path / "d.toml").out == "a"
+
+
+@pytest.mark.parametrize("files, match", [
+    ({"x.toml": 'extends = "missing.toml"\n'}, r"x\.toml: extends 'missing\.toml': file not found"),
+    ({"x.toml": 'extends = "y.toml"\n', "y.toml": 'extends = ["x.toml"]\n'}, r"y\.toml: extends 'x\.toml': a cycle"),
+    ({"x.toml": 'extends = "x.toml"\n'}, r"x\.toml: extends 'x\.toml': a cycle"),
+    ({"x.toml": "extends = 3\n"}, r"x\.toml: key 'extends' must be a path or a list of paths"),
+])
+def test_extends_errors_are_one_line_naming_the_file(tmp_path: Path, files: dict[str, str], match: str) -> None:
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    with pytest.raises(ConfigError, match=match) as err:
+        load_config(_Outer, tmp_path / "x.toml")
+    assert len(str(err.value).splitlines()) == 1
+
+
+def test_extends_through_the_cli_prints_the_resolved_config(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from g2g.cli import main
+    from g2g.experiment import ExperimentConfig
+
+    (tmp_path / "base.toml").write_text('seed = 5\n[bridge]\nsigma = 0.3\n')
+    (tmp_path / "child.toml").write_text('extends = "base.toml"\n[bridge]\nsigma = 0.2\n')
+    assert main(["config", "--config", str(tmp_path / "child.toml"), "--print-config"]) == 0
+    printed = capsys.readouterr().out
+    assert "extends" not in printed
+    cfg = from_dict(ExperimentConfig, tomllib.loads(printed), "printed")
+    assert cfg == load_config(ExperimentConfig, None, ["seed=5", "bridge.sigma=0.2"])
+    (tmp_path / "loop.toml").write_text('extends = "loop.toml"\n')
+    assert main(["config", "--config", str(tmp_path / "loop.toml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "loop.toml: extends 'loop.toml': a cycle" in err
 
 
 def test_field_docs_are_read_from_source() -> None:

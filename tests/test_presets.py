@@ -10,9 +10,9 @@ from g2g.config import load_config, save_config
 from g2g.experiment import ExperimentConfig
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
-# experiment presets (conf/*.toml and conf/paper/*.toml); sweep-format files such as conf/quickstart.toml
-# (a [base] and [[rows]]) are checked by tests/test_quickstart.py and the sweep tests instead
-PRESETS = sorted(p for p in list(CONF.glob("*.toml")) + list(CONF.glob("paper/*.toml"))
+# experiment presets (conf/*.toml, conf/paper/*.toml, conf/smoke/*.toml); sweep-format files such as
+# conf/quickstart.toml (a [base] and [[rows]]) are checked by tests/test_quickstart.py and the sweep tests instead
+PRESETS = sorted(p for p in [*CONF.glob("*.toml"), *CONF.glob("paper/*.toml"), *CONF.glob("smoke/*.toml")]
                  if "[[rows]]" not in p.read_text())
 
 

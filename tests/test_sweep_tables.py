@@ -9,6 +9,7 @@ import pytest
 from g2g.experiments.sweep import parse_sweep, validate_sweep
 
 SWEEPS = Path(__file__).resolve().parent.parent / "sweeps"
+SMOKE_PRESETS = {SWEEPS.parent / "conf" / p for p in ("smoke.toml", "smoke/vae.toml", "smoke/bridge.toml")}
 TASKS = ["HA", "HS", "SA"]
 EXTRA = ["AH", "SH", "AS"]
 MAIN_ROWS = ["rfp", "dex_retargeting", "crossdex", "diffusion", "ours-pose", "ours-contact", "ours-gwh", "ours-jacobian"]
@@ -33,7 +34,7 @@ def test_table_rows_columns_and_smoke(table: int) -> None:
     assert len(s.runs) == len(rows) * max(1, len(columns)) and s.paper == f"table{table}"
     smoke = parse_sweep(SWEEPS / f"table{table}.toml", smoke=True)
     assert 0 < len(smoke.runs) <= 4 and {r.name for r in smoke.runs} <= {r.name for r in s.runs}
-    assert smoke.preset is not None and smoke.preset.name == "tiny.toml"
+    assert smoke.preset is not None and smoke.preset.resolve() in SMOKE_PRESETS
 
 
 def test_table_settings_follow_the_paper() -> None:

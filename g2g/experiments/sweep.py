@@ -25,8 +25,8 @@ then the base overrides, then the column's, then the row's (then, for ``--smoke`
     [smoke]                                # the CI variant (g2g sweep FILE --smoke)
     rows = ["sigma-0.01"]                  # subset of the (expanded) row names; default all
     columns = ["HA"]                       # subset of the columns; default all
-    preset = "conf/tiny.toml"              # replaces the base preset (optional)
-    set = ["eval.source_grasps=2"]         # applied last
+    preset = "conf/smoke.toml"             # replaces the base preset (optional): the shared smoke sizes
+    set = ["eval.source_grasps=2"]         # applied last: only what the base, a column or a row sets again
 
 A grid with several keys expands to their Cartesian product (names joined by '-'). Every error names
 the file, the entry (row/column/section) and the key.
@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from g2g.config import ConfigError, _toml_scalar, apply_overrides, from_dict, read_toml, to_dict
+from g2g.config import ConfigError, _toml_scalar, apply_overrides, from_dict, read_preset, read_toml, to_dict
 
 __all__ = ["SweepError", "Run", "Sweep", "parse_sweep", "validate_sweep", "resolve_run", "flatten"]
 
@@ -335,7 +335,7 @@ def resolve_run(run: Run, sweep_path: Path | str = "<sweep>", cls: type | None =
         if run.preset is not None:
             from g2g.config import _merge
 
-            file_data = read_toml(run.preset)
+            file_data = read_preset(run.preset)
             from_dict(cls, file_data, str(run.preset))
             base = _merge(base, file_data)
         return from_dict(cls, apply_overrides(base, run.overrides), f"{sweep_path} run {run.name!r}")

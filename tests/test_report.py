@@ -50,6 +50,22 @@ def test_markdown_marks_best_and_second_with_paper_numbers(tmp_path: Path) -> No
     assert "Success (%)↑" in md and "6D GWH IoU (%)↑" in md
 
 
+def test_caption_says_what_the_table_holds(tmp_path: Path) -> None:
+    """The line under the title says what a cell is (ours, the paper's in brackets), what the marks mean and how
+    many runs have metrics; it was "Ours (paper). 3/3 runs have metrics", which read like a stray label."""
+    fixture_runs(tmp_path)
+    md = render_markdown(load_table(SWEEPS / "table2.toml", root=tmp_path)).splitlines()
+    assert md[0] == "### Table 2: effect of the diffusion rate σ (H→A)" and md[1] == ""
+    assert md[2] == ("Each cell: g2g's measured value, the paper's in brackets where it reports one; **best** and "
+                     "<u>second</u> among the methods (the oracle, the target hand's own dataset grasps, is not "
+                     "ranked). Runs with metrics: 3 of 3.")
+    # a folder of metrics of a table the paper does not have, without an oracle: neither is mentioned
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "a.json").write_text(json.dumps({"table": "mine", "row": "a", "metrics": {"success_rate": 50.0}}))
+    assert render_markdown(load_table(tmp_path / "mine")).splitlines()[2] == (
+        "Each cell: g2g's measured value; **best** and <u>second</u> among the methods. Runs with metrics: 1 of 1.")
+
+
 def test_lower_is_better_and_mean_column(tmp_path: Path) -> None:
     for i, (row, vals) in enumerate({"rfp": (19.0, 16.0, 11.0), "ours-contact": (5.0, 3.0, 7.0),
                                      "ours-gwh": (10.0, 7.0, 10.0)}.items()):
@@ -76,4 +92,4 @@ def test_report_command_writes_md_csv_png(tmp_path: Path, capsys) -> None:
     # a sweep with no finished runs still gives the layout with the paper's numbers
     assert report_command(SWEEPS / "table1.toml", out=tmp_path / "rep1", root=tmp_path / "none") == 0
     md = (tmp_path / "rep1" / "table1.md").read_text()
-    assert "– (67.45)" in md and "0/24 runs" in md
+    assert "– (67.45)" in md and "Runs with metrics: 0 of 24; – where a run has no metrics yet." in md

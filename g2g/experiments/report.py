@@ -166,12 +166,21 @@ def _header(td: TableData, metric: str, label: str) -> str:
     return f"{name}{arrow} {label}".strip()
 
 
+def caption(td: TableData) -> str:
+    """The sentence under a table's title: what a cell holds, what the marks mean, how many runs it has."""
+    paper = ", the paper's in brackets where it reports one" if td.paper else ""
+    oracle = " (the oracle, the target hand's own dataset grasps, is not ranked)" if any(
+        r == ORACLE for r, _ in td.all_rows()) else ""
+    missing = "; – where a run has no metrics yet" if td.found < td.expected else ""
+    return (f"Each cell: g2g's measured value{paper}; **best** and <u>second</u> among the methods{oracle}. "
+            f"Runs with metrics: {td.found} of {td.expected}{missing}.")
+
+
 def render_markdown(td: TableData) -> str:
     """The table as GitHub markdown: our value (paper value), best bold, second underlined."""
     cols = td.column_keys
     head = ["Method"] + [_header(td, m, lab) for m in td.metrics for _, lab in cols]
-    lines = [f"### {td.title}", "", f"Ours (paper). {td.found}/{td.expected} runs have metrics; "
-             "**best**, <u>second</u> among the methods.", "",
+    lines = [f"### {td.title}", "", caption(td), "",
              "| " + " | ".join(head) + " |", "|" + "|".join(["---"] + [":---:"] * (len(head) - 1)) + "|"]
     for row, label in td.all_rows():
         cells = [label]

@@ -1,7 +1,7 @@
 """Test-time refinement of translated grasps against the object (beyond the paper; off by default).
 
 The paper's translations are the target decoder's output as it is. A decoded grasp is close but not precise
-(docs/RESULTS.md: the CPU-scale VAEs reconstruct dataset grasps within 1.4-1.6 cm, and a third of those
+(docs/results/LOG.md: the CPU-scale VAEs reconstruct dataset grasps within 1.4-1.6 cm, and a third of those
 reconstructions fail the physics test), so a few gradient steps on the dataset synthesis' own grasp energy
 (:func:`g2g.data.energy.grasp_energy`: contact distance, force closure, penetration, self-penetration, joint
 limits, with the weights of ``[data]``) pull the fingers onto the surface and out of the object. The contacts

@@ -10,6 +10,9 @@ component's own fields beside it::
     name = "gwh"
     num_samples = 10000
 
+A preset may hold only its differences from others: ``extends = "base.toml"`` (or
+a list, relative to the file) is read first (:func:`read_preset`).
+
 Loading checks every key and type and fails with one :class:`ConfigError`
 naming the file, the key and what is allowed. Saving writes the fully resolved
 tree, and loading that file gives back an equal config.

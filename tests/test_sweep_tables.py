@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import pytest
 
-from g2g.experiments.sweep import SweepError, parse_sweep, validate_sweep
+from g2g.experiments.sweep import parse_sweep, validate_sweep
 
 SWEEPS = Path(__file__).resolve().parent.parent / "sweeps"
+SMOKE_PRESETS = {SWEEPS.parent / "conf" / p for p in ("smoke.toml", "smoke/vae.toml", "smoke/bridge.toml")}
 TASKS = ["HA", "HS", "SA"]
 EXTRA = ["AH", "SH", "AS"]
 MAIN_ROWS = ["rfp", "dex_retargeting", "crossdex", "diffusion", "ours-pose", "ours-contact", "ours-gwh", "ours-jacobian"]
@@ -24,8 +24,6 @@ EXPECTED = {  # table: (rows, columns, metrics)
     8: (["rfp", "diffusion", "ours-contact", "ours-gwh"], EXTRA, ["diversity"]),
     9: (["rfp", "diffusion", "ours-contact", "ours-gwh"], EXTRA, ["gwh_iou_6d"]),
 }
-# Config keys the method adds after the merge (SCHEMA.md); until they exist, validation says so.
-PENDING = ("method", "baseline", "diffusion", "vae", "object_encoder", "train", "sampler")
 
 
 @pytest.mark.parametrize("table", sorted(EXPECTED))
@@ -36,7 +34,7 @@ def test_table_rows_columns_and_smoke(table: int) -> None:
     assert len(s.runs) == len(rows) * max(1, len(columns)) and s.paper == f"table{table}"
     smoke = parse_sweep(SWEEPS / f"table{table}.toml", smoke=True)
     assert 0 < len(smoke.runs) <= 4 and {r.name for r in smoke.runs} <= {r.name for r in s.runs}
-    assert smoke.preset is not None and smoke.preset.name == "tiny.toml"
+    assert smoke.preset is not None and smoke.preset.resolve() in SMOKE_PRESETS
 
 
 def test_table_settings_follow_the_paper() -> None:
@@ -68,14 +66,8 @@ def test_paper_numbers_cover_every_table_row() -> None:
 @pytest.mark.parametrize("table", sorted(EXPECTED))
 @pytest.mark.parametrize("smoke", [False, True])
 def test_every_run_config_validates(table: int, smoke: bool) -> None:
-    """validate_sweep on every file; keys the method has not added yet are reported as a skip, never a pass."""
-    try:
-        validate_sweep(SWEEPS / f"table{table}.toml", smoke=smoke)
-    except SweepError as err:
-        key = re.search(r"unknown key '([^']+)'", str(err))
-        if key and key.group(1) in PENDING:
-            pytest.skip(f"config key {key.group(1)!r} not in ExperimentConfig yet (SCHEMA.md): {err}")
-        raise
+    """validate_sweep on every file: every run's config is a valid ExperimentConfig."""
+    validate_sweep(SWEEPS / f"table{table}.toml", smoke=smoke)
 
 
 @pytest.mark.parametrize("table", sorted(EXPECTED))

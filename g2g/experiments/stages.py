@@ -90,8 +90,8 @@ def check_specs(specs: dict[str, StageSpec] | None = None) -> None:
 #: The method stages (vae, vae_eval, object_encoder, fit_*, translate) are filled in by the method.
 STAGES: dict[str, StageFn] = {}
 
-#: Modules imported before a sweep runs, so their ``STAGES[kind] = fn`` lines take effect.
-#: The method adds its own (e.g. "g2g.train.stages"); a missing module is skipped.
+#: Modules imported before a sweep runs, so their ``STAGES[kind] = fn`` lines take effect: the built-in
+#: stages (data, eval, oracle) and the method's (g2g.method.stages).
 STAGE_MODULES: list[str] = ["g2g.experiments.builtin", "g2g.method.stages"]
 
 

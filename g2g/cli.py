@@ -286,6 +286,17 @@ def cmd_pretrained_build(args: argparse.Namespace) -> int:
         raise CLIError(str(err)) from None
 
 
+def cmd_pretrained_check(args: argparse.Namespace) -> int:
+    from g2g.method.pretrained import PretrainedError, check_command
+
+    if args.physics_workers is not None and args.physics_workers < 1:
+        raise CLIError(f"g2g pretrained check: --physics-workers must be >= 1, got {args.physics_workers}")
+    try:
+        return check_command(args.source, args.target, args.dir, json_out=args.json, workers=args.physics_workers)
+    except PretrainedError as err:
+        raise CLIError(str(err)) from None
+
+
 def cmd_data_observe(args: argparse.Namespace) -> int:
     from g2g.method.cli import TranslateError, observe_command
 
@@ -546,6 +557,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="runs root (default $G2G_RUNS or ./runs)")
     p.add_argument("--workers", type=int, default=1, help="stages run in parallel worker processes (default 1)")
     p.set_defaults(func=cmd_pretrained_build)
+    p = pretrained.add_parser("check", help="translate each pair's held-out probe (unrefined, seed 0) and judge it")
+    p.add_argument("--source", default=None, help="only the pairs from this hand")
+    p.add_argument("--target", default=None, help="only the pairs to this hand")
+    p.add_argument("--dir", type=Path, default=None, help="package folder (default $G2G_PRETRAINED or g2g/pretrained/)")
+    p.add_argument("--json", action="store_true",
+                   help="one JSON object per pair: source, target, grasps, success, strict_success (counts)")
+    p.add_argument("--physics-workers", type=int, default=None, help="physics test processes (default: physics.workers)")
+    p.set_defaults(func=cmd_pretrained_check)
 
     p = sub.add_parser("sweep", help="run a sweep file (sweeps/*.toml): shared stages once, resumable")
     p.add_argument("file", type=Path, help="sweep file, e.g. sweeps/table2.toml")

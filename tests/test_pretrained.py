@@ -263,3 +263,42 @@ def test_committed_checkpoints_translate_held_out_objects_that_pass_physics():
             total += len(records)
         want = MIN_SUCCESS[(source, target)]
         assert passed / total >= want, f"{source} -> {target}: {passed}/{total} passed, want >= {want:.0%}"
+
+
+def test_pretrained_check_translates_and_judges_each_probe(trained, package):
+    """`g2g pretrained check --json`: one object per pair with the probe's counts, equal to translating the probe
+    here (one sample per grasp, seed 0, unrefined) and judging it with the pair's physics test; bad filters are one
+    line, exit 2."""
+    import subprocess
+    import sys
+
+    from g2g.data.observe import observe
+    from g2g.objects import load_object_set, object_set_from_table
+    from g2g.physics import run_physics_test
+    from g2g.translator import TranslationQuery
+
+    folder, entry, _ = package
+    r = subprocess.run([sys.executable, "-m", "g2g", "pretrained", "check", "--dir", str(folder), "--json",
+                        "--source", "human", "--physics-workers", "1"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    (line,) = r.stdout.strip().splitlines()
+    got = json.loads(line)
+    assert set(got) == {"source", "target", "grasps", "success", "strict_success"}
+    cfg = pt.pretrained_config("human", "allegro", folder)
+    tr = pt.load_pretrained("human", "allegro", folder)
+    probe = np.load(folder / entry["probe"])
+    objects = load_object_set(object_set_from_table(json.loads(str(probe["object_set"]))))
+    want = {"source": "human", "target": "allegro", "grasps": 0, "success": 0, "strict_success": 0}
+    for oid in sorted(set(probe["object_id"].tolist())):
+        g = torch.as_tensor(probe["g"][probe["object_id"] == oid])
+        obs = observe(tr.source_hand, objects.get(oid), g, cfg.loader.observation, seed=cfg.eval.seed)
+        res = tr.translate(TranslationQuery(oid, objects.get(oid), obs, g), generator=torch.Generator().manual_seed(0))
+        recs = run_physics_test(tr.target_hand, objects.get(oid), res.g.reshape(-1, res.g.shape[-1]), cfg.physics, 1)
+        want["grasps"] += len(recs)
+        want["success"] += sum(r.success for r in recs)
+        want["strict_success"] += sum(r.strict_success for r in recs)
+    assert got == want and got["grasps"] == len(probe["g"])
+    bad = subprocess.run([sys.executable, "-m", "g2g", "pretrained", "check", "--dir", str(folder), "--target", "robo"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "human -> allegro" in bad.stderr and "Traceback" not in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1

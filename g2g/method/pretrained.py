@@ -470,3 +470,52 @@ def build_command(sweep_file: str | os.PathLike, folder: str | os.PathLike | Non
     for r in runs:
         export_run(base / r.name, folder, note=note or f"{Path(sweep_file).name}:{r.name}")
     return 0
+
+
+def check_pair(source: str, target: str, folder: str | os.PathLike | None = None,
+               workers: int | None = None) -> dict[str, Any]:
+    """Translate the pair's held-out probe (one sample per grasp, unrefined, seed 0) and judge it with the
+    physics test of the pair's config: {'source', 'target', 'grasps', 'success', 'strict_success'} (counts)."""
+    from g2g.data.observe import observe
+    from g2g.objects import load_object_set, object_set_from_table
+    from g2g.physics import run_physics_test
+    from g2g.translator import TranslationQuery
+
+    root = package_dir(folder)
+    entry = resolve(source, target, root)
+    if not entry.get("probe"):
+        raise PretrainedError(f"{root / 'index.json'}: pair {pair_key(source, target)} has no held-out probe ('probe')")
+    cfg = pretrained_config(source, target, root)
+    tr = load_pretrained(source, target, root)
+    probe = np.load(root / entry["probe"], allow_pickle=False)
+    objects = load_object_set(object_set_from_table(json.loads(str(probe["object_set"]))))
+    counts = {"source": source, "target": target, "grasps": 0, "success": 0, "strict_success": 0}
+    for oid in sorted(set(probe["object_id"].tolist())):
+        obj = objects.get(oid)
+        g = torch.as_tensor(probe["g"][probe["object_id"] == oid])
+        obs = observe(tr.source_hand, obj, g, cfg.loader.observation, seed=cfg.eval.seed)
+        res = tr.translate(TranslationQuery(oid, obj, obs, g), num_samples=1, generator=torch.Generator().manual_seed(0))
+        records = run_physics_test(tr.target_hand, obj, res.g.reshape(-1, res.g.shape[-1]), cfg.physics, workers)
+        counts["grasps"] += len(records)
+        counts["success"] += sum(bool(r.success) for r in records)
+        counts["strict_success"] += sum(bool(r.strict_success) for r in records)
+    return counts
+
+
+def check_command(source: str | None = None, target: str | None = None, folder: str | os.PathLike | None = None,
+                  json_out: bool = False, workers: int | None = None) -> int:
+    """``g2g pretrained check``: every shipped pair's probe (or those matching --source / --target), judged."""
+    pairs = [(s, t) for s, t in available_pairs(folder) if source in (None, s) and target in (None, t)]
+    if not pairs:
+        have = ", ".join(f"{s} -> {t}" for s, t in available_pairs(folder)) or "none"
+        raise PretrainedError(f"g2g pretrained check: no pair matches --source {source} --target {target} "
+                              f"(pairs: {have})")
+    for s, t in pairs:
+        c = check_pair(s, t, folder, workers)
+        if json_out:
+            print(json.dumps(c), flush=True)
+        else:
+            n = max(1, c["grasps"])
+            print(f"{s} -> {t}: success {c['success']}/{c['grasps']} = {100 * c['success'] / n:.1f} %, strict "
+                  f"{c['strict_success']}/{c['grasps']} = {100 * c['strict_success'] / n:.1f} %", flush=True)
+    return 0

@@ -17,6 +17,7 @@ from g2g.data.config import LoaderConfig, SynthConfig
 from g2g.models.object_encoder import ObjectEncoderConfig
 from g2g.models.vae import VAEConfig
 from g2g.eval.config import EvalConfig
+from g2g.method.guidance import GuidanceConfig
 from g2g.method.refine import RefineConfig
 from g2g.ot import OTConfig
 from g2g.physics.config import PhysicsTestConfig
@@ -126,6 +127,9 @@ class ExperimentConfig:
     """Evaluation: test split, source grasps and samples per object, metrics, the oracle."""
     refine: RefineConfig = field(default_factory=RefineConfig)
     """Test-time refinement of the translated grasps on the object (off by default; beyond the paper)."""
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+    """Physics-guided sampling: the bridge's last sampler steps follow the object-contact energy (off by default;
+    beyond the paper)."""
 
     @staticmethod
     def before_load(data: dict[str, Any], source: str) -> None:

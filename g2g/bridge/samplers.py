@@ -26,7 +26,7 @@ from torch import Tensor
 from g2g.config import ComponentConfig
 from g2g.registry import register
 
-__all__ = ["SamplerConfig", "EulerMaruyamaConfig", "Sampler", "EulerMaruyama", "ODEEuler", "ODEHeun", "NetFn"]
+__all__ = ["SamplerConfig", "EulerMaruyamaConfig", "Sampler", "EulerMaruyama", "ODEEuler", "ODEHeun", "NetFn", "guided_step"]
 
 NetFn = Callable[[Tensor, Tensor], Tensor]
 """A network as a function: (t (B,), z (B, Z)) -> (B, Z)."""
@@ -69,11 +69,14 @@ class Sampler:
     @torch.no_grad()
     def sample(self, v_fn: NetFn, s_fn: Optional[NetFn], z0: Tensor, sigma: float,
                generator: torch.Generator | None = None, trajectory: bool = False,
-               steps: int | None = None) -> tuple[Tensor, Tensor | None]:
+               steps: int | None = None, guide: Callable[[Tensor], Tensor] | None = None, guide_steps: int = 0,
+               guide_scale: float = 0.0) -> tuple[Tensor, Tensor | None]:
         """Integrate from z0 (B, Z) at t = 0 to t = 1; returns (z1, trajectory (steps+1, B, Z) or None).
 
         ``steps`` overrides ``cfg.steps`` for one call (e.g. ``g2g translate --steps``). ``sigma`` is the
         bridge's σ (the experiment's ``bridge.sigma``); the ODE samplers ignore it and ``s_fn``.
+        ``guide`` (z -> an energy's gradient, beyond the paper: :mod:`g2g.method.guidance`): after each of the last
+        ``guide_steps`` steps, z moves ``guide_scale * dt`` (RMS over dimensions) against it.
         """
         n = self.cfg.steps if steps is None else steps
         if not isinstance(n, int) or n < 1:
@@ -87,6 +90,8 @@ class Sampler:
         traj = [z0] if trajectory else None
         for k in range(n):
             z = self.step(v_fn, s_fn, z, ts[k], ts[k + 1], sigma, generator, last=k == n - 1)
+            if guide is not None and k >= n - guide_steps:
+                z = guided_step(z, guide, guide_scale * (ts[k + 1] - ts[k]))
             if traj is not None:
                 traj.append(z)
         return z, (torch.stack(traj) if traj is not None else None)
@@ -95,6 +100,13 @@ class Sampler:
              generator: torch.Generator | None, last: bool) -> Tensor:
         """One step from t0 to t1."""
         raise NotImplementedError
+
+
+def guided_step(z: Tensor, grad_fn: Callable[[Tensor], Tensor], length: float) -> Tensor:
+    """z moved by ``length`` (RMS over dimensions) against ``grad_fn(z)``; rows with zero gradient stay."""
+    grad = grad_fn(z)
+    rms = grad.square().mean(-1, keepdim=True).sqrt()
+    return z - length * torch.where(rms > 0, grad / rms.clamp_min(1e-30), torch.zeros_like(grad))
 
 
 def _call(fn: NetFn, t: float, z: Tensor, what: str) -> Tensor:

@@ -59,7 +59,7 @@ SPECS: dict[str, StageSpec] = {
     "fit_baseline": StageSpec(("method", "baseline", "seed", "source_hand", "target_hand")),
     "translate": StageSpec(("method", "bridge.sampler", "diffusion.sampler", "diffusion.steps", "eval.split",
                             "eval.source_grasps", "eval.source_success_only", "eval.samples_per_grasp",
-                            "eval.max_objects", "eval.seed", "seed", "objects", "refine")),
+                            "eval.max_objects", "eval.seed", "seed", "objects", "refine", "guidance")),
     "eval": StageSpec(("eval", "physics", "target_hand", "source_hand", "objects"),
                       exclude=("eval.oracle", "eval.physics_workers", "physics.workers")),
     "oracle": StageSpec(("eval", "physics", "target_hand", "source_hand", "objects"),
@@ -75,6 +75,9 @@ HASH_NEUTRAL: dict[str, Any] = {
     "physics.ensemble": 1,
     "data.require_unanimous": False,
     **{f"train.{stage}.lr_schedule": "constant" for stage in _TRAINED},
+    # issue 30's precision options, off: the VAE of the paper (no parameter encoder, no object-aware head)
+    "vae.latent_from": "points",
+    "vae.object_head": False,
 }
 
 #: Fields that cannot matter while other fields have given values: dotted path -> {path: value}; {} = never
@@ -85,6 +88,9 @@ HASH_IRRELEVANT: dict[str, dict[str, Any]] = {
     # off: the translations as before refinement existed (its energy weights, [data], reach the translate hash
     # through the data stages it reads)
     "refine": {"refine.steps": 0},
+    "guidance": {"guidance.steps": 0},  # off: the sampler as before guidance existed
+    "vae.distill_weight": {"vae.latent_from": "points"},
+    **{f"vae.object_head_{k}": {"vae.object_head": False} for k in ("hidden", "batch", "pen", "dis", "contacts")},
     "bridge.backbone.checkpoint": {},
     "diffusion.backbone.checkpoint": {},
     # torch.compile: the same training to float tolerance (tested), faster; compiled and eager runs share stages

@@ -16,7 +16,7 @@ import torch
 
 from g2g.costs import index_descriptor
 
-__all__ = ["LatentStandardiser", "LatentPairs", "LatentBank", "BankPick", "encode_mean", "object_condition",
+__all__ = ["LatentStandardiser", "LatentPairs", "LatentBank", "BankPick", "encode_mean", "encode_params_mean", "target_latent", "object_condition",
            "couple_from_bank", "draw_objects", "draw_picks", "step_rng"]
 
 
@@ -61,6 +61,19 @@ def encode_mean(vae: torch.nn.Module, points: torch.Tensor, chunk: int = 512) ->
         return torch.cat([vae.encode(points[s:s + chunk])[0] for s in range(0, points.shape[0], chunk)], 0)
 
 
+def encode_params_mean(vae: torch.nn.Module, g: torch.Tensor, chunk: int = 512) -> torch.Tensor:
+    """Parameter-encoder means (N, Z) of grasps g (N, 9 + dof) (``vae.latent_from = 'params'``), in chunks, no grad."""
+    with torch.no_grad():
+        g = g.to(vae.g_mean)
+        return torch.cat([vae.encode_params(g[s:s + chunk]) for s in range(0, g.shape[0], chunk)], 0)
+
+
+def target_latent(vae: torch.nn.Module, points: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+    """The latent a known target grasp gets: its parameters' with ``latent_from = 'params'`` (issue 30), else the
+    observation's (the paper)."""
+    return encode_params_mean(vae, g) if getattr(vae, "encodes_params", False) else encode_mean(vae, points)
+
+
 def object_condition(encoder: torch.nn.Module, object_points: torch.Tensor, anchors: torch.Tensor,
                      token_cache: dict[str, Any] | None = None, key: str = "") -> Any:
     """BridgeCondition from (O, P, 3) object clouds (one per row, or one for all) and (N, k, 3) anchors."""
@@ -102,6 +115,8 @@ class LatentBank:
 
     def __init__(self, dataset: Any, encoders: dict[str, tuple[torch.nn.Module, LatentStandardiser]], obs_cfg: Any,
                  seed: int = 0) -> None:
+        """The target hand's latents come from its grasps' parameters when its VAE encodes them (latent_from =
+        'params'); the source hand's always from the observation, as at test time."""
         from g2g.data.observe import observe
 
         self.z: dict[tuple[str, str], torch.Tensor] = {}
@@ -116,7 +131,9 @@ class LatentBank:
             vae, std = encoders[hand]
             dev = std.mean.device
             with torch.no_grad():
-                self.z[(hand, oid)] = std(encode_mean(vae, obs.hand_points.to(dev))).cpu()
+                pts = obs.hand_points.to(dev)
+                z = target_latent(vae, pts, g) if hand == dataset.target_hand else encode_mean(vae, pts)
+                self.z[(hand, oid)] = std(z).cpu()
             self.anchors[(hand, oid)] = obs.anchors.float()
         self._on: dict[str, tuple[dict, dict]] = {}
 

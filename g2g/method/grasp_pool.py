@@ -134,6 +134,14 @@ class HandGraspPool:
             g = rotate_grasps(g, random_rotations(len(g), rng))
         return SurfaceDraw(g.float(), surface_subset(len(g), self.hand.num_surface_points, obs_cfg.hand_points, rng))
 
+    def draw_object(self, n: int, rng: np.random.Generator,
+                    obs_cfg: ObservationConfig) -> tuple[str, torch.Tensor, torch.Tensor]:
+        """(object id, points (n, Nh, 3), g (n, 9 + dof)): ``n`` grasps of one random object, observed."""
+        k = int(rng.integers(len(self.object_ids)))
+        rows = rng.choice(len(self.g[self.object_ids[k]]), size=n, replace=len(self.g[self.object_ids[k]]) < n)
+        pts, g = self._observe(np.stack([np.full(n, k), rows], 1), rng, obs_cfg)
+        return self.object_ids[k], pts, g
+
     def fixed(self, n: int, seed: int, obs_cfg: ObservationConfig) -> tuple[torch.Tensor, torch.Tensor]:
         """The same ``n`` grasps every call (validation)."""
         rng = np.random.default_rng(seed)

@@ -110,7 +110,7 @@ def train_vae(cfg: Any, role: str, run_dir: str | Path | None = None) -> dict[st
     with seeded_init(cfg.train.vae.seed):
         vae = HandVAE(cfg.vae, hand, g_mean=g_all.mean(0), g_std=g_all.std(0))
     module = VAEModule(vae, train, val, cfg.loader.observation, cfg.train.vae_batch_size, seed=cfg.seed,
-                       rotate=cfg.train.vae_rotate)
+                       rotate=cfg.train.vae_rotate, synth_cfg=cfg.data)
     start = time.time()
     result = _trainer(cfg.train.vae, run_dir).fit(module)
     summary = {"stage": "vae", "hand": hand.name, "train_grasps": len(train), "val_grasps": len(val) if val else 0,
@@ -207,7 +207,7 @@ def _latent_module_parts(cfg: Any, vae_dirs: dict[str, Path], objects_dir: Path 
     """What the bridge and the diffusion baseline both train from (frozen VAEs, encoder, datasets, planner)."""
     from g2g.costs.euclidean import EuclideanCost
     from g2g.data.loader import GraspDataset
-    from g2g.method.coupling import LatentStandardiser, encode_mean
+    from g2g.method.coupling import LatentStandardiser, encode_mean, target_latent
     from g2g.method.grasp_pool import HandGraspPool
     from g2g.ot import OTPlanner
     from g2g import registry
@@ -244,8 +244,8 @@ def _latent_module_parts(cfg: Any, vae_dirs: dict[str, Path], objects_dir: Path 
         std = LatentStandardiser(cfg.vae.latent_dim)
         if cfg.bridge.standardise_latents:
             pool = HandGraspPool(cfg.data.root, hand, objects, "train")
-            pts, _ = pool.fixed(min(len(pool), 4096), cfg.seed, cfg.loader.observation)
-            std.fit(encode_mean(vae, pts))
+            pts, g = pool.fixed(min(len(pool), 4096), cfg.seed, cfg.loader.observation)
+            std.fit(target_latent(vae, pts, g) if hand is tgt_hand else encode_mean(vae, pts))
         stds.append(std)
     with torch.no_grad():
         probe = encoder(torch.as_tensor(objects.get(data.object_ids[0]).surface_samples(cfg.loader.object_points)[0])[None].float())

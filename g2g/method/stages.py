@@ -108,6 +108,10 @@ def translate_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]
     from g2g.translator import TranslationQuery
 
     tr = make_translator(cfg, inputs)
+    if cfg.guidance.steps > 0:  # beyond the paper: physics-guided sampling (g2g.method.guidance)
+        if cfg.method != "bridge":
+            raise ValueError(f"guidance.steps = {cfg.guidance.steps} guides the bridge's sampler; method is {cfg.method!r}")
+        tr.configure_guidance(cfg.guidance, cfg.data)
     objects = load_object_set(cfg.objects)
     root = inputs["data_source"]["root"]
     folder = Path(stage_dir) / "translations"

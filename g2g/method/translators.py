@@ -21,6 +21,9 @@ class _LatentTranslator(Translator):
         self.parts = parts
         self.device = torch.device(device)
         self.sampler = sampler
+        self.guidance: Any = None
+        """(GuidanceConfig, SynthConfig) for physics-guided sampling (issue 30; the bridge only), or None."""
+        self._energy: Any = None
 
     def _check(self, query: TranslationQuery) -> None:
         obs = query.observation
@@ -40,8 +43,27 @@ class _LatentTranslator(Translator):
             cond = object_condition(self.parts["encoder"], objp.repeat_interleave(k, 0), anchors)
         return pts, cond
 
-    def _decode(self, z: torch.Tensor) -> torch.Tensor:
-        return self.parts["tgt_vae"].decode(self.parts["tgt_std"].inverse(z))
+    def _decode(self, z: torch.Tensor, obj: Any = None) -> torch.Tensor:
+        """Target grasps of standardised latents; on ``obj`` with the VAE's object-aware head, when it has one."""
+        return self.parts["tgt_vae"].decode(self.parts["tgt_std"].inverse(z), obj)
+
+    def configure_guidance(self, guidance_cfg: Any, synth_cfg: Any) -> None:
+        """Switch physics-guided sampling on (``guidance_cfg.steps > 0``) with the [data] energy weights."""
+        self.guidance = (guidance_cfg, synth_cfg) if guidance_cfg.steps > 0 else None
+        self._energy = None
+
+    def _guide(self, obj: Any) -> dict[str, Any]:
+        """The sampler's guidance arguments for one object ({} when off or without an object)."""
+        if self.guidance is None or obj is None:
+            return {}
+        from g2g.method.guidance import energy_gradient
+        from g2g.method.object_energy import ContactEnergy
+
+        gcfg, synth = self.guidance
+        if self._energy is None:
+            self._energy = ContactEnergy(self.parts["tgt_vae"].hand, synth, synth.w_pen, synth.w_dis, gcfg.num_contacts)
+        return {"guide": energy_gradient(lambda z: self._decode(z, obj), self._energy, obj),
+                "guide_steps": gcfg.steps, "guide_scale": gcfg.scale}
 
 
 def _same(x: torch.Tensor) -> bool:
@@ -60,8 +82,9 @@ class BridgeTranslator(_LatentTranslator):
             pts, cond = self._condition(query, num_samples)
             z0 = self.parts["src_std"](encode_mean(self.parts["src_vae"], pts)).repeat_interleave(num_samples, 0)
             v_fn, s_fn = self.parts["nets"].drift_fns(cond)
-            z1, traj = self.sampler.sample(v_fn, s_fn, z0, self.cfg.bridge.sigma, generator=generator, trajectory=trajectory)
-            g = self._decode(z1)
+            z1, traj = self.sampler.sample(v_fn, s_fn, z0, self.cfg.bridge.sigma, generator=generator, trajectory=trajectory,
+                                           **self._guide(query.obj))
+            g = self._decode(z1, query.obj)
             gt = None
             if trajectory and traj is not None:
                 gt = torch.stack([self._decode(zs) for zs in traj], 1)  # (B*K, S+1, P)
@@ -89,7 +112,7 @@ class DiffusionTranslator(_LatentTranslator):
             nets = self.parts["nets"]
             z1, traj = diffusion.sample(lambda t, x: nets(t, x, cond), (n, self.cfg.vae.latent_dim), generator,
                                         trajectory=trajectory, device=self.device)
-            g = self._decode(z1)
+            g = self._decode(z1, query.obj)
             gt = torch.stack([self._decode(zs) for zs in traj], 1) if (trajectory and traj is not None) else None
             return g, gt
 

@@ -40,13 +40,21 @@ class VAEModule(TrainModule):
 
     def __init__(self, vae: torch.nn.Module, train_pool: HandGraspPool, val_pool: HandGraspPool | None,
                  obs_cfg: ObservationConfig, batch_size: int, seed: int = 0, val_size: int = 256,
-                 rotate: bool = False) -> None:
+                 rotate: bool = False, synth_cfg: Any = None) -> None:
         super().__init__()
         self.vae = vae
         self.train_pool, self.val_pool = train_pool, val_pool
         self.obs_cfg, self.batch_size, self.seed, self.val_size = obs_cfg, batch_size, seed, val_size
         self.rotate = rotate
         self._val: list[tuple[torch.Tensor, torch.Tensor]] | None = None
+        self.energy = None
+        if getattr(vae, "object_head", None) is not None:  # beyond the paper: the object-aware head (issue 30)
+            from g2g.data.config import SynthConfig
+            from g2g.method.object_energy import ContactEnergy
+
+            c = vae.cfg
+            self.energy = ContactEnergy(vae.hand, synth_cfg or SynthConfig(), c.object_head_pen, c.object_head_dis,
+                                        c.object_head_contacts)
 
     def compile_networks(self) -> list[str]:
         """The point encoder and the two MLPs; the hand's FK (the mesh loss) stays eager."""
@@ -58,14 +66,44 @@ class VAEModule(TrainModule):
         """Surface observations leave the FK to training_step (on the training device); others are observed here."""
         rng = np.random.default_rng([self.seed, step, rank])
         if self.obs_cfg.kind == "surface":
-            return self.train_pool.draw_unobserved(self.batch_size, rng, self.obs_cfg, rotate=self.rotate)
-        return self.train_pool.draw(self.batch_size, rng, self.obs_cfg, rotate=self.rotate)
+            batch = self.train_pool.draw_unobserved(self.batch_size, rng, self.obs_cfg, rotate=self.rotate)
+        else:
+            batch = self.train_pool.draw(self.batch_size, rng, self.obs_cfg, rotate=self.rotate)
+        if self.energy is None:
+            return batch
+        # the head's grasps come from their own stream: the VAE's batches stay those it draws without the head
+        head = self.train_pool.draw_object(self.vae.cfg.object_head_batch,
+                                           np.random.default_rng([self.seed, step, rank, 1]), self.obs_cfg)
+        return {"vae": batch, "head": head}
 
     def training_step(self, batch: Any, step: int) -> tuple[torch.Tensor, dict[str, float]]:
+        head = None
+        if isinstance(batch, dict):
+            batch, head = batch["vae"], batch["head"]
         if isinstance(batch, SurfaceDraw):
-            return self.vae.loss(batch.observe(self.vae.hand), batch.g)
-        points, g = batch
-        return self.vae.loss(points, g)
+            loss, metrics = self.vae.loss(batch.observe(self.vae.hand), batch.g)
+        else:
+            points, g = batch
+            loss, metrics = self.vae.loss(points, g)
+        if head is not None:
+            h_loss, h_metrics = self._head_loss(*head)
+            loss = loss + h_loss
+            metrics = {**metrics, **h_metrics}
+        return loss, metrics
+
+    def _head_loss(self, oid: str, points: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, dict[str, Any]]:
+        """The object-aware head on decoded grasps of one object (the decoder's output held fixed)."""
+        from g2g.method.object_energy import object_head_loss
+
+        vae = self.vae
+        with torch.no_grad():
+            if vae.encodes_params:
+                z = vae.encode_params(g)
+            else:
+                mu, logvar = vae.encode(points)
+                z = vae.reparameterise(mu, logvar) if self.training else mu
+            g_dec = vae.usable(vae.denormalise(vae.decode_raw(z)))
+        return object_head_loss(vae, self.energy, self.train_pool.objects.get(oid), g_dec, g)
 
     def val_batches(self) -> Iterable[Any]:
         if self.val_pool is None:
@@ -79,4 +117,10 @@ class VAEModule(TrainModule):
     def validation_step(self, batch: Any, step: int) -> dict[str, float]:
         points, g = batch
         mu, _ = self.vae.encode(points)
-        return grasp_errors(self.vae.decode(mu), g)
+        out = grasp_errors(self.vae.decode(mu), g)
+        if self.vae.encodes_params:  # the precise latent: its own reconstruction, and the distilled encoder's error
+            mu_g = self.vae.encode_params(g)
+            out["latent_mse"] = float((mu - mu_g).square().mean())
+            out.update({f"precise_{k}": v for k, v in grasp_errors(self.vae.decode(mu_g), g).items()
+                        if k in ("param_l2", "translation_m", "rotation_rad", "joints_rad")})
+        return out

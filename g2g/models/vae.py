@@ -15,6 +15,12 @@ Loss (paper eq. 3, per batch mean)::
 ``g_hat`` in the mesh term is the de-normalised decoder output *before* clamping the joints (FK
 orthonormalises r6 itself), so joints outside their limits still get a gradient; :meth:`HandVAE.decode`
 returns the usable grasp: r6 made orthonormal (Gram-Schmidt) and joints clamped to the limits.
+
+Beyond the paper (issue 30, each off by default): ``latent_from = 'params'`` adds a deterministic encoder over
+the exact (normalised) grasp parameters whose output is the latent the decoder is trained from (same parameter and
+mesh losses; its KL becomes the mean term beta/2 |z|^2), and the point-cloud encoder's mean is distilled into it
+(``distill_weight`` x mean squared distance, the parameter latent held fixed); ``object_head`` adds a learned head
+after the decoder that sees the object (:mod:`g2g.models.object_head`).
 """
 
 from __future__ import annotations
@@ -73,6 +79,41 @@ class VAEConfig:
     logvar_range: tuple[float, float] = (-30.0, 20.0)
     """logvar is clamped into this range (keeps exp(logvar) finite)."""
 
+    latent_from: Literal["points", "params"] = "points"
+    """Where a grasp's latent comes from (issue 30, beyond the paper): 'points' = the point-cloud encoder (the
+    paper); 'params' = an autoencoder over the exact grasp parameters g (same decoder, same losses) gives the
+    latent, and the point-cloud encoder is distilled into it (so the hand can still be a source)."""
+
+    distill_weight: float = 1.0
+    """With latent_from = 'params': weight of the distillation loss, the mean squared distance of the point-cloud
+    encoder's mean to the parameter encoder's (held fixed) mean."""
+
+    object_head: bool = False
+    """A small learned head after the decoder that sees the object (the SDF and normals at the hand's contact
+    candidates) and corrects the decoded grasp, trained on the synthesis' penetration and contact-distance energies
+    (issue 30, beyond the paper; off: the decoder's grasp as it is)."""
+
+    object_head_hidden: list[int] = field(default_factory=lambda: [256, 256])
+    """Hidden layers of the object-aware head."""
+
+    object_head_batch: int = 32
+    """Grasps of one training object per step for the object-aware head."""
+
+    object_head_pen: float = 100.0
+    """Weight of the penetration energy (m, summed over points; the synthesis' w_pen) in the head's loss."""
+
+    object_head_dis: float = 10.0
+    """Weight of the contact-distance energy (m, summed over the grasp's nearest contact candidates) in the head's loss."""
+
+    object_head_contacts: int = 4
+    """Contact candidates per grasp pulled onto the surface by the contact-distance energy: those nearest it."""
+
+    def __post_init__(self) -> None:
+        from g2g.config import check_ranges
+
+        check_ranges(self, distill_weight=">=0", object_head_batch=">=1", object_head_pen=">=0",
+                     object_head_dis=">=0", object_head_contacts=">=1")
+
 
 _ACTIVATIONS: dict[str, type[nn.Module]] = {"leaky_relu": nn.LeakyReLU, "relu": nn.ReLU, "silu": nn.SiLU}
 
@@ -127,6 +168,20 @@ class HandVAE(nn.Module):
             raise ValueError("g_std must be positive")
         self.register_buffer("g_mean", mean.clone())
         self.register_buffer("g_std", std.clone())
+        # beyond the paper (issue 30); built after the paper's modules, so those initialise as before
+        self.param_encoder = _mlp([self.param_dim, *cfg.encoder_hidden, cfg.latent_dim], act) \
+            if cfg.latent_from == "params" else None
+        if cfg.object_head:
+            from g2g.models.object_head import ObjectHead
+
+            self.object_head = ObjectHead(self.param_dim, hand.num_contact_candidates, cfg.object_head_hidden, act)
+        else:
+            self.object_head = None
+
+    @property
+    def encodes_params(self) -> bool:
+        """Whether the latent of a known grasp comes from its parameters (latent_from = 'params')."""
+        return self.param_encoder is not None
 
     # ------------------------------------------------------------------ normalisation
 
@@ -147,6 +202,13 @@ class HandVAE(nn.Module):
         lo, hi = self.cfg.logvar_range
         return mu, logvar.clamp(lo, hi)
 
+    def encode_params(self, g: torch.Tensor) -> torch.Tensor:
+        """Grasps g (B, 9 + dof) -> their latents (B, latent_dim) by the parameter autoencoder (latent_from =
+        'params'). It is deterministic: a precise latent is the point, so nothing is sampled around it."""
+        if self.param_encoder is None:
+            raise ValueError("encode_params needs vae.latent_from = 'params'")
+        return self.param_encoder(self.normalise(g.to(self.g_mean)))
+
     @staticmethod
     def reparameterise(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
         """z = mu + exp(logvar / 2) * eps."""
@@ -156,9 +218,18 @@ class HandVAE(nn.Module):
         """z (B, latent_dim) -> (B, 9 + dof) in normalised units (for the loss)."""
         return self.decoder(z)
 
-    def decode(self, z: torch.Tensor) -> torch.Tensor:
-        """z (B, latent_dim) -> usable g (B, 9 + dof): r6 orthonormal (Gram-Schmidt), joints within limits."""
+    def decode(self, z: torch.Tensor, obj: Any = None) -> torch.Tensor:
+        """z (B, latent_dim) -> usable g (B, 9 + dof): r6 orthonormal (Gram-Schmidt), joints within limits.
+
+        With an object-aware head (vae.object_head) and the object given, the head corrects the decoded grasp
+        on that object first."""
         g = self.denormalise(self.decode_raw(z))
+        if obj is not None and self.object_head is not None:
+            g = self.object_head(self, obj, self.usable(g))
+        return self.usable(g)
+
+    def usable(self, g: torch.Tensor) -> torch.Tensor:
+        """g with r6 made orthonormal (Gram-Schmidt) and the joints clamped to the limits."""
         r6 = matrix_to_rot6d(rot6d_to_matrix(g[..., 3:9]))
         lim = self.hand.joint_limits.to(g.dtype)
         q = torch.clamp(g[..., 9:], lim[:, 0], lim[:, 1])
@@ -180,14 +251,23 @@ class HandVAE(nn.Module):
         cfg = self.cfg
         g = g.to(self.g_mean)
         mu, logvar = self.encode(points)
-        z = self.reparameterise(mu, logvar) if self.training else mu
+        distill = None
+        if self.param_encoder is not None:  # the parameter autoencoder; the point encoder learns its latent
+            z = self.encode_params(g)
+            distill = (mu - z.detach()).square().mean()
+            kl = 0.5 * z.square().sum(dim=-1).mean()  # the KL's mean term: keeps the latents' scale
+        else:
+            z = self.reparameterise(mu, logvar) if self.training else mu
+            kl = 0.5 * (mu.square() + logvar.exp() - 1.0 - logvar).sum(dim=-1).mean()
         raw = self.decode_raw(z)
         param = (raw - self.normalise(g)).square().mean(dim=-1).mean()
-        kl = 0.5 * (mu.square() + logvar.exp() - 1.0 - logvar).sum(dim=-1).mean()
         loss = cfg.beta * kl
         if cfg.param_loss:
             loss = loss + param
         metrics: dict[str, torch.Tensor] = {"param": param.detach(), "kl": kl.detach()}
+        if distill is not None:
+            loss = loss + cfg.distill_weight * distill
+            metrics["latent_mse"] = distill.detach()
         if cfg.mesh_loss or not self.training:
             with torch.set_grad_enabled(cfg.mesh_loss and torch.is_grad_enabled()):
                 v_hat = self.hand.mesh_vertices(self.denormalise(raw))

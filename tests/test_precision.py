@@ -1,0 +1,230 @@
+"""Issue 30's precision options at tiny size: the parameter autoencoder (precise target latents) and the distilled
+observation encoder, the object-aware head, and physics-guided sampling; each off by default."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import g2g.hands as H
+from g2g.models.pointnet import PointNetConfig
+from g2g.models.vae import HandVAE, VAEConfig, g_statistics
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+TINY_POINTNET = PointNetConfig(name="pointnet", channels=[16, 32])
+
+
+def tiny_cfg(**kw) -> VAEConfig:
+    return VAEConfig(encoder=TINY_POINTNET, latent_dim=16, encoder_hidden=[64], decoder_hidden=[128, 128], **kw)
+
+
+@pytest.fixture(scope="module")
+def hand() -> H.HandModel:
+    return H.load_hand("allegro")
+
+
+@pytest.fixture(scope="module")
+def scene(hand):
+    """Four allegro grasps facing a box (the synthesis' initial grasps) and the box."""
+    from g2g.data.config import SynthConfig
+    from g2g.data.synth import initial_grasps
+    from g2g.objects import load_object_set
+
+    obj = load_object_set("procedural", count=16).get("box_000")
+    g = initial_grasps(hand, obj, 4, SynthConfig(), torch.Generator().manual_seed(0))
+    return obj, g
+
+
+def _points(hand, g, n=64):
+    idx = torch.randperm(hand.num_surface_points, generator=torch.Generator().manual_seed(1))[:n]
+    with torch.no_grad():
+        return hand.surface_points(g)[:, idx].float()
+
+
+def _fit(vae, pts, g, steps, lr=2e-3):
+    torch.manual_seed(0)
+    opt = torch.optim.Adam(vae.parameters(), lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
+    vae.train()
+    for _ in range(steps):
+        loss, metrics = vae.loss(pts, g)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+    return vae.eval()
+
+
+def _latent_error(vae, pts, g) -> float:
+    """Mean squared distance of the point encoder's mean to the parameter encoder's: computed here, not by the VAE."""
+    with torch.no_grad():
+        return float((vae.encode(pts)[0] - vae.encode_params(g)).square().mean())
+
+
+def test_off_by_default_the_vae_is_the_papers(hand, scene):
+    _, g = scene
+    cfg = tiny_cfg()
+    assert cfg.latent_from == "points" and not cfg.object_head
+    torch.manual_seed(0)
+    paper = HandVAE(cfg, hand, *g_statistics(g))
+    torch.manual_seed(0)
+    both = HandVAE(tiny_cfg(latent_from="params", object_head=True), hand, *g_statistics(g))
+    assert paper.param_encoder is None and paper.object_head is None and not paper.encodes_params
+    extra = {k for k in both.state_dict() if k.startswith(("param_encoder.", "object_head."))}
+    assert set(both.state_dict()) - extra == set(paper.state_dict())
+    for k, v in paper.state_dict().items():  # built after the paper's modules: those initialise as before
+        assert torch.equal(v, both.state_dict()[k]), k
+    with pytest.raises(ValueError, match="latent_from"):
+        paper.encode_params(g)
+
+
+def test_parameter_autoencoder_round_trips_grasps_and_distillation_lowers_the_latent_error(hand, scene):
+    """Overfit four grasps: decode(encode_params(g)) within 1e-3 of g in every entry; the point encoder's latent
+    error falls by more than 10x with distillation and not at all without it (it then gets no gradient)."""
+    _, g = scene
+    pts = _points(hand, g)
+    torch.manual_seed(0)
+    vae = HandVAE(tiny_cfg(latent_from="params"), hand, *g_statistics(g))
+    before = _latent_error(vae, pts, g)
+    _fit(vae, pts, g, 400)
+    with torch.no_grad():
+        out = vae.decode(vae.encode_params(g))
+    err = float((out - g).abs().max())
+    assert err < 1e-3, err
+    after = _latent_error(vae, pts, g)
+    assert after < 0.1 * before, (before, after)
+    torch.manual_seed(0)
+    control = HandVAE(tiny_cfg(latent_from="params", distill_weight=0.0), hand, *g_statistics(g))
+    enc0 = {k: v.detach().clone() for k, v in control.named_parameters() if k.startswith(("encoder.", "to_latent."))}
+    _fit(control, pts, g, 30)
+    now = dict(control.named_parameters())
+    assert all(torch.equal(v, now[k]) for k, v in enc0.items())  # no distillation: the point encoder is untouched
+
+
+def _penetration(hand, obj, g) -> torch.Tensor:
+    """Depth (m) summed over the hand's surface points inside the object, from the object's SDF."""
+    with torch.no_grad():
+        return torch.relu(-obj.sdf(hand.surface_points(g).float())).sum(-1)
+
+
+def _pushed_in(scene, depth=0.05):
+    """The scene's grasps moved 5 cm along the palm normal (+z of the palm frame), into the box."""
+    from g2g.geometry import rot6d_to_matrix
+
+    _, g = scene
+    g = g.clone()
+    g[:, :3] += depth * rot6d_to_matrix(g[:, 3:9])[:, :, 2]
+    return g
+
+
+def test_object_aware_head_starts_as_identity_and_its_loss_pushes_a_penetrating_grasp_out(hand, scene):
+    from g2g.data.config import SynthConfig
+    from g2g.method.object_energy import ContactEnergy, object_head_loss
+
+    obj, _ = scene
+    g_in = _pushed_in(scene)
+    pen0 = _penetration(hand, obj, g_in)
+    assert (pen0 > 0.05).all(), pen0  # every grasp is inside the box
+    torch.manual_seed(0)
+    vae = HandVAE(tiny_cfg(object_head=True), hand, *g_statistics(g_in))
+    with torch.no_grad():
+        assert torch.allclose(vae.object_head(vae, obj, g_in), g_in, atol=1e-6)  # zero last layer: identity
+    c = vae.cfg
+    energy = ContactEnergy(vae.hand, SynthConfig(), c.object_head_pen, c.object_head_dis, c.object_head_contacts)
+    opt = torch.optim.Adam(vae.object_head.parameters(), lr=1e-3)
+    for _ in range(60):
+        # the worst case for the head: its mesh target is the penetrating grasp itself
+        loss, metrics = object_head_loss(vae, energy, obj, g_in, g_in)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        out = vae.usable(vae.object_head(vae, obj, g_in))
+    pen = _penetration(hand, obj, out)
+    assert (pen < 0.5 * pen0).all(), (pen0, pen)
+
+
+def test_guidance_lowers_the_energy_and_moves_samples_no_more_than_its_bound(hand, scene):
+    """Pure Brownian bridge (v = s = 0) through an untrained decoder centred on penetrating grasps: guiding the last
+    10 of 20 Euler-Maruyama steps lowers the mean contact energy, and every guided sample lies within
+    scale * 10 / 20 (RMS over latent dimensions) of its unguided twin (same noise): the stated bound."""
+    from g2g.bridge.samplers import EulerMaruyama, EulerMaruyamaConfig
+    from g2g.data.config import SynthConfig
+    from g2g.method.guidance import GuidanceConfig, energy_gradient
+    from g2g.method.object_energy import ContactEnergy
+
+    obj, _ = scene
+    g_in = _pushed_in(scene)[:1]
+    std = torch.cat([torch.full((3,), 0.03), torch.full((6,), 0.05), torch.full((hand.dof,), 0.1)])
+    torch.manual_seed(0)
+    vae = HandVAE(tiny_cfg(), hand, g_in[0], std).eval()
+    synth = SynthConfig()
+    gcfg = GuidanceConfig(steps=10, scale=1.0)
+    energy = ContactEnergy(vae.hand, synth, synth.w_pen, synth.w_dis, gcfg.num_contacts)
+    grad = energy_gradient(vae.decode, energy, obj)
+    zero = lambda t, z: torch.zeros_like(z)  # noqa: E731
+    sampler = EulerMaruyama(EulerMaruyamaConfig(steps=20))
+    z0 = torch.randn(32, 16, generator=torch.Generator().manual_seed(2))
+    plain, _ = sampler.sample(zero, zero, z0, 1.0, generator=torch.Generator().manual_seed(3))
+    guided, _ = sampler.sample(zero, zero, z0, 1.0, generator=torch.Generator().manual_seed(3), guide=grad,
+                               guide_steps=gcfg.steps, guide_scale=gcfg.scale)
+    with torch.no_grad():
+        e_plain = energy.terms(obj, vae.decode(plain))["total"]
+        e_guided = energy.terms(obj, vae.decode(guided))["total"]
+    assert e_guided.mean() < 0.9 * e_plain.mean(), (e_plain.mean(), e_guided.mean())
+    bound = gcfg.scale * gcfg.steps / 20
+    moved = (guided - plain).square().mean(-1).sqrt()
+    assert (moved <= bound + 1e-5).all() and moved.max() > 0.5 * bound
+    assert float((guided.mean(0) - plain.mean(0)).square().mean().sqrt()) <= bound  # the distribution's mean too
+    off, _ = sampler.sample(zero, zero, z0, 1.0, generator=torch.Generator().manual_seed(3), guide=grad, guide_steps=0)
+    assert torch.equal(off, plain)  # off: the sampler as before
+
+
+def test_all_three_options_train_and_translate_end_to_end(tmp_path):
+    """A tiny human -> allegro run with the parameter latent, the object-aware head and guidance: the target
+    latents the bridge learns are the parameter encoder's, the head is trained (it moved from zero) and is applied
+    on the query's object, guidance changes the translations, and everything stays finite and within limits."""
+    import dataclasses
+
+    import numpy as np
+
+    from g2g.config import load_config
+    from g2g.data.observe import observe
+    from g2g.experiment import ExperimentConfig
+    from g2g.method import runs
+    from g2g.method.coupling import encode_params_mean
+    from g2g.method.translators import load_translator
+    from g2g.objects import load_object_set
+    from g2g.translator import TranslationQuery
+    from test_method_pipeline import fake_dataset, tiny_overrides
+
+    root, out = tmp_path / "data", tmp_path / "runs"
+    fake_dataset(root)
+    on = ["vae.latent_from=\"params\"", "vae.object_head=true", "vae.object_head_batch=4", "vae.object_head_hidden=[32]"]
+    cfg = load_config(ExperimentConfig, None, tiny_overrides(root, out) + on)
+    runs.train_vae(cfg, "source")
+    summary = runs.train_vae(cfg, "target")
+    assert np.isfinite(summary["val"]["latent_mse"]) and np.isfinite(summary["val"]["precise_param_l2"])
+    runs.train_objects(cfg)
+    runs.train_latent_stage(cfg, "bridge")
+    tr = load_translator(out / "bridge")
+    vae = tr.parts["tgt_vae"]
+    assert vae.encodes_params and float(vae.object_head.net[-1].weight.abs().sum()) > 0
+    # the bridge's target standardiser was fitted on parameter latents: their standardised mean is ~0
+    from g2g.method.grasp_pool import HandGraspPool
+
+    pool = HandGraspPool(root, tr.target_hand, load_object_set(cfg.objects), "train")
+    z = tr.parts["tgt_std"](encode_params_mean(vae, torch.as_tensor(pool.all_g())))
+    assert float(z.mean(0).abs().max()) < 1e-3
+    objects = load_object_set(cfg.objects)
+    oid = objects.test_ids()[0]
+    obj = objects.get(oid)
+    g = torch.as_tensor(np.load(root / "grasps" / "human" / f"{oid}.npz")["g"][:3])
+    query = TranslationQuery(oid, obj, observe(tr.source_hand, obj, g, cfg.loader.observation, seed=0), g)
+    plain = tr.translate(query, num_samples=2, generator=torch.Generator().manual_seed(0)).g
+    tr.configure_guidance(dataclasses.replace(cfg.guidance, steps=2), cfg.data)
+    guided = tr.translate(query, num_samples=2, generator=torch.Generator().manual_seed(0)).g
+    assert torch.isfinite(guided).all() and not torch.equal(guided, plain)
+    flat = guided.reshape(-1, guided.shape[-1]).double()
+    assert bool(tr.target_hand.joints_within_limits(flat).all())

@@ -226,8 +226,22 @@ def physics_test(hand: Any, obj: Any, g: torch.Tensor, pcfg: Any) -> list[Any]:
 # ----------------------------------------------------------------------------- one (hand, object)
 
 _DEVICE_COPIES: "weakref.WeakKeyDictionary[Any, Any]" = weakref.WeakKeyDictionary()
-"""hand -> its copy on the synthesis device (kept here: nothing is set on a HandModel from outside)."""
+"""hand -> {device: its copy there} (kept here: nothing is set on a HandModel from outside)."""
 
+
+
+def hand_on_device(hand: Any, device: Any) -> Any:
+    """``hand`` where it already is on ``device``, else its copy there (made once per hand and device; HandModel.to
+    moves in place, so the caller's model is never moved)."""
+    import copy
+
+    device = torch.device(device)
+    if getattr(hand, "device", None) == device or not hasattr(hand, "to"):
+        return hand
+    copies = _DEVICE_COPIES.setdefault(hand, {})
+    if str(device) not in copies:
+        copies[str(device)] = copy.deepcopy(hand).to(device)
+    return copies[str(device)]
 
 
 def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", object_set: str = "",
@@ -247,14 +261,8 @@ def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", obje
     t0 = time.perf_counter()
     c0 = time.process_time()
     fast = fast_obj if fast_obj is not None else FastSDFObject(obj, cfg.sdf_grid)
-    hand_d = hand
-    if device.type != "cpu":  # HandModel.to moves in place: the optimiser gets its own copy
-        import copy
-
-        hand_d = _DEVICE_COPIES.get(hand)
-        if hand_d is None or getattr(hand_d, "device", None) != device:
-            hand_d = copy.deepcopy(hand).to(device)
-            _DEVICE_COPIES[hand] = hand_d
+    hand_d = hand_on_device(hand, device)
+    if device.type != "cpu":
         if getattr(fast, "grid", None) is not None:
             fast.grid.to(device)
     if physics is None and physics_config is None:

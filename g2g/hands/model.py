@@ -383,7 +383,7 @@ class HandModel(torch.nn.Module):
         """(..., L, 4, 4) pose of every link (in link_names order) in the object frame. Always in the hand's own
         precision, also inside a bf16 autocast region (a training step on a GPU): poses in bf16 are off by
         millimetres, and pytorch-kinematics' FK writes its results into float tensors."""
-        with torch.autocast(device_type=g.device.type, enabled=False):
+        with _no_autocast(g.device.type):
             return self._link_pose_tensor(self._full_precision(g))
 
     def _full_precision(self, g: torch.Tensor) -> torch.Tensor:
@@ -419,7 +419,7 @@ class HandModel(torch.nn.Module):
         return runs if len({r[0] for r in runs}) == len(runs) else None
 
     def _points(self, g: torch.Tensor, local: torch.Tensor, link: torch.Tensor, normals: torch.Tensor | None = None, kind: str = ""):
-        with torch.autocast(device_type=g.device.type, enabled=False):  # full precision (link_pose_tensor)
+        with _no_autocast(g.device.type):  # full precision (link_pose_tensor)
             return self._points_fp(self._full_precision(g), local, link, normals, kind)
 
     def _points_fp(self, g: torch.Tensor, local: torch.Tensor, link: torch.Tensor, normals: torch.Tensor | None, kind: str):
@@ -569,3 +569,12 @@ class HandModel(torch.nn.Module):
             "source_urdf": str(self.source_urdf_path),
             "spec": str(self.spec.path),
         }
+
+
+def _no_autocast(device_type: str) -> Any:
+    """Autocast switched off on ``device_type``; nothing to switch off where there is no autocast (e.g. meta)."""
+    import contextlib
+
+    if torch.amp.is_autocast_available(device_type):
+        return torch.autocast(device_type=device_type, enabled=False)
+    return contextlib.nullcontext()

@@ -47,14 +47,18 @@ def nearest_contacts(hand: Any, obj: Any, g: torch.Tensor, k: int) -> torch.Tens
 
 def refine_grasps(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth_cfg: Any,
                   device: Any = "cpu") -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """(refined grasps (B, 9+dof) on the CPU, {'before', 'after'}: (B,) total energies)."""
+    """(refined grasps (B, 9+dof) on the CPU, {'before', 'after'}: (B,) total energies).
+
+    Everything runs on ``device``: the grasps, the energy context and the hand (its copy there, when the caller's
+    hand is elsewhere: the translator's hand stays on the CPU while refinement runs on a GPU)."""
     from g2g.data.energy import grasp_energy, make_context
-    from g2g.data.synth import rms_normalised_step
+    from g2g.data.synth import hand_on_device, rms_normalised_step
 
     device = torch.device(device)
     g = g.detach().to(device=device, dtype=torch.float32)
     if cfg.steps == 0 or len(g) == 0:
         return g.cpu(), {}
+    hand = hand_on_device(hand, device)
     ctx = make_context(hand, obj, synth_cfg, device)
     idx = nearest_contacts(hand, obj, g, cfg.num_contacts)
     scale = torch.ones(g.shape[1], device=device)

@@ -250,7 +250,8 @@ def cmd_translate(args: argparse.Namespace) -> int:
         return translate_command(args.run, args.obs, args.out, samples=args.samples, steps=args.steps,
                                  physics=args.physics, device=args.device, seed=args.seed, rerun=args.rerun,
                                  pretrained=(args.source, args.target) if args.pretrained else None,
-                                 pretrained_dir=args.pretrained_dir, refine_steps=args.refine_steps)
+                                 pretrained_dir=args.pretrained_dir, refine_steps=args.refine_steps,
+                                 guidance_steps=args.guidance_steps)
     except (TranslateError, RunError, PretrainedError) as err:
         raise CLIError(str(err)) from None
 
@@ -527,6 +528,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=1, help="target grasps per source grasp (default 1)")
     p.add_argument("--steps", type=int, default=None, help="integration steps (default: the run's sampler)")
     p.add_argument("--physics", action="store_true", help="also run the six-push test (needs object_id in the file)")
+    p.add_argument("--guidance-steps", type=int, default=0, metavar="K",
+                   help="physics-guided sampling (beyond the paper): the last K sampler steps follow the penetration "
+                        "and contact-distance energy through the decoder (needs the object; default 0 = off)")
     p.add_argument("--refine-steps", type=int, default=0, metavar="N",
                    help="tighten each translated grasp on the object with N gradient steps (beyond the paper; "
                         "needs object_id in the file; default 0: off)")

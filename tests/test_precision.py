@@ -228,3 +228,43 @@ def test_all_three_options_train_and_translate_end_to_end(tmp_path):
     assert torch.isfinite(guided).all() and not torch.equal(guided, plain)
     flat = guided.reshape(-1, guided.shape[-1]).double()
     assert bool(tr.target_hand.joints_within_limits(flat).all())
+
+
+def test_translate_guidance_steps_on_a_pretrained_pair(tmp_path):
+    """`g2g translate --pretrained --guidance-steps K` guides the shipped bridge (no retraining): same seed, other
+    grasps than unguided, lower mean contact energy; a bad value is one line."""
+    import json
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    from g2g.data.observe import observe
+    from g2g.method import pretrained as pt
+    from g2g.method.cli import TranslateError, translate_command
+    from g2g.method.object_energy import ContactEnergy
+    from g2g.objects import load_object_set, object_set_from_table
+
+    if ("human", "allegro") not in pt.available_pairs():
+        pytest.skip("no committed human -> allegro package")
+    cfg = pt.pretrained_config("human", "allegro")
+    probe = np.load(pt.package_dir() / pt.resolve("human", "allegro")["probe"])
+    table = json.loads(str(probe["object_set"]))
+    objects = load_object_set(object_set_from_table(table))
+    oid = str(probe["object_id"][0])
+    g = torch.as_tensor(probe["g"][probe["object_id"] == oid])
+    obs = observe(H.load_hand("human"), objects.get(oid), g, cfg.loader.observation, seed=0)
+    path = tmp_path / "obs.npz"
+    np.savez(path, hand_points=obs.hand_points.numpy(), object_points=obs.object_points.numpy(),
+             source_hand=np.array("human"), object_id=np.array(oid), object_set=np.array(json.dumps(table)))
+    outs = {}
+    for k in (0, 10):
+        assert translate_command(None, path, tmp_path / f"out{k}.npz", pretrained=("human", "allegro"),
+                                 guidance_steps=k, device="cpu") == 0
+        outs[k] = torch.as_tensor(np.load(tmp_path / f"out{k}.npz")["g"]).reshape(len(g), -1)
+    energy = ContactEnergy(H.load_hand("allegro"), cfg.data, cfg.data.w_pen, cfg.data.w_dis, 4)
+    with torch.no_grad():
+        e = {k: float(energy.terms(objects.get(oid), v)["total"].mean()) for k, v in outs.items()}
+    assert not torch.equal(outs[0], outs[10]) and e[10] < e[0], e
+    with pytest.raises(TranslateError, match="--guidance-steps must be >= 0"):
+        translate_command(None, path, tmp_path / "bad.npz", pretrained=("human", "allegro"), guidance_steps=-1)

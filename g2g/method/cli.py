@@ -118,7 +118,7 @@ def read_observation(path: str | Path, cfg: Any, source_hand: str) -> dict[str, 
 def translate_command(run: str | Path | None, obs_path: str | Path, out: str | Path, samples: int = 1,
                       steps: int | None = None, physics: bool = False, device: str = "auto", seed: int = 0,
                       rerun: str | Path | None = None, pretrained: tuple[str | None, str] | None = None,
-                      pretrained_dir: str | Path | None = None, refine_steps: int = 0) -> int:
+                      pretrained_dir: str | Path | None = None, refine_steps: int = 0, guidance_steps: int = 0) -> int:
     """Translate the grasps of an observation file; write (B, K, 9 + dof) target grasps and, optionally, physics.
 
     The model is a trained run folder (``run``) or a pretrained pair ``(source or None, target)`` (source
@@ -134,6 +134,8 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         raise TranslateError(f"--steps must be >= 1, got {steps}")
     if refine_steps < 0:
         raise TranslateError(f"--refine-steps must be >= 0, got {refine_steps}")
+    if guidance_steps < 0:
+        raise TranslateError(f"--guidance-steps must be >= 0, got {guidance_steps}")
     if (run is None) == (pretrained is None):
         raise TranslateError("give either --run RUN or --pretrained --target HAND")
     dev = resolve_device(device)
@@ -158,7 +160,19 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
     ocfg = cfg.loader.observation
     anchors, counts = contact_anchors(objp, obs["hand_points"], ocfg.anchor_threshold, ocfg.num_anchors)
     observation = Observation(obs["hand_points"], obs["object_points"], anchors, counts)
-    objects, obj = _observed_object(obs, cfg, obs_path, needed=physics or bool(rerun) or bool(refine_steps))
+    objects, obj = _observed_object(obs, cfg, obs_path, needed=physics or bool(rerun) or bool(refine_steps)
+                                    or bool(guidance_steps))
+    if guidance_steps:  # beyond the paper: physics-guided sampling (g2g.method.guidance)
+        import dataclasses
+
+        if obj is None:
+            raise TranslateError(f"--guidance-steps needs an object_id of the run's object set (or of the file's "
+                                 f"object_set) in {obs_path}")
+        from g2g.method.translators import BridgeTranslator
+
+        if not isinstance(translator, BridgeTranslator):
+            raise TranslateError("--guidance-steps guides a bridge's sampler; this run is not a bridge")
+        translator.configure_guidance(dataclasses.replace(cfg.guidance, steps=guidance_steps), cfg.data)
     if refine_steps and obj is None:
         raise TranslateError(f"--refine-steps needs an object_id of the run's object set (or of the file's object_set) in {obs_path}")
     if physics and obj is None:

@@ -92,3 +92,26 @@ def test_rows_of_a_column_are_different_experiments(table: int, smoke: bool, tmp
         seen = finals.setdefault(p.run.column, {})
         assert final.hash not in seen, f"{p.run.name} repeats {seen.get(final.hash)}"
         seen[final.hash] = p.run.name
+
+
+@pytest.mark.parametrize("smoke", [False, True])
+def test_precision_sweep_validates_rows_differ_and_todays_row_is_the_shipped_one(smoke: bool, tmp_path: Path) -> None:
+    """sweeps/precision.toml (issue 30): every run validates, no two rows of a column are one experiment, and its
+    'pose' row is today's: every stage of it is the pretrained sweep's (nothing retrained for the baseline row)."""
+    from g2g.experiments.runner import plan_sweep
+
+    validate_sweep(SWEEPS / "precision.toml", smoke=smoke)
+    s = parse_sweep(SWEEPS / "precision.toml", smoke=smoke)
+    plans = plan_sweep(s, s.runs, tmp_path)
+    finals: dict[str, set[str]] = {}
+    for p in plans:
+        final = [n for n in p.nodes if n.kind == s.target][-1]
+        assert final.hash not in finals.setdefault(p.run.column, set()), p.run.name
+        finals[p.run.column].add(final.hash)
+    if not smoke:
+        assert [r for r, _ in s.rows] == ["pose", "precise-pose", "precise-gwh", "object_head", "guidance", "all"]
+        shipped = parse_sweep(SWEEPS / "pretrained.toml")
+        ours = {p.run.column: {n.hash for n in p.nodes} for p in plan_sweep(shipped, shipped.runs, tmp_path)}
+        for p in plans:
+            if p.run.name.startswith("pose."):
+                assert {n.hash for n in p.nodes} == ours[p.run.column], p.run.name

@@ -245,7 +245,8 @@ def cmd_translate(args: argparse.Namespace) -> int:
         return translate_command(args.run, args.obs, args.out, samples=args.samples, steps=args.steps,
                                  physics=args.physics, device=args.device, seed=args.seed, rerun=args.rerun,
                                  pretrained=(args.source, args.target) if args.pretrained else None,
-                                 pretrained_dir=args.pretrained_dir, refine_steps=args.refine_steps)
+                                 pretrained_dir=args.pretrained_dir, refine_steps=args.refine_steps,
+                                 guidance_steps=args.guidance_steps)
     except (TranslateError, RunError, PretrainedError) as err:
         raise CLIError(str(err)) from None
 
@@ -278,6 +279,17 @@ def cmd_pretrained_build(args: argparse.Namespace) -> int:
     try:
         return build_command(args.file, args.dir, smoke=args.smoke, root=args.out, workers=args.workers)
     except (PretrainedError, RunError) as err:
+        raise CLIError(str(err)) from None
+
+
+def cmd_pretrained_check(args: argparse.Namespace) -> int:
+    from g2g.method.pretrained import PretrainedError, check_command
+
+    if args.physics_workers is not None and args.physics_workers < 1:
+        raise CLIError(f"g2g pretrained check: --physics-workers must be >= 1, got {args.physics_workers}")
+    try:
+        return check_command(args.source, args.target, args.dir, json_out=args.json, workers=args.physics_workers)
+    except PretrainedError as err:
         raise CLIError(str(err)) from None
 
 
@@ -503,6 +515,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=1, help="target grasps per source grasp (default 1)")
     p.add_argument("--steps", type=int, default=None, help="integration steps (default: the run's sampler)")
     p.add_argument("--physics", action="store_true", help="also run the six-push test (needs object_id in the file)")
+    p.add_argument("--guidance-steps", type=int, default=0, metavar="K",
+                   help="physics-guided sampling (beyond the paper): the last K sampler steps follow the penetration "
+                        "and contact-distance energy through the decoder (needs the object; default 0 = off)")
     p.add_argument("--refine-steps", type=int, default=0, metavar="N",
                    help="tighten each translated grasp on the object with N gradient steps (beyond the paper; "
                         "needs object_id in the file; default 0: off)")
@@ -533,6 +548,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="runs root (default $G2G_RUNS or ./runs)")
     p.add_argument("--workers", type=int, default=1, help="stages run in parallel worker processes (default 1)")
     p.set_defaults(func=cmd_pretrained_build)
+    p = pretrained.add_parser("check", help="translate each pair's held-out probe (unrefined, seed 0) and judge it")
+    p.add_argument("--source", default=None, help="only the pairs from this hand")
+    p.add_argument("--target", default=None, help="only the pairs to this hand")
+    p.add_argument("--dir", type=Path, default=None, help="package folder (default $G2G_PRETRAINED or g2g/pretrained/)")
+    p.add_argument("--json", action="store_true",
+                   help="one JSON object per pair: source, target, grasps, success, strict_success (counts)")
+    p.add_argument("--physics-workers", type=int, default=None, help="physics test processes (default: physics.workers)")
+    p.set_defaults(func=cmd_pretrained_check)
 
     p = sub.add_parser("sweep", help="run a sweep file (sweeps/*.toml): shared stages once, resumable")
     p.add_argument("file", type=Path, help="sweep file, e.g. sweeps/table2.toml")

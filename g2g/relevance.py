@@ -247,5 +247,14 @@ def field_paths(cls: type, prefix: str = "", _open: tuple[type, ...] = ()) -> di
 
 def undeclared(cls: type, known: set[str]) -> list[str]:
     """Field paths of ``cls`` that neither existed in ``known`` (the fields of record, which hash as result
-    fields) nor declare their relevance: a new field must say how it hashes."""
-    return sorted(p for p, f in field_paths(cls).items() if p not in known and not is_declared(f))
+    fields) nor declare their relevance: a new field must say how it hashes. The fields of a new table that is
+    declared as a whole (``guidance: GuidanceConfig = relevant(..., irrelevant_when=...)``) hash as result fields
+    within it unless they declare otherwise."""
+    paths = field_paths(cls)
+    declared = {p for p, f in paths.items() if is_declared(f)}
+
+    def covered(path: str) -> bool:  # the fields of a new table declared as a whole hash as result fields
+        parts = path.replace("[", ".[").split(".")
+        return any(".".join(parts[:i]).replace(".[", "[") in declared for i in range(1, len(parts)))
+
+    return sorted(p for p in paths if p not in known and p not in declared and not covered(p))

@@ -59,7 +59,7 @@ SPECS: dict[str, StageSpec] = {
     "fit_baseline": StageSpec(("method", "baseline", "seed", "source_hand", "target_hand")),
     "translate": StageSpec(("method", "bridge.sampler", "diffusion.sampler", "diffusion.steps", "eval.split",
                             "eval.source_grasps", "eval.source_success_only", "eval.samples_per_grasp",
-                            "eval.max_objects", "eval.seed", "seed", "objects", "refine")),
+                            "eval.max_objects", "eval.seed", "seed", "objects", "refine", "guidance")),
     "eval": StageSpec(("eval", "physics", "target_hand", "source_hand", "objects"),
                       exclude=("eval.oracle", "eval.physics_workers", "physics.workers")),
     "oracle": StageSpec(("eval", "physics", "target_hand", "source_hand", "objects"),

@@ -272,7 +272,8 @@ def cmd_pretrained_export(args: argparse.Namespace) -> int:
 
 
 def cmd_pretrained_build(args: argparse.Namespace) -> int:
-    from g2g.method.pretrained import PretrainedError, build_command
+    from g2g.experiments.pretrained import build_command
+    from g2g.method.pretrained import PretrainedError
     from g2g.method.runs import RunError
 
     try:
@@ -367,7 +368,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
         return 0
     return eval_command(cfg, run=args.run, grasps=args.grasps, source_grasps=args.source_grasps,
                         source_hand=args.source_hand, target_hand=args.target_hand, out=args.out,
-                        oracle=args.oracle, json_out=args.json, rerun=args.rerun)
+                        oracle=args.oracle, json_out=args.json, rerun=_rerun_logger() if args.rerun else None)
+
+
+def _rerun_logger() -> Any:
+    from g2g.viz.rerun_log import log_translations
+
+    return log_translations
 
 
 def cmd_refine(args: argparse.Namespace) -> int:

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import torch
 
-from g2g.grasp.bench import perturbed_pair
+from g2g.bench.hull_iou import perturbed_pair
 from g2g.grasp.hull import build_hull, empty_hull
 from g2g.grasp.iou import iou_uniform
 from g2g.grasp.iou6 import HullSampler, IoU6Config, _Tester, iou6, paired_iou6

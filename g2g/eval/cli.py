@@ -11,7 +11,7 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from g2g.eval.evaluate import EvalError, EvalResult
 
@@ -37,8 +37,13 @@ def format_metrics(result: EvalResult, oracle: EvalResult | None = None) -> str:
 
 def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, source_grasps: Path | None = None,
                  source_hand: str | None = None, target_hand: str | None = None, out: Path | None = None,
-                 oracle: bool | None = None, json_out: bool = False, rerun: bool = False) -> int:
-    """Score a run's translations (or a grasps file against its source grasps) with every metric."""
+                 oracle: bool | None = None, json_out: bool = False,
+                 rerun: Callable[..., Path] | None = None) -> int:
+    """Score a run's translations (or a grasps file against its source grasps) with every metric.
+
+    ``rerun``: a logger ``(translations, rrd, objects=, records=) -> rrd path`` (the viewer's
+    :func:`g2g.viz.rerun_log.log_translations`, given by the CLI, which sits above both rooms).
+    """
     from g2g.eval.evaluate import (evaluate, evaluation_objects, oracle_translations, pair_grasps_files,
                                    read_translations, write_outputs)
     from g2g.objects import load_object_set
@@ -79,15 +84,14 @@ def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, 
         else:
             oracle_result = evaluate(ecfg, cfg.physics, src, tgt, objects, o_items)
             paths.update({f"oracle_{k}": v for k, v in write_outputs(oracle_result, out, ecfg.records, "oracle").items()})
-    if rerun:
+    if rerun is not None:
         from g2g.eval.evaluate import write_translations
-        from g2g.viz.rerun_log import log_translations
 
         folder = Path(run) / "translations" if run is not None else out / "translations"
         if run is None:
             for it in items:
                 write_translations(folder, it, src, tgt)
-        rrd = log_translations(folder, out / "translations.rrd", objects=objects, records=paths.get("records_file"))
+        rrd = rerun(folder, out / "translations.rrd", objects=objects, records=paths.get("records_file"))
         print(f"rerun recording: {rrd}", file=sys.stderr)
     if json_out:
         data = result.to_json()

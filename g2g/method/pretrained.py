@@ -451,22 +451,3 @@ def list_command(folder: str | os.PathLike | None = None, json_out: bool = False
         print(line)
     return 0
 
-
-def build_command(sweep_file: str | os.PathLike, folder: str | os.PathLike | None = None, smoke: bool = False,
-                  root: str | os.PathLike | None = None, workers: int = 1, note: str = "") -> int:
-    """``g2g pretrained build SWEEP``: run the sweep (resumable), then export every bridge run it made."""
-    from g2g.experiments.runner import default_root, run_sweep, sweep_dir
-    from g2g.experiments.sweep import parse_sweep
-
-    sweep = parse_sweep(sweep_file, smoke=smoke)
-    runs = sweep.only([])
-    out_root = Path(root) if root else default_root()
-    outcome = run_sweep(sweep, runs, out_root, workers=workers)
-    if not outcome.ok:
-        print(f"g2g pretrained build: {len(runs) - len(outcome.runs_done)} runs did not finish; nothing exported "
-              "(run the same command again to resume)")
-        return 1
-    base = sweep_dir(sweep, out_root)
-    for r in runs:
-        export_run(base / r.name, folder, note=note or f"{Path(sweep_file).name}:{r.name}")
-    return 0

@@ -1,4 +1,4 @@
-"""Benchmark of the hull IoU estimators on synthetic grasps: ``python -m g2g.grasp.bench [--device cuda]``.
+"""Benchmark of the hull IoU estimators on synthetic grasps: ``g2g bench hull_iou [--json] [--device cuda]``.
 
 Synthetic grasps: 2-5 finger patches of contacts on a 10 x 8 x 6 cm ellipsoid
 (outward normals), up to 64 contacts, mu = 0.9, 4 edges, torque / 0.05 m.
@@ -18,6 +18,7 @@ import time
 import numpy as np
 import torch
 
+from g2g.bench import benchmark
 from g2g.grasp.iou import halfspaces_to_padded, hull_bounds, iou_uniform, membership, pairwise_iou_loop, pairwise_iou_mc
 from g2g.grasp.wrench import wrench_hulls, wrench_set
 
@@ -80,8 +81,10 @@ def _sync(device):
         torch.cuda.synchronize()
 
 
-def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@benchmark("hull_iou", "hull IoU estimators on synthetic grasps: 3-D pairwise MC vs loop, 6-D inside vs box sampling")
+def main(argv: list[str] | None = None) -> dict:
+    """The figures of the module docstring, as a dict (also printed as JSON)."""
+    ap = argparse.ArgumentParser(prog="g2g bench hull_iou", description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     ap.add_argument("--grasps", type=int, default=256)
@@ -90,7 +93,6 @@ def main(argv=None) -> dict:
     ap.add_argument("--pairs6d", type=int, default=3)
     ap.add_argument("--seeds6d", type=int, default=4)
     ap.add_argument("--box-samples", type=int, default=2_000_000)
-    ap.add_argument("--out", default="")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     dev = args.device
@@ -154,11 +156,7 @@ def main(argv=None) -> dict:
             row["box_seconds"] = (time.perf_counter() - t) / 2
         rows.append(row)
     out["iou6d"] = rows
-    text = json.dumps(out, indent=1)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as fh:
-            fh.write(text)
+    print(json.dumps(out, indent=1))
     return out
 
 

@@ -37,7 +37,7 @@ class BridgeConfig:
     ot_reg_from_sigma: bool = False
     """With ot.method = 'sinkhorn': use the entropic regulariser that [SF]²M's bridge implies, 2σ² (torchcfm's
     choice), instead of ot.reg. The exact solver ignores it."""
-    backbone: Any = component("backbone", "uvit")
+    backbone: Any = component("bridge_net", "uvit")
     """Network of v_θ and s_θ (registry kind 'backbone': 'uvit' as in the paper, 'mlp' for fast CPU presets)."""
     shared_trunk: bool = False
     """One backbone with two heads for v_θ and s_θ instead of two networks (the paper: two)."""
@@ -55,7 +55,7 @@ class BridgeConfig:
 class DiffusionBaselineConfig(DiffusionConfig):
     """The diffusion baseline: schedule and sampler (below) and its network."""
 
-    backbone: Any = component("backbone", "uvit")
+    backbone: Any = component("bridge_net", "uvit")
     """Network of ε_θ (same family as the bridge's)."""
 
 

@@ -20,14 +20,22 @@ from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any, Callable
 
-KINDS: tuple[str, ...] = ("hand", "object_set", "cost", "backbone", "sampler", "baseline", "metric", "physics_engine")
+KINDS: tuple[str, ...] = ("hand", "object_set", "cost", "point_encoder", "bridge_net", "sampler", "baseline", "metric",
+                          "physics_engine")
+
+# Kinds that were split or renamed -> what to use instead (a plugin registering the old kind is told).
+_RENAMED_KINDS: dict[str, str] = {
+    "backbone": "point_encoder (hand point-cloud encoders, [vae.encoder]) or bridge_net (bridge networks, "
+                "[bridge.backbone] / [diffusion.backbone])",
+}
 
 # Package whose modules are imported to discover the built-ins of each kind.
 _BUILTIN_PACKAGES: dict[str, str] = {
     "hand": "g2g.hands",
     "object_set": "g2g.objects",
     "cost": "g2g.costs",
-    "backbone": "g2g.models",
+    "point_encoder": "g2g.models",
+    "bridge_net": "g2g.models",
     "sampler": "g2g.bridge",
     "baseline": "g2g.baselines",
     "metric": "g2g.eval",
@@ -67,6 +75,8 @@ def _first_doc_line(obj: Any) -> str:
 
 
 def _check_kind(kind: str) -> None:
+    if kind in _RENAMED_KINDS and kind not in _entries:
+        raise RegistryError(f"registry kind {kind!r} was split: use {_RENAMED_KINDS[kind]}")
     if kind not in _entries:
         raise RegistryError(f"unknown registry kind {kind!r}{suggest(kind, KINDS)}; known: {', '.join(KINDS)}")
 

@@ -138,10 +138,10 @@ def test_mlp_bridge() -> None:
 
 
 def test_registered_and_built_from_config() -> None:
-    assert {"uvit", "mlp"} <= set(registry.names("backbone"))
+    assert {"uvit", "mlp"} <= set(registry.names("bridge_net"))
     t, z, cond = inputs()
     for cfg in (tiny_uvit(name="uvit"), MLPBridgeConfig(name="mlp", hidden=16, blocks=1, time_dim=8)):
-        net = registry.build("backbone", cfg, latent_dim=Z, object_global_dim=DG, object_local_dim=DL, num_anchors=K, num_outputs=2)
+        net = registry.build("bridge_net", cfg, latent_dim=Z, object_global_dim=DG, object_local_dim=DL, num_anchors=K, num_outputs=2)
         assert net(t, z, cond).shape == (3, 2, Z)
 
 

@@ -81,7 +81,7 @@ def test_encoders_shapes_permutation_invariance_and_gradients() -> None:
     assert PVCNNEncoder(TINY).out_dim == 8 + 32 + 16 + 8
 
 
-def test_registered_as_backbones() -> None:
-    assert {"pvcnn", "pointnet"} <= set(registry.names("backbone"))
-    enc = registry.build("backbone", PointNetConfig(name="pointnet", channels=[8, 12]))
+def test_registered_as_point_encoders() -> None:
+    assert {"pvcnn", "pointnet"} <= set(registry.names("point_encoder"))
+    enc = registry.build("point_encoder", PointNetConfig(name="pointnet", channels=[8, 12]))
     assert enc.out_dim == 12

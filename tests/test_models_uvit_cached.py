@@ -101,7 +101,7 @@ def test_sampler_through_drift_fns_runs_context_once_and_matches_plain_calls() -
 
 
 def test_registered() -> None:
-    cfg = make_component_config("backbone", "uvit_cached")
+    cfg = make_component_config("bridge_net", "uvit_cached")
     assert (cfg.depth, cfg.dim, cfg.heads) == (12, 512, 8)  # the paper's sizes by default
-    net = registry.build("backbone", tiny(), latent_dim=Z, object_global_dim=DG, object_local_dim=DL, num_anchors=K)
+    net = registry.build("bridge_net", tiny(), latent_dim=Z, object_global_dim=DG, object_local_dim=DL, num_anchors=K)
     assert isinstance(net, CachedUViT)

@@ -123,7 +123,7 @@ def test_activation_checkpointing_gives_the_same_gradients(cls, cfg_cls) -> None
 def test_registered_and_samples_through_bridge_nets() -> None:
     torch.manual_seed(0)
     _, _, cond = grouped_inputs((4,))
-    assert isinstance(make_component_config("backbone", "uvit_shared"), SharedUViTConfig)
+    assert isinstance(make_component_config("bridge_net", "uvit_shared"), SharedUViTConfig)
     cfg = tiny(depth=2)
     nets = BridgeNets(cfg, latent_dim=Z, object_global_dim=DG, object_local_dim=DL, num_anchors=K).eval()
     scfg = make_component_config("sampler", "euler_maruyama")

@@ -37,15 +37,18 @@ def test_unknown_name_suggests_closest() -> None:
 
 
 def test_conflicting_registration_rejected() -> None:
-    @registry.register("backbone", "test_conflict")
+    @registry.register("cost", "test_conflict")
     class A:
         """a"""
 
-    with pytest.raises(RegistryError, match="already registered"):
+    try:
+        with pytest.raises(RegistryError, match="already registered"):
 
-        @registry.register("backbone", "test_conflict")
-        class B:
-            """b"""
+            @registry.register("cost", "test_conflict")
+            class B:
+                """b"""
+    finally:  # tests that build every cost must not meet this one
+        registry._entries["cost"].pop("test_conflict", None)
 
 
 def test_builtin_kinds_discoverable() -> None:

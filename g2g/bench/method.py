@@ -74,7 +74,7 @@ def sizes_from_args(args: argparse.Namespace, backbones: list[str]) -> NetSizes:
         from g2g.config import make_component_config
 
         base = sizes.backbone if sizes.backbone is not None and hasattr(sizes.backbone, "depth") else \
-            make_component_config("backbone", backbones[0])
+            make_component_config("bridge_net", backbones[0])
         sizes = dataclasses.replace(sizes, backbone=dataclasses.replace(base, **fields))
     return sizes
 
@@ -83,7 +83,7 @@ def paper_nets(device: torch.device, sizes: NetSizes = NetSizes(), backbone: str
     from g2g.config import make_component_config
     from g2g.method.bridge_stage import BridgeNets
 
-    cfg = make_component_config("backbone", backbone)  # defaults are the paper's sizes
+    cfg = make_component_config("bridge_net", backbone)  # defaults are the paper's sizes
     if sizes.backbone is not None:  # the preset's sizes, carried over to the named backbone where the field exists
         names = {f.name for f in dataclasses.fields(cfg)} - {"name"}
         cfg = dataclasses.replace(cfg, **{f.name: getattr(sizes.backbone, f.name)
@@ -176,7 +176,7 @@ def bench_train_step(batch: int, device: torch.device, repeats: int = 5, backbon
 
     if checkpoint:
         sizes = dataclasses.replace(sizes, backbone=dataclasses.replace(
-            sizes.backbone or make_component_config("backbone", backbone), checkpoint=True))
+            sizes.backbone or make_component_config("bridge_net", backbone), checkpoint=True))
     nets, _ = paper_nets(device, sizes, backbone)
     nets.train()
     opt = torch.optim.Adam(nets.parameters(), lr=2e-4)

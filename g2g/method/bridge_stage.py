@@ -23,10 +23,10 @@ class BridgeNets(torch.nn.Module):
                     num_anchors=num_anchors)
         self.shared_trunk = shared_trunk
         if shared_trunk:
-            self.trunk = registry.build("backbone", backbone_cfg, num_outputs=2, **dims)
+            self.trunk = registry.build("bridge_net", backbone_cfg, num_outputs=2, **dims)
         else:
-            self.v = registry.build("backbone", backbone_cfg, num_outputs=1, **dims)
-            self.s = registry.build("backbone", backbone_cfg, num_outputs=1, **dims)
+            self.v = registry.build("bridge_net", backbone_cfg, num_outputs=1, **dims)
+            self.s = registry.build("bridge_net", backbone_cfg, num_outputs=1, **dims)
 
     def forward(self, t: torch.Tensor, z: torch.Tensor, cond: Any) -> tuple[torch.Tensor, torch.Tensor]:
         """(v, s), each (B, Z)."""

@@ -18,7 +18,7 @@ class EpsNet(torch.nn.Module):
         from g2g import registry
 
         super().__init__()
-        self.net = registry.build("backbone", backbone_cfg, latent_dim=latent_dim, object_global_dim=object_global_dim,
+        self.net = registry.build("bridge_net", backbone_cfg, latent_dim=latent_dim, object_global_dim=object_global_dim,
                                   object_local_dim=object_local_dim, num_anchors=num_anchors, num_outputs=1)
 
     def forward(self, t: torch.Tensor, x: torch.Tensor, cond: Any) -> torch.Tensor:

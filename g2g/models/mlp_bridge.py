@@ -56,7 +56,7 @@ class _ResBlock(nn.Module):
         return h + self.fc2(self.drop(self.act(self.fc1(self.norm(h)) + self.cond(c))))
 
 
-@register("backbone", "mlp", config=MLPBridgeConfig)
+@register("bridge_net", "mlp", config=MLPBridgeConfig)
 class MLPBridge(nn.Module):
     """Residual MLP over [z, time, object global, anchors]: forward(t, z, cond) -> (B, num_outputs, Z)."""
 

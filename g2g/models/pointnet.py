@@ -30,7 +30,7 @@ class PointNetConfig(ComponentConfig):
     """LeakyReLU slope."""
 
 
-@register("backbone", "pointnet", config=PointNetConfig)
+@register("point_encoder", "pointnet", config=PointNetConfig)
 class PointNetEncoder(nn.Module):
     """PointNet hand point-cloud encoder: (B, N, 3) -> (B, channels[-1]) by shared MLP + max pooling."""
 

@@ -144,7 +144,7 @@ class PVConv(nn.Module):
         return devoxelize(grid, gc) + self.point(features)
 
 
-@register("backbone", "pvcnn", config=PVCNNConfig)
+@register("point_encoder", "pvcnn", config=PVCNNConfig)
 class PVCNNEncoder(nn.Module):
     """PVCNN hand point-cloud encoder: (B, N, 3) points -> (B, out_dim) max-pooled features (1472 at paper size)."""
 

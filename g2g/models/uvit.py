@@ -208,7 +208,7 @@ class TokenInputs(nn.Module):
         return torch.stack([head(h) for head in self.heads], dim=1)
 
 
-@register("backbone", "uvit", config=UViTConfig)
+@register("bridge_net", "uvit", config=UViTConfig)
 class UViT(TokenInputs):
     """U-ViT over [time, hand latent, global object, local object tokens, anchors]: forward(t, z, cond) -> (B, num_outputs, Z)."""
 

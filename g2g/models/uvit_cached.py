@@ -32,7 +32,7 @@ class CachedUViTConfig(UViTConfig):
     """U-ViT sizes for both streams (defaults: the paper's 12 x 512, 8 heads)."""
 
 
-@register("backbone", "uvit_cached", config=CachedUViTConfig)
+@register("bridge_net", "uvit_cached", config=CachedUViTConfig)
 class CachedUViT(TokenInputs):
     """U-ViT whose condition tokens form a step-independent context stream: forward(t, z, cond) -> (B, num_outputs, Z)."""
 

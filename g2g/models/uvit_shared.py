@@ -95,7 +95,7 @@ def _per_row(kv: KV, which: torch.Tensor, group: int) -> KV | GroupKV:
     return kv[0][which], kv[1][which]
 
 
-@register("backbone", "uvit_shared", config=SharedUViTConfig)
+@register("bridge_net", "uvit_shared", config=SharedUViTConfig)
 class SharedUViT(CachedUViT):
     """U-ViT whose object tokens form a context stream run once per distinct object: forward(t, z, cond) ->
     (B, num_outputs, Z). The blocks are the cached U-ViT's; only what goes into each stream differs."""

@@ -37,7 +37,7 @@ if TYPE_CHECKING:
 class VAEConfig:
     """Per-hand grasp VAE (stage 1); defaults are the paper's sizes and loss weights."""
 
-    encoder: Any = component("backbone", "pvcnn")
+    encoder: Any = component("point_encoder", "pvcnn")
     """Hand point-cloud encoder (kind backbone): "pvcnn" (paper) or "pointnet" (Table 6 ablation)."""
 
     latent_dim: int = 768
@@ -111,7 +111,7 @@ class HandVAE(nn.Module):
         self.latent_dim: int = cfg.latent_dim
         """Width of z."""
         try:
-            self.encoder = build("backbone", cfg.encoder)
+            self.encoder = build("point_encoder", cfg.encoder)
         except TypeError as err:
             raise ValueError(f"vae.encoder {cfg.encoder.name!r} is not a point-cloud encoder (pvcnn, pointnet): {err}") from None
         if not hasattr(self.encoder, "out_dim"):

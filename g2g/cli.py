@@ -66,19 +66,18 @@ def config_help(cls: type, prefix: str = "", instance: Any = None) -> list[str]:
 
 def cmd_list(args: argparse.Namespace) -> int:
     kinds = [args.kind] if args.kind else list(registry.KINDS)
-    rows = [e for k in kinds for e in registry.entries(k)]
+    # described from the sources: listing imports no component module (see registry.describe)
+    rows = {k: [(n, registry.describe(k, n)) for n in registry.names(k)] for k in kinds}
     if args.json:  # every kind, also those with nothing registered yet
-        print(json.dumps({k: [{"name": e.name, "description": e.description} for e in rows if e.kind == k]
-                          for k in kinds}, indent=2))
+        print(json.dumps({k: [{"name": n, "description": d} for n, d in rows[k]] for k in kinds}, indent=2))
         return 0
     for kind in kinds:
-        group = [e for e in rows if e.kind == kind]
         print(f"{kind}:")
-        if not group:
+        if not rows[kind]:
             print("  (none registered yet)")
-        width = max((len(e.name) for e in group), default=0)
-        for e in group:
-            print(f"  {e.name.ljust(width)}  {e.description}")
+        width = max((len(n) for n, _ in rows[kind]), default=0)
+        for n, d in rows[kind]:
+            print(f"  {n.ljust(width)}  {d}")
     return 0
 
 

@@ -6,16 +6,17 @@ Registering is one decorator in the component's own file::
     class GWHCost(OTCost):
         \"\"\"1 - IoU of 3D grasp-wrench hulls.\"\"\"
 
-Built-ins are found by importing every module of the kind's package (so a new
-file in ``g2g/costs/`` registers itself); external packages register through the
-``g2g.plugins`` entry-point group, whose entries are modules to import.
+Built-ins are listed in :data:`BUILTINS` (kind -> {name: module}): :func:`names` needs no
+import, and :func:`get` imports only the module of the name asked for (a new built-in file adds
+its row; tests/test_registry.py checks the table against the decorators). External packages
+register through the ``g2g.plugins`` entry-point group, whose entries are modules to import on
+the first lookup.
 """
 
 from __future__ import annotations
 
 import difflib
 import importlib
-import pkgutil
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any, Callable
@@ -29,17 +30,23 @@ _RENAMED_KINDS: dict[str, str] = {
                 "[bridge.backbone] / [diffusion.backbone])",
 }
 
-# Package whose modules are imported to discover the built-ins of each kind.
-_BUILTIN_PACKAGES: dict[str, str] = {
-    "hand": "g2g.hands",
-    "object_set": "g2g.objects",
-    "cost": "g2g.costs",
-    "point_encoder": "g2g.models",
-    "bridge_net": "g2g.models",
-    "sampler": "g2g.bridge",
-    "baseline": "g2g.baselines",
-    "metric": "g2g.eval",
-    "physics_engine": "g2g.physics.engines",
+#: The built-in entries: kind -> {name: the module whose import registers it}.
+BUILTINS: dict[str, dict[str, str]] = {
+    "hand": {"allegro": "g2g.hands", "human": "g2g.hands", "shadow": "g2g.hands"},  # g2g/hands/specs/*.toml
+    "object_set": {"mesh_dir": "g2g.objects.mesh_dir", "procedural": "g2g.objects.procedural",
+                   "random_urdfs": "g2g.objects.random_urdfs", "union": "g2g.objects.union"},
+    "cost": {"contact": "g2g.costs.contact", "euclidean": "g2g.costs.euclidean", "gwh": "g2g.costs.gwh",
+             "jacobian": "g2g.costs.jacobian", "pose": "g2g.costs.pose"},
+    "point_encoder": {"pointnet": "g2g.models.pointnet", "pvcnn": "g2g.models.pvcnn"},
+    "bridge_net": {"mlp": "g2g.models.mlp_bridge", "uvit": "g2g.models.uvit", "uvit_cached": "g2g.models.uvit_cached",
+                   "uvit_shared": "g2g.models.uvit_shared"},
+    "sampler": {"euler_maruyama": "g2g.bridge.samplers", "ode_euler": "g2g.bridge.samplers",
+                "ode_heun": "g2g.bridge.samplers"},
+    "baseline": {"crossdex": "g2g.baselines.crossdex", "dex_retargeting": "g2g.baselines.dex_retargeting",
+                 "naive": "g2g.baselines.naive", "rfp": "g2g.baselines.rfp"},
+    "metric": {name: "g2g.eval.metrics" for name in
+               ("contact_alignment", "diversity", "gwh_iou_6d", "seconds_per_grasp", "success_rate")},
+    "physics_engine": {"mujoco": "g2g.physics.engines.mujoco", "sapien": "g2g.physics.engines.sapien"},
 }
 
 PLUGIN_GROUP = "g2g.plugins"
@@ -113,34 +120,41 @@ def suggest(name: str, known: Any) -> str:
     return f"; did you mean {close[0]!r}?" if close else ""
 
 
-def discover(kind: str | None = None) -> None:
-    """Import built-in modules (and plugins) so that their decorators have run."""
+def load_plugins() -> None:
+    """Import the modules of the ``g2g.plugins`` entry-point group (once); a broken one is skipped with a warning."""
     global _plugins_loaded
+    if _plugins_loaded:
+        return
+    _plugins_loaded = True
+    for ep in entry_points(group=PLUGIN_GROUP):
+        try:
+            ep.load()
+        except Exception as err:  # noqa: BLE001 - one broken plugin must not break every command
+            import sys
+
+            print(f"g2g: warning: plugin {ep.name!r} ({ep.value}) failed to load and was skipped: "
+                  f"{type(err).__name__}: {err}", file=sys.stderr)
+
+
+def _import_builtin(kind: str, name: str) -> None:
+    module = BUILTINS[kind][name]
+    importlib.import_module(module)
+    if name not in _entries[kind]:
+        raise RegistryError(f"g2g/registry.py BUILTINS: module {module} does not register {kind} {name!r}")
+
+
+def discover(kind: str | None = None) -> None:
+    """Import every built-in module of ``kind`` (or of every kind), and the plugins, so all entries exist."""
     kinds = KINDS if kind is None else (kind,)
     for k in kinds:
         _check_kind(k)
         if k in _discovered:
             continue
         _discovered.add(k)
-        package_name = _BUILTIN_PACKAGES[k]
-        try:
-            package = importlib.import_module(package_name)
-        except ModuleNotFoundError as err:
-            if err.name == package_name:  # that room of the house is not built yet
-                continue
-            raise
-        for info in pkgutil.walk_packages(getattr(package, "__path__", []), prefix=package_name + "."):
-            importlib.import_module(info.name)
-    if not _plugins_loaded:
-        _plugins_loaded = True
-        for ep in entry_points(group=PLUGIN_GROUP):
-            try:
-                ep.load()
-            except Exception as err:  # noqa: BLE001 - one broken plugin must not break every command
-                import sys
-
-                print(f"g2g: warning: plugin {ep.name!r} ({ep.value}) failed to load and was skipped: "
-                      f"{type(err).__name__}: {err}", file=sys.stderr)
+        for name in BUILTINS.get(k, {}):
+            if name not in _entries[k]:
+                _import_builtin(k, name)
+    load_plugins()
 
 
 def get(kind: str, name: str, where: str = "") -> Entry:
@@ -149,10 +163,15 @@ def get(kind: str, name: str, where: str = "") -> Entry:
     ``where`` says where the name came from, e.g. "conf/x.toml [bridge.cost]".
     """
     _check_kind(kind)
-    discover(kind)
+    load_plugins()
+    if name not in _entries[kind] and name in BUILTINS.get(kind, {}):
+        _import_builtin(kind, name)  # only the module of this name
     try:
         return _entries[kind][name]
     except KeyError:
+        discover(kind)  # the kind's modules may install a finder (hand spec paths) or name it otherwise
+        if name in _entries[kind]:
+            return _entries[kind][name]
         found = _finders[kind](name) if kind in _finders else None
         if found is not None and found in _entries[kind]:
             return _entries[kind][found]
@@ -171,10 +190,50 @@ def set_finder(kind: str, finder: Callable[[str], str | None]) -> None:
 
 
 def names(kind: str) -> list[str]:
-    """Registered names of one kind, sorted."""
+    """Registered names of one kind, sorted: the built-ins' without importing them, the plugins', and any
+    registered since (a hand spec path, a test's)."""
     _check_kind(kind)
-    discover(kind)
-    return sorted(_entries[kind])
+    load_plugins()
+    return sorted(set(BUILTINS.get(kind, {})) | set(_entries[kind]))
+
+
+def describe(kind: str, name: str) -> str:
+    """The one-line description of an entry; a built-in whose module is not imported yet is read from its
+    source (the decorator's ``description=`` or the class docstring's first line), so listing stays light."""
+    _check_kind(kind)
+    if name not in _entries[kind] and name in BUILTINS.get(kind, {}):
+        found = _description_in_source(BUILTINS[kind][name], kind, name)
+        if found is not None:
+            return found
+    return get(kind, name).description
+
+
+def _description_in_source(module: str, kind: str, name: str) -> str | None:
+    """What ``@register(kind, name, ...)`` in ``module``'s file describes its class with, or None if not found there."""
+    import ast
+    from pathlib import Path
+
+    base = Path(__file__).parent.joinpath(*module.split(".")[1:])
+    path = base / "__init__.py" if base.is_dir() else base.with_suffix(".py")
+    try:
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+    except (OSError, SyntaxError):
+        return None
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.ClassDef):
+            continue
+        for deco in node.decorator_list:
+            if not (isinstance(deco, ast.Call) and getattr(deco.func, "id", getattr(deco.func, "attr", "")) == "register"):
+                continue
+            args = [a.value for a in deco.args if isinstance(a, ast.Constant)]
+            if args[:2] != [kind, name]:
+                continue
+            for kw in deco.keywords:
+                if kw.arg == "description" and isinstance(kw.value, ast.Constant):
+                    return str(kw.value.value)
+            doc = (ast.get_docstring(node) or "").strip()
+            return doc.splitlines()[0].strip() if doc else ""
+    return None
 
 
 def entries(kind: str | None = None) -> list[Entry]:
@@ -183,7 +242,7 @@ def entries(kind: str | None = None) -> list[Entry]:
     out: list[Entry] = []
     for k in kinds:
         for n in names(k):
-            out.append(_entries[k][n])
+            out.append(get(k, n))
     return out
 
 

@@ -9,6 +9,6 @@
 
 The two contracts are Protocols in :mod:`g2g.models.contracts`; docs/add_a_backbone.md adds one.
 
-Importing any module here is cheap (torch and g2g.config only): the registry imports all of them
-to list these kinds. Sizes at paper and tiny scale: docs/METHOD.md.
+Importing any module here is cheap (torch and g2g.config only); the registry imports one only when
+its name is used (``registry.BUILTINS``). Sizes at paper and tiny scale: docs/METHOD.md.
 """

@@ -38,7 +38,7 @@ class BridgeConfig:
     """With ot.method = 'sinkhorn': use the entropic regulariser that [SF]²M's bridge implies, 2σ² (torchcfm's
     choice), instead of ot.reg. The exact solver ignores it."""
     backbone: Any = component("bridge_net", "uvit")
-    """Network of v_θ and s_θ (registry kind 'backbone': 'uvit' as in the paper, 'mlp' for fast CPU presets)."""
+    """Network of v_θ and s_θ (registry kind 'bridge_net': 'uvit' as in the paper, 'mlp' for fast CPU presets)."""
     shared_trunk: bool = False
     """One backbone with two heads for v_θ and s_θ instead of two networks (the paper: two)."""
     sampler: Any = component("sampler", "euler_maruyama")

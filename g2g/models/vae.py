@@ -38,7 +38,7 @@ class VAEConfig:
     """Per-hand grasp VAE (stage 1); defaults are the paper's sizes and loss weights."""
 
     encoder: Any = component("point_encoder", "pvcnn")
-    """Hand point-cloud encoder (kind backbone): "pvcnn" (paper) or "pointnet" (Table 6 ablation)."""
+    """Hand point-cloud encoder (kind point_encoder): "pvcnn" (paper) or "pointnet" (Table 6 ablation)."""
 
     latent_dim: int = 768
     """Width of the latent z (the bridge's hand token)."""

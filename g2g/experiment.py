@@ -17,12 +17,50 @@ from g2g.data.config import LoaderConfig, SynthConfig
 from g2g.models.object_encoder import ObjectEncoderConfig
 from g2g.models.vae import VAEConfig
 from g2g.eval.config import EvalConfig
-from g2g.method.guidance import GuidanceConfig
-from g2g.method.refine import RefineConfig
 from g2g.ot import OTConfig
 from g2g.physics.config import PhysicsTestConfig
 from g2g.train.config import TrainerConfig
 from g2g.relevance import relevant
+
+
+# The configs of two options beyond the paper live here, below g2g.method that runs them (g2g/layers.py).
+
+
+@dataclass
+class RefineConfig:
+    """How translated grasps are refined before they are stored and judged (``steps = 0``: not at all)."""
+
+    steps: int = 0
+    """Gradient steps per grasp; 0 keeps the translator's grasps as they are (the paper's method)."""
+    step_size: float = 0.002
+    """Pose step (m for the root translation) of the RMS-normalised gradient step, as in the synthesis."""
+    joint_step_scale: float = 6.0
+    """Joint steps are this many times the pose steps (the synthesis' default)."""
+    num_contacts: int = 4
+    """Contact candidates per grasp pulled onto the surface: the ones nearest it at the start."""
+
+    def __post_init__(self) -> None:
+        from g2g.config import check_ranges
+
+        check_ranges(self, steps=">=0", step_size=">0", joint_step_scale=">=0", num_contacts=">=1")
+
+
+@dataclass
+class GuidanceConfig:
+    """Guidance of the bridge's sampler by the object-contact energy (``steps = 0``: off, the paper's sampler)."""
+
+    steps: int = 0
+    """The last this many sampler steps are guided; 0 = off."""
+    scale: float = 0.5
+    """Length of a guided step per unit time, in standardised latent units (RMS over dimensions): a step moves a
+    sample by scale * dt."""
+    num_contacts: int = 4
+    """Contact candidates per grasp in the contact-distance energy: those nearest the surface."""
+
+    def __post_init__(self) -> None:
+        from g2g.config import check_ranges
+
+        check_ranges(self, steps=">=0", scale=">=0", num_contacts=">=1")
 
 
 @dataclass
@@ -38,8 +76,8 @@ class BridgeConfig:
     ot_reg_from_sigma: bool = False
     """With ot.method = 'sinkhorn': use the entropic regulariser that [SF]²M's bridge implies, 2σ² (torchcfm's
     choice), instead of ot.reg. The exact solver ignores it."""
-    backbone: Any = component("backbone", "uvit")
-    """Network of v_θ and s_θ (registry kind 'backbone': 'uvit' as in the paper, 'mlp' for fast CPU presets)."""
+    backbone: Any = component("bridge_net", "uvit")
+    """Network of v_θ and s_θ (registry kind 'bridge_net': 'uvit' as in the paper, 'mlp' for fast CPU presets)."""
     shared_trunk: bool = False
     """One backbone with two heads for v_θ and s_θ instead of two networks (the paper: two)."""
     sampler: Any = component("sampler", "euler_maruyama")
@@ -56,7 +94,7 @@ class BridgeConfig:
 class DiffusionBaselineConfig(DiffusionConfig):
     """The diffusion baseline: schedule and sampler (below) and its network."""
 
-    backbone: Any = component("backbone", "uvit")
+    backbone: Any = component("bridge_net", "uvit")
     """Network of ε_θ (same family as the bridge's)."""
 
 

@@ -234,8 +234,6 @@ def test_translate_guidance_steps_on_a_pretrained_pair(tmp_path):
     """`g2g translate --pretrained --guidance-steps K` guides the shipped bridge (no retraining): same seed, other
     grasps than unguided, lower mean contact energy; a bad value is one line."""
     import json
-    import subprocess
-    import sys
 
     import numpy as np
 

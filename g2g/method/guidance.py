@@ -12,31 +12,13 @@ has length ``scale * dt`` in that RMS, so guidance moves a sample by at most ``s
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import torch
 from torch import Tensor
 
 from g2g.bridge.samplers import guided_step  # noqa: F401  (the step itself; re-exported)
-
-
-@dataclass
-class GuidanceConfig:
-    """Guidance of the bridge's sampler by the object-contact energy (``steps = 0``: off, the paper's sampler)."""
-
-    steps: int = 0
-    """The last this many sampler steps are guided; 0 = off."""
-    scale: float = 0.5
-    """Length of a guided step per unit time, in standardised latent units (RMS over dimensions): a step moves a
-    sample by scale * dt."""
-    num_contacts: int = 4
-    """Contact candidates per grasp in the contact-distance energy: those nearest the surface."""
-
-    def __post_init__(self) -> None:
-        from g2g.config import check_ranges
-
-        check_ranges(self, steps=">=0", scale=">=0", num_contacts=">=1")
+from g2g.experiment import GuidanceConfig  # noqa: F401  (the config lives in the config tree)
 
 
 GradFn = Callable[[Tensor], Tensor]

@@ -452,33 +452,13 @@ def list_command(folder: str | os.PathLike | None = None, json_out: bool = False
     return 0
 
 
-def build_command(sweep_file: str | os.PathLike, folder: str | os.PathLike | None = None, smoke: bool = False,
-                  root: str | os.PathLike | None = None, workers: int = 1, note: str = "") -> int:
-    """``g2g pretrained build SWEEP``: run the sweep (resumable), then export every bridge run it made."""
-    from g2g.experiments.runner import default_root, run_sweep, sweep_dir
-    from g2g.experiments.sweep import parse_sweep
-
-    sweep = parse_sweep(sweep_file, smoke=smoke)
-    runs = sweep.only([])
-    out_root = Path(root) if root else default_root()
-    outcome = run_sweep(sweep, runs, out_root, workers=workers)
-    if not outcome.ok:
-        print(f"g2g pretrained build: {len(runs) - len(outcome.runs_done)} runs did not finish; nothing exported "
-              "(run the same command again to resume)")
-        return 1
-    base = sweep_dir(sweep, out_root)
-    for r in runs:
-        export_run(base / r.name, folder, note=note or f"{Path(sweep_file).name}:{r.name}")
-    return 0
-
-
 def check_pair(source: str, target: str, folder: str | os.PathLike | None = None,
                workers: int | None = None) -> dict[str, Any]:
     """Translate the pair's held-out probe (one sample per grasp, unrefined, seed 0) and judge it with the
     physics test of the pair's config: {'source', 'target', 'grasps', 'success', 'strict_success'} (counts)."""
     from g2g.data.observe import observe
     from g2g.objects import load_object_set, object_set_from_table
-    from g2g.physics import run_physics_test
+    from g2g.physics import judge
     from g2g.translator import TranslationQuery
 
     root = package_dir(folder)
@@ -495,7 +475,7 @@ def check_pair(source: str, target: str, folder: str | os.PathLike | None = None
         g = torch.as_tensor(probe["g"][probe["object_id"] == oid])
         obs = observe(tr.source_hand, obj, g, cfg.loader.observation, seed=cfg.eval.seed)
         res = tr.translate(TranslationQuery(oid, obj, obs, g), num_samples=1, generator=torch.Generator().manual_seed(0))
-        records = run_physics_test(tr.target_hand, obj, res.g.reshape(-1, res.g.shape[-1]), cfg.physics, workers)
+        records = judge(tr.target_hand, obj, res.g.reshape(-1, res.g.shape[-1]), cfg.physics, workers)
         counts["grasps"] += len(records)
         counts["success"] += sum(bool(r.success) for r in records)
         counts["strict_success"] += sum(bool(r.strict_success) for r in records)

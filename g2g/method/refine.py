@@ -12,29 +12,10 @@ one. Each grasp keeps its lowest-energy iterate, so refinement never raises a gr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import torch
-
-
-@dataclass
-class RefineConfig:
-    """How translated grasps are refined before they are stored and judged (``steps = 0``: not at all)."""
-
-    steps: int = 0
-    """Gradient steps per grasp; 0 keeps the translator's grasps as they are (the paper's method)."""
-    step_size: float = 0.002
-    """Pose step (m for the root translation) of the RMS-normalised gradient step, as in the synthesis."""
-    joint_step_scale: float = 6.0
-    """Joint steps are this many times the pose steps (the synthesis' default)."""
-    num_contacts: int = 4
-    """Contact candidates per grasp pulled onto the surface: the ones nearest it at the start."""
-
-    def __post_init__(self) -> None:
-        from g2g.config import check_ranges
-
-        check_ranges(self, steps=">=0", step_size=">0", joint_step_scale=">=0", num_contacts=">=1")
+from g2g.experiment import RefineConfig  # noqa: F401  (the config lives in the config tree)
 
 
 def nearest_contacts(hand: Any, obj: Any, g: torch.Tensor, k: int) -> torch.Tensor:

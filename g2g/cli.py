@@ -293,7 +293,8 @@ def cmd_pretrained_check(args: argparse.Namespace) -> int:
     if args.physics_workers is not None and args.physics_workers < 1:
         raise CLIError(f"g2g pretrained check: --physics-workers must be >= 1, got {args.physics_workers}")
     try:
-        return check_command(args.source, args.target, args.dir, json_out=args.json, workers=args.physics_workers)
+        return check_command(args.source, args.target, args.dir, json_out=args.json, workers=args.physics_workers,
+                             guidance_steps=args.guidance_steps, guidance_scale=args.guidance_scale)
     except PretrainedError as err:
         raise CLIError(str(err)) from None
 
@@ -568,6 +569,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true",
                    help="one JSON object per pair: source, target, grasps, success, strict_success (counts)")
     p.add_argument("--physics-workers", type=int, default=None, help="physics test processes (default: physics.workers)")
+    p.add_argument("--guidance-steps", type=int, default=0, metavar="K",
+                   help="physics-guided sampling (beyond the paper): guide the last K sampler steps (default 0 = off)")
+    p.add_argument("--guidance-scale", type=float, default=None, metavar="S",
+                   help="with --guidance-steps: guided step length per unit time (default: guidance.scale)")
     p.set_defaults(func=cmd_pretrained_check)
 
     p = sub.add_parser("sweep", help="run a sweep file (sweeps/*.toml): shared stages once, resumable")

@@ -273,6 +273,7 @@ def test_pretrained_check_translates_and_judges_each_probe(trained, package):
     import sys
 
     from g2g.data.observe import observe
+    from g2g.method.guidance import GuidanceConfig
     from g2g.objects import load_object_set, object_set_from_table
     from g2g.physics import run_physics_test
     from g2g.translator import TranslationQuery
@@ -302,3 +303,9 @@ def test_pretrained_check_translates_and_judges_each_probe(trained, package):
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "human -> allegro" in bad.stderr and "Traceback" not in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
+    # physics-guided sampling (beyond the paper) on the same probe: the same grasps judged; a bad scale is one line
+    counts = pt.check_pair("human", "allegro", folder, 1, GuidanceConfig(steps=2))
+    assert counts["grasps"] == got["grasps"] and set(counts) == set(got)
+    bad = subprocess.run([sys.executable, "-m", "g2g", "pretrained", "check", "--dir", str(folder), "--guidance-steps",
+                          "2", "--guidance-scale", "-1"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "scale" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1

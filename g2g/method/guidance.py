@@ -7,7 +7,8 @@ has one). It is guidance inside the sampler, not optimisation of the grasp after
 output. Each guided step is normalised per sample (the gradient divided by its RMS over the latent dimensions) and
 has length ``scale * dt`` in that RMS, so guidance moves a sample by at most ``scale * steps / sampler steps``
 (standardised latent units, RMS over dimensions) from where its unguided steps would take it; with
-``scale = 0.5`` and the last 10 of 100 steps that is 0.05, against the unit spread of the latents.
+``scale = 1`` and the last 10 of 50 steps (conf/cpu.toml's sampler) that is 0.2, against the unit spread of the
+latents.
 """
 
 from __future__ import annotations
@@ -27,9 +28,9 @@ class GuidanceConfig:
 
     steps: int = 0
     """The last this many sampler steps are guided; 0 = off."""
-    scale: float = 0.5
+    scale: float = 1.0
     """Length of a guided step per unit time, in standardised latent units (RMS over dimensions): a step moves a
-    sample by scale * dt."""
+    sample by scale * dt (1.0: the best of 0.5, 1, 2, 4 on the shipped pairs' probes, docs/METHOD.md)."""
     num_contacts: int = 4
     """Contact candidates per grasp in the contact-distance energy: those nearest the surface."""
 

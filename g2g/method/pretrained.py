@@ -473,9 +473,10 @@ def build_command(sweep_file: str | os.PathLike, folder: str | os.PathLike | Non
 
 
 def check_pair(source: str, target: str, folder: str | os.PathLike | None = None,
-               workers: int | None = None) -> dict[str, Any]:
+               workers: int | None = None, guidance: Any = None) -> dict[str, Any]:
     """Translate the pair's held-out probe (one sample per grasp, unrefined, seed 0) and judge it with the
-    physics test of the pair's config: {'source', 'target', 'grasps', 'success', 'strict_success'} (counts)."""
+    physics test of the pair's config: {'source', 'target', 'grasps', 'success', 'strict_success'} (counts).
+    ``guidance``: a GuidanceConfig for physics-guided sampling (beyond the paper; None: the plain sampler)."""
     from g2g.data.observe import observe
     from g2g.objects import load_object_set, object_set_from_table
     from g2g.physics import run_physics_test
@@ -487,6 +488,8 @@ def check_pair(source: str, target: str, folder: str | os.PathLike | None = None
         raise PretrainedError(f"{root / 'index.json'}: pair {pair_key(source, target)} has no held-out probe ('probe')")
     cfg = pretrained_config(source, target, root)
     tr = load_pretrained(source, target, root)
+    if guidance is not None:
+        tr.configure_guidance(guidance, cfg.data)
     probe = np.load(root / entry["probe"], allow_pickle=False)
     objects = load_object_set(object_set_from_table(json.loads(str(probe["object_set"]))))
     counts = {"source": source, "target": target, "grasps": 0, "success": 0, "strict_success": 0}
@@ -503,15 +506,26 @@ def check_pair(source: str, target: str, folder: str | os.PathLike | None = None
 
 
 def check_command(source: str | None = None, target: str | None = None, folder: str | os.PathLike | None = None,
-                  json_out: bool = False, workers: int | None = None) -> int:
-    """``g2g pretrained check``: every shipped pair's probe (or those matching --source / --target), judged."""
+                  json_out: bool = False, workers: int | None = None, guidance_steps: int = 0,
+                  guidance_scale: float | None = None) -> int:
+    """``g2g pretrained check``: every shipped pair's probe (or those matching --source / --target), judged;
+    with ``guidance_steps`` the bridge's last sampler steps are physics-guided (``[guidance]``, beyond the paper)."""
+    guidance = None
+    if guidance_steps:
+        from g2g.method.guidance import GuidanceConfig
+
+        try:
+            guidance = GuidanceConfig(steps=int(guidance_steps), **({} if guidance_scale is None else
+                                                                   {"scale": float(guidance_scale)}))
+        except ValueError as err:
+            raise PretrainedError(f"g2g pretrained check: --guidance-steps / --guidance-scale: {err}") from None
     pairs = [(s, t) for s, t in available_pairs(folder) if source in (None, s) and target in (None, t)]
     if not pairs:
         have = ", ".join(f"{s} -> {t}" for s, t in available_pairs(folder)) or "none"
         raise PretrainedError(f"g2g pretrained check: no pair matches --source {source} --target {target} "
                               f"(pairs: {have})")
     for s, t in pairs:
-        c = check_pair(s, t, folder, workers)
+        c = check_pair(s, t, folder, workers, guidance)
         if json_out:
             print(json.dumps(c), flush=True)
         else:

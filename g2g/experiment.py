@@ -51,9 +51,9 @@ class GuidanceConfig:
 
     steps: int = 0
     """The last this many sampler steps are guided; 0 = off."""
-    scale: float = 0.5
+    scale: float = 1.0
     """Length of a guided step per unit time, in standardised latent units (RMS over dimensions): a step moves a
-    sample by scale * dt."""
+    sample by scale * dt (1.0: the best of 0.5, 1, 2, 4 on the shipped pairs' probes, docs/METHOD.md)."""
     num_contacts: int = 4
     """Contact candidates per grasp in the contact-distance energy: those nearest the surface."""
 

@@ -7,7 +7,8 @@ has one). It is guidance inside the sampler, not optimisation of the grasp after
 output. Each guided step is normalised per sample (the gradient divided by its RMS over the latent dimensions) and
 has length ``scale * dt`` in that RMS, so guidance moves a sample by at most ``scale * steps / sampler steps``
 (standardised latent units, RMS over dimensions) from where its unguided steps would take it; with
-``scale = 0.5`` and the last 10 of 100 steps that is 0.05, against the unit spread of the latents.
+``scale = 1`` and the last 10 of 50 steps (conf/cpu.toml's sampler) that is 0.2, against the unit spread of the
+latents.
 """
 
 from __future__ import annotations

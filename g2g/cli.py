@@ -12,6 +12,7 @@ from typing import Any, Callable, Sequence
 import g2g
 from g2g import registry
 from g2g.config import ConfigError, field_docs, load_config, save_config, to_toml
+from g2g.outputs import OutputPathError, check_output
 
 # Subcommands that later pieces of the roadmap fill in. Each says so and exits non-zero until then.
 _NOT_YET: dict[str, str] = {
@@ -169,11 +170,20 @@ def cmd_physics_test(args: argparse.Namespace) -> int:
     cfg = _experiment_config(args, [f"objects.name={args.objects}"] if args.objects else [])
     if _maybe_print_config(args, cfg):
         return 0
-    out = args.out or args.grasps.with_name(args.grasps.stem + ".physics.jsonl")
+    out = args.out or _default_records_path(args.grasps)
+    check_output(out, "--out")
     code = physics_test_command(args.hand, cfg.objects, args.grasps, cfg.physics, args.json, out)
     if out.exists():
         save_config(cfg, out.with_name(out.name.removesuffix(".jsonl") + ".config.toml"))
     return code
+
+
+def _default_records_path(grasps: Path) -> Path:
+    """Beside the grasps file, unless that lies in a data root (a folder with manifest.json above it): a test of
+    stored grasps must not add files to the dataset, so then the current folder."""
+    name = grasps.stem + ".physics.jsonl"
+    in_root = any((parent / "manifest.json").is_file() for parent in Path(grasps).resolve().parents)
+    return Path(name) if in_root else grasps.with_name(name)
 
 
 def cmd_physics_rejudge(args: argparse.Namespace) -> int:
@@ -182,6 +192,8 @@ def cmd_physics_rejudge(args: argparse.Namespace) -> int:
     cfg = _experiment_config(args)
     if _maybe_print_config(args, cfg):
         return 0
+    if args.out is not None:
+        check_output(args.out, "--out", folder=True)
     return rejudge_command(args.root, args.out, cfg.physics, args.hands, args.require_strict, args.require_unanimous)
 
 
@@ -225,6 +237,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     cfg = _experiment_config(args)
     if _maybe_print_config(args, cfg):
         return 0
+    check_output(cfg.output_dir, "output_dir", folder=True)
     try:
         return train_command(cfg, args.stage, role=args.hand)
     except TrainingInterrupted as stop:
@@ -246,6 +259,11 @@ def cmd_translate(args: argparse.Namespace) -> int:
         raise CLIError("g2g translate --pretrained: --target HAND is required (g2g pretrained list shows the pairs)")
     if not args.pretrained and (args.source or args.target or args.pretrained_dir):
         raise CLIError("g2g translate: --source, --target and --pretrained-dir go with --pretrained")
+    check_output(args.out, "--out")
+    if args.rerun:
+        check_output(args.rerun, "--rerun")
+    if args.physics:
+        check_output(Path(args.out).with_suffix(".physics.jsonl"), "--out (its .physics.jsonl)")
     try:
         return translate_command(args.run, args.obs, args.out, samples=args.samples, steps=args.steps,
                                  physics=args.physics, device=args.device, seed=args.seed, rerun=args.rerun,
@@ -296,6 +314,7 @@ def cmd_data_observe(args: argparse.Namespace) -> int:
 
     if args.pretrained and not args.target:
         raise CLIError("g2g data observe --pretrained: --target HAND is required (the pair is --hand -> --target)")
+    check_output(args.out, "--out")
     try:
         return observe_command(args.hand, args.grasps, args.out, args.rows, cfg,
                                pretrained_target=args.target if args.pretrained else None,
@@ -309,6 +328,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     sweep = parse_sweep(args.file, smoke=args.smoke, base_preset=args.preset, extra=args.set)
     runs = sweep.only(args.only)
     root = args.out or default_root()
+    if not args.dry_run:
+        check_output(root, "--out", folder=True)
     if args.dry_run:
         print(format_plan(sweep, plan_sweep(sweep, runs, root), root))
         return 0
@@ -329,7 +350,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     sweep = parse_sweep(args.file, smoke=args.smoke)
     runs = sweep.only([])
     root = args.out or default_root()
-    outcome = run_sweep(sweep, runs, root, workers=1)
+    check_output(root, "--out", folder=True)
+    outcome = run_sweep(sweep, runs, root, workers=1, data_base=args.out)  # --out X: the dataset too goes in X
     for sid, err in outcome.failed.items():
         print(f"failed: {sid}: {err}", file=sys.stderr)
     if not outcome.runs_done:
@@ -383,6 +405,7 @@ def cmd_refine(args: argparse.Namespace) -> int:
     cfg = _experiment_config(args)
     if _maybe_print_config(args, cfg):
         return 0
+    check_output(args.out, "--out", folder=True)
     try:
         return refine_command(cfg, args.source, args.out, steps=args.steps, device=args.device)
     except RefineError as err:
@@ -392,11 +415,16 @@ def cmd_refine(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from g2g.experiments.report import report_command
 
+    if args.out is not None:
+        check_output(args.out, "--out", folder=True)
     return report_command(args.source, out=args.out, smoke=args.smoke, root=args.root)
 
 
 def cmd_view(args: argparse.Namespace) -> int:
     from g2g.viz.rerun_log import view_command
+
+    if args.out is not None:
+        check_output(args.out, "--out")
 
     return view_command(args.target, out=args.out, serve=args.serve, spawn=args.spawn, port=args.port,
                         log_only=args.log_only)
@@ -488,7 +516,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = data.add_parser("observe", help="write an observation file (g2g translate --obs) from stored grasps")
     p.add_argument("--hand", required=True, help="hand of the grasps file")
     p.add_argument("--grasps", type=Path, required=True, help="a dataset grasps .npz (data/ROOT/grasps/HAND/OBJECT.npz)")
-    p.add_argument("--rows", default="0:8", help="rows to observe: START:END or a comma list (default 0:8)")
+    p.add_argument("--rows", default=None, help="rows to observe: START:END or a comma list (default: the first 8)")
     p.add_argument("--out", type=Path, required=True, help="observation .npz to write")
     p.add_argument("--pretrained", action="store_true",
                    help="observe with the settings of the pretrained --hand -> --target pair (for translate --pretrained)")
@@ -619,10 +647,19 @@ EXIT_INTERRUPTED = 130
 def _user_errors() -> tuple[type[BaseException], ...]:
     """Errors that mean bad input (a file, key or argument): one line, exit 2."""
     from g2g.data.storage import DatasetError
+    from g2g.eval.evaluate import EvalError
     from g2g.hands.spec import HandSpecError
+    from g2g.method.cli import TranslateError
+    from g2g.method.pretrained import PretrainedError
+    from g2g.method.runs import RunError
     from g2g.objects.base import ObjectSetError
+    from g2g.physics.cli import GraspFileError
+    from g2g.runtime import DeviceError
+    from g2g.train.trainer import CheckpointError
 
-    return (ConfigError, registry.RegistryError, CLIError, FileNotFoundError, DatasetError, ObjectSetError, HandSpecError)
+    return (ConfigError, registry.RegistryError, CLIError, FileNotFoundError, DatasetError, ObjectSetError, HandSpecError,
+            OutputPathError, RunError, TranslateError, PretrainedError, EvalError, GraspFileError, DeviceError,
+            CheckpointError, IsADirectoryError, NotADirectoryError, PermissionError, UnicodeDecodeError)
 def _relax_required(parser: argparse.ArgumentParser) -> None:
     """--print-config needs none of a subcommand's other arguments: make them all optional."""
     for action in parser._actions:
@@ -637,12 +674,35 @@ def _relax_required(parser: argparse.ArgumentParser) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     try:
-        return _main(argv)
+        code = _main(argv)
+        sys.stdout.flush()  # a full disk or a closed pipe shows here, not in an interpreter-exit traceback
+        return code
     except BrokenPipeError:  # output piped into `head`: end quietly
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        _silence_stdout()
         return 0
+    except OSError as err:
+        if not _is_stdout_error(err):
+            raise
+        _silence_stdout()
+        print(f"g2g: error: cannot write the output: {err.strerror or err}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+def _is_stdout_error(err: OSError) -> bool:
+    """An error writing to stdout (no file name: a file the command writes would be named)."""
+    import errno
+
+    return err.filename is None and err.errno in (errno.ENOSPC, errno.EIO, errno.EBADF, errno.EDQUOT)
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that the flush at interpreter exit cannot fail again."""
+    import os
+
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout replaced by an object without a file descriptor (tests)
+        pass
 
 
 def _main(argv: Sequence[str] | None = None) -> int:

@@ -261,7 +261,7 @@ def _component_from_dict(kind: str, fld: dataclasses.Field, value: Any, source: 
     if not isinstance(name, str) or not name:
         raise ConfigError(f"missing 'name' in {_where(source, section)}: which {kind} is this?")
     try:
-        if isinstance(value.get("spec_path"), str) and value["spec_path"] and name not in registry.names(kind):
+        if isinstance(value.get("spec_path"), str) and value["spec_path"]:
             entry = registry.get(kind, value["spec_path"], where=_where(source, section))  # registers the file
             if entry.name != name:
                 raise ConfigError(f"{_where(source, section)}: spec_path {value['spec_path']!r} defines {entry.name!r}, "
@@ -373,6 +373,26 @@ def read_toml(path: str | os.PathLike) -> dict[str, Any]:
         raise ConfigError(f"config file not found: {path}") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"cannot parse {path}: {err}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"cannot parse {path}: not UTF-8 text (a TOML file is UTF-8)") from None
+    except OSError as err:  # a folder, unreadable
+        raise ConfigError(f"cannot read {path}: {err.strerror or type(err).__name__}") from None
+
+
+def anchor_paths(data: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """A config file's relative spec paths (``spec_path``, and a hand ``name`` that is a .toml path) made absolute
+    from the file's own folder, as TOML tools resolve paths; ``--set`` values stay relative to the current one."""
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            value = anchor_paths(value, folder)
+            name = value.get("name")
+            if key.endswith("_hand") and isinstance(name, str) and name.endswith(".toml") and not Path(name).is_absolute():
+                value = {**value, "name": str((folder / name).resolve())}
+        elif key == "spec_path" and isinstance(value, str) and value and not Path(value).is_absolute():
+            value = str((folder / value).resolve())
+        out[key] = value
+    return out
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
@@ -417,7 +437,7 @@ def load_config(cls: type[T], path: str | os.PathLike | None = None, overrides: 
     source = "defaults"
     before_load = getattr(cls, "before_load", None)  # a hook that must see raw keys first (e.g. search folders)
     if path is not None:
-        file_data = read_toml(path)
+        file_data = anchor_paths(read_toml(path), Path(path).parent)
         if before_load is not None:
             before_load(apply_overrides(file_data, [o for o in overrides or [] if "=" in o]), str(path))
         from_dict(cls, file_data, str(path))  # validate the file on its own, so errors name it

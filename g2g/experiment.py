@@ -46,8 +46,8 @@ class BridgeConfig:
     """Work in per-dimension standardised VAE latents (σ then means the same for every VAE); false: raw latents."""
 
     def __post_init__(self) -> None:
-        if not self.sigma > 0:
-            raise ValueError(f"sigma must be > 0, got {self.sigma}")
+        if not self.sigma > 0 or self.sigma == float("inf"):  # nan fails the first test
+            raise ValueError(f"sigma must be a finite number > 0, got {self.sigma}")
 
 
 @dataclass

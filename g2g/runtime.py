@@ -35,6 +35,22 @@ def cpu_count() -> int:
     return n
 
 
+class DeviceError(ValueError):
+    """A device string torch cannot use here (unknown, or CUDA on a machine without it); one line."""
+
+
+DEVICE_NAMES = "'auto', 'cpu', 'cuda', 'cuda:N' or 'mps'"
+
+
+def check_device_name(name: str) -> str:
+    """``name`` if it is a device string g2g understands (whatever this machine has), else DeviceError."""
+    import re
+
+    if not re.fullmatch(r"auto|cpu|cuda(:\d+)?|mps|", str(name)):
+        raise DeviceError(f"bad device {name!r}: expected {DEVICE_NAMES}")
+    return name
+
+
 def resolve_device(name: str = "auto") -> Any:
     """A ``torch.device`` for a config's device string: 'auto' = this rank's CUDA device when present, else CPU."""
     import torch
@@ -46,9 +62,9 @@ def resolve_device(name: str = "auto") -> Any:
     try:
         device = torch.device(name)
     except RuntimeError:
-        raise ValueError(f"bad device {name!r}: expected 'auto', 'cpu', 'cuda' or 'cuda:N'") from None
+        raise DeviceError(f"bad device {name!r}: expected {DEVICE_NAMES}") from None
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device {name!r} asked for, but torch sees no CUDA device")
+        raise DeviceError(f"device {name!r} asked for, but torch sees no CUDA device (use --device cpu or 'auto')")
     return device
 
 

@@ -109,7 +109,7 @@ def _cached_grasps(hand, obj, n: int, seed: int) -> torch.Tensor:
     d = Path(os.environ.get("G2G_CACHE", Path.home() / ".cache" / "g2g")) / "bench_physics"
     f = d / f"{hand.name}-{obj.id}-{n}-{seed}-v2.pt"
     if f.exists():
-        return torch.load(f)
+        return torch.load(f, weights_only=True)  # a tensor: never unpickle code from a cache folder
     g = make_grasps(hand, obj, n, seed=seed)
     d.mkdir(parents=True, exist_ok=True)
     torch.save(g, f)

@@ -75,6 +75,32 @@ def _json(info: dict[str, Any]) -> str:
     return json.dumps(clean(info), indent=1, default=str, allow_nan=False)
 
 
+def _check_hand(rs: Any, path: Path, hand: str | None) -> None:
+    """A grasp file's ``hand`` is the hand asked for (--hand), the one of its grasps/<hand>/ folder, and a known
+    hand whose parameter count is the file's column count: otherwise every number shown would be about nothing."""
+    from g2g import registry
+    from g2g.hands import load_hand
+
+    if hand and rs.hand != hand:
+        raise DatasetError(f"{path}: grasps of hand {rs.hand!r} (key 'hand'), not of --hand {hand!r}")
+    folder = path.parent.name
+    if path.parent.parent.name == "grasps" and folder != rs.hand:
+        raise DatasetError(f"{path}: key 'hand' is {rs.hand!r}, but the file lies in grasps/{folder}/")
+    spec = rs.hand
+    if rs.hand not in registry.names("hand"):  # a hand of a spec file: its data root's manifest names the spec
+        manifest = path.parent.parent.parent / "manifest.json"
+        try:
+            spec = json.loads(manifest.read_text()).get("hand_specs", {}).get(rs.hand, "")
+        except (OSError, ValueError):
+            spec = ""
+        if not spec:
+            raise DatasetError(f"{path}: key 'hand' names an unknown hand {rs.hand!r}"
+                               f"{registry.suggest(rs.hand, registry.names('hand'))}")
+    want = load_hand(spec).param_dim
+    if rs.g.ndim != 2 or rs.g.shape[1] != want:
+        raise DatasetError(f"{path}: key 'g' has shape {tuple(rs.g.shape)}; hand {rs.hand!r} needs (N, {want})")
+
+
 def data_show_command(path: str | Path, hand: str | None = None) -> int:
     """Summarise a data root, a grasp file, or a MultiGripperGrasp JSON file."""
     from g2g.data.stats import dataset_stats, format_stats, pair_stats
@@ -95,6 +121,7 @@ def data_show_command(path: str | Path, hand: str | None = None) -> int:
             print(_json(info))
         else:
             rs = load_grasps(path)
+            _check_hand(rs, path, hand)
             info = {
                 "hand": rs.hand, "object": rs.object_id, "object_set": rs.object_set, "split": rs.split,
                 "format_version": rs.format_version, "g": list(rs.g.shape),

@@ -101,6 +101,9 @@ class SynthConfig:
             object_points=">=1", hand_points=">=0", sdf_grid=">=0", init_distance=">=0", init_jitter_angle="[0,180]",
             init_close="[0,1]", init_joint_noise=">=0", jobs=">=0", threads=">=0",
         )
+        from g2g.runtime import check_device_name
+
+        check_device_name(self.device)
         if self.init_distance[0] > self.init_distance[1] or self.init_close[0] > self.init_close[1]:
             raise ValueError(f"ranges are (low, high): got init_distance={self.init_distance}, init_close={self.init_close}")
 

@@ -35,6 +35,50 @@ def format_metrics(result: EvalResult, oracle: EvalResult | None = None) -> str:
     return "\n".join(lines)
 
 
+def _is_translations(path: Path) -> bool:
+    """A translations file (``target_g``) or what ``g2g translate --out`` writes (``g`` of shape (S, K, P))."""
+    import numpy as np
+
+    if not path.is_file():
+        return False
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return "target_g" in z.files or ("g" in z.files and "source_hand" in z.files and z["g"].ndim == 3)
+    except Exception:  # noqa: BLE001 - not an npz: the reader that follows says so
+        return False
+
+
+def _file_hand(path: Path) -> str | None:
+    """The ``hand`` key of a grasps file (dataset and translate files have one), or None."""
+    import numpy as np
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return str(z["hand"]) if "hand" in z.files and z["hand"].ndim == 0 else None
+    except Exception:  # noqa: BLE001 - unreadable: read_grasps_file has said so already
+        return None
+
+
+def _same_hand(arg: str, given: str | None, in_file: str | None, path: Any) -> None:
+    if given and in_file and given != in_file:
+        raise EvalError(f"{arg} {given!r}, but {path} holds grasps of hand {in_file!r}")
+
+
+def _check_names(*hands: str) -> None:
+    from g2g import registry
+
+    for h in hands:
+        if h not in registry.names("hand"):
+            registry.get("hand", h, where="g2g eval")  # a spec path registers; an unknown name is one line
+
+
+def _check_oracle_data(root: Path, target: str) -> None:
+    """--oracle scores the target hand's own dataset grasps: say up front when the data root lacks them."""
+    if not (root / "manifest.json").is_file() or not (root / "grasps" / target).is_dir():
+        raise EvalError(f"--oracle needs the target hand's dataset: no {root / 'grasps' / target} "
+                        f"(data.root = {str(root)!r}; --set data.root=... or --no-oracle)")
+
+
 def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, source_grasps: Path | None = None,
                  source_hand: str | None = None, target_hand: str | None = None, out: Path | None = None,
                  oracle: bool | None = None, json_out: bool = False, rerun: bool = False) -> int:
@@ -42,7 +86,9 @@ def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, 
     from g2g.eval.evaluate import (evaluate, evaluation_objects, oracle_translations, pair_grasps_files,
                                    read_translations, write_outputs)
     from g2g.objects import load_object_set
+    from g2g.outputs import OutputPathError
     from g2g.physics.cli import GraspFileError
+    from g2g.registry import RegistryError
 
     ecfg = cfg.eval
     try:
@@ -51,25 +97,42 @@ def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, 
             if not folder.exists():
                 raise EvalError(f"{run}: no translations folder (expected {folder}/<object_id>.npz)")
             items, src, tgt = read_translations(folder)
+            _same_hand("--source-hand", source_hand, src, folder)
+            _same_hand("--target-hand", target_hand, tgt, folder)
             out = Path(out or run)
+        elif grasps is not None and source_grasps is None and _is_translations(Path(grasps)):
+            items, src, tgt = read_translations(Path(grasps))  # `g2g translate --out` (or one translations file)
+            _same_hand("--source-hand", source_hand, src, grasps)
+            _same_hand("--target-hand", target_hand, tgt, grasps)
+            out = Path(out or Path(grasps).with_name(Path(grasps).stem + ".eval"))
         elif grasps is not None and source_grasps is not None:
             items = pair_grasps_files(Path(grasps), Path(source_grasps))
             src = source_hand or _hand_name(cfg.source_hand)
             tgt = target_hand or _hand_name(cfg.target_hand)
+            _same_hand("--target-hand" if target_hand else "[target_hand]", tgt, _file_hand(Path(grasps)), grasps)
+            _same_hand("--source-hand" if source_hand else "[source_hand]", src, _file_hand(Path(source_grasps)), source_grasps)
             out = Path(out or Path(grasps).with_name(Path(grasps).stem + ".eval"))
         else:
-            raise EvalError("g2g eval: give --run RUN, or --grasps FILE together with --source-grasps FILE")
+            raise EvalError("g2g eval: give --run RUN, or --grasps FILE (a `g2g translate --out` file, or with "
+                            "--source-grasps FILE)")
+        _check_names(src, tgt)
+        from g2g.outputs import check_output
+
+        check_output(out, "--out", folder=True)
+        want_oracle = ecfg.oracle if oracle is None else oracle
+        if oracle:  # asked for on the command line: the dataset must be there, before the work
+            _check_oracle_data(Path(getattr(cfg.data, "root", "data/g2g-default")), tgt)
         objects = load_object_set(cfg.objects)
         unknown = [it.object_id for it in items if it.object_id not in objects]
         if unknown:
             raise EvalError(f"object id {unknown[0]!r} (key 'object_id') is not in object set {objects.name!r}")
-    except (EvalError, GraspFileError) as err:
+    except (EvalError, GraspFileError, OutputPathError, RegistryError) as err:
         print(f"g2g: error: {err}", file=sys.stderr)
         return 2
     result = evaluate(ecfg, cfg.physics, src, tgt, objects, items, progress=lambda s: print(s, file=sys.stderr))
     paths = write_outputs(result, out, records=ecfg.records)
     oracle_result = None
-    if ecfg.oracle if oracle is None else oracle:
+    if want_oracle:
         root = Path(getattr(cfg.data, "root", "data/g2g-default"))
         ids = [it.object_id for it in items] or evaluation_objects(objects, ecfg)
         try:

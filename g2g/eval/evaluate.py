@@ -110,6 +110,11 @@ def _read_one(path: Path) -> tuple[ObjectTranslations, str, str]:
             d = {k: z[k] for k in z.files}
     except Exception as err:  # noqa: BLE001
         raise EvalError(f"{path}: cannot read translations file ({err})") from None
+    if "target_g" not in d and "g" in d:  # what `g2g translate --out` writes: g (S, K, P) and hand
+        if "source_g" not in d:
+            raise EvalError(f"{path}: a `g2g translate` output without key 'source_g' (its observation had none; "
+                            "`g2g data observe` writes it): nothing to compare the translations with")
+        d["target_g"], d["target_hand"] = d.pop("g"), d.get("hand", d.get("target_hand"))
     for key in ("object_id", "source_hand", "target_hand", "source_g", "target_g"):
         if key not in d:
             raise EvalError(f"{path}: key {key!r} missing (translations files need object_id, source_hand, "

@@ -242,8 +242,13 @@ class SweepOutcome:
 
 
 def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers: int = 1,
-              stages: dict[str, StageFn] | None = None, log: Callable[[str], None] | None = None) -> SweepOutcome:
-    """Run every stage the runs need (each distinct one once), then write each run's folder."""
+              stages: dict[str, StageFn] | None = None, log: Callable[[str], None] | None = None,
+              data_base: Path | str | None = None) -> SweepOutcome:
+    """Run every stage the runs need (each distinct one once), then write each run's folder.
+
+    ``data_base``: a relative ``data.root`` is taken under this folder instead of the current one (``g2g run
+    --out X`` keeps its dataset in X). Only where the stages run: the stage hashes, made from the configs as
+    written, do not change."""
     if stages is None:
         load_stage_modules()
         stages = STAGES
@@ -257,7 +262,7 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
         for n in p.nodes:
             if n.id not in nodes:
                 nodes[n.id] = n
-                cfg_of[n.id] = p.cfg
+                cfg_of[n.id] = _under(p.cfg, data_base)
     missing = sorted({n.kind for n in nodes.values() if n.kind not in stages and not (store / n.id / DONE).exists()})
     if missing:
         raise SweepError(f"{sweep.path}: no stage function for {', '.join(map(repr, missing))} "
@@ -358,6 +363,16 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
         if p.run.name not in written:
             _write_run(sweep, p, results, store, outcome)
     return outcome
+
+
+def _under(cfg: Any, data_base: Path | str | None) -> Any:
+    """``cfg`` with a relative data.root taken under ``data_base`` (unchanged without one)."""
+    import dataclasses
+
+    root = Path(cfg.data.root)
+    if data_base is None or root.is_absolute():
+        return cfg
+    return dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, root=str(Path(data_base) / root)))
 
 
 def _metrics_of(result: dict[str, Any]) -> dict[str, Any]:

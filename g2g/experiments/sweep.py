@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from g2g.config import ConfigError, _toml_scalar, apply_overrides, from_dict, read_toml, to_dict
+from g2g.config import ConfigError, _toml_scalar, anchor_paths, apply_overrides, from_dict, read_toml, to_dict
 
 __all__ = ["SweepError", "Run", "Sweep", "parse_sweep", "validate_sweep", "resolve_run", "flatten"]
 
@@ -335,7 +335,7 @@ def resolve_run(run: Run, sweep_path: Path | str = "<sweep>", cls: type | None =
         if run.preset is not None:
             from g2g.config import _merge
 
-            file_data = read_toml(run.preset)
+            file_data = anchor_paths(read_toml(run.preset), Path(run.preset).parent)
             from_dict(cls, file_data, str(run.preset))
             base = _merge(base, file_data)
         return from_dict(cls, apply_overrides(base, run.overrides), f"{sweep_path} run {run.name!r}")

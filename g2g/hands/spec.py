@@ -130,6 +130,8 @@ def _vec3(value: Any, where: str) -> tuple[float, float, float]:
         or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
     ):
         raise HandSpecError(f"{where}: expected 3 numbers, got {value!r}")
+    if not all(math.isfinite(v) for v in value):  # TOML has nan and inf: FK would carry them into every grasp
+        raise HandSpecError(f"{where}: expected 3 finite numbers, got {value!r}")
     return (float(value[0]), float(value[1]), float(value[2]))
 
 
@@ -198,6 +200,10 @@ def load_spec(path: str | Path) -> HandSpec:
         raise HandSpecError(f"hand spec not found: {path}") from None
     except tomllib.TOMLDecodeError as err:
         raise HandSpecError(f"cannot parse hand spec {path}: {err}") from None
+    except UnicodeDecodeError:
+        raise HandSpecError(f"cannot parse hand spec {path}: not UTF-8 text (a TOML file is UTF-8)") from None
+    except OSError as err:  # a folder, unreadable
+        raise HandSpecError(f"cannot read hand spec {path}: {err.strerror or type(err).__name__}") from None
 
     for k in data:
         if k not in _TOP_KEYS:

@@ -27,6 +27,8 @@ import torch
 from g2g.atomic import atomic_path
 
 STAGES = ("vae", "objects", "bridge", "diffusion")
+MAX_GRASPS = 1_000_000
+"""Most target grasps one ``g2g translate`` makes (B x --samples): beyond it the sampler's arrays outgrow memory."""
 
 
 class TranslateError(ValueError):
@@ -78,6 +80,9 @@ def read_observation(path: str | Path, cfg: Any, source_hand: str) -> dict[str, 
     for key in ("hand_points", "object_points", "source_hand"):
         if key not in data:
             raise TranslateError(f"--obs {path}: missing key {key!r} (keys: hand_points, object_points, source_hand, object_id)")
+    for key in ("hand_points", "object_points"):
+        if not np.issubdtype(data[key].dtype, np.number):
+            raise TranslateError(f"--obs {path}: key {key!r} must be a numeric array, got {data[key].dtype}")
     hp = np.asarray(data["hand_points"], np.float32)
     op = np.asarray(data["object_points"], np.float32)
     hp = hp[None] if hp.ndim == 2 else hp
@@ -87,6 +92,8 @@ def read_observation(path: str | Path, cfg: Any, source_hand: str) -> dict[str, 
         raise TranslateError(f"--obs {path}: hand_points must be (B, {want_h}, 3) or ({want_h}, 3), got {tuple(data['hand_points'].shape)}")
     if op.ndim != 3 or op.shape[-1] != 3 or op.shape[0] not in (1, hp.shape[0]):
         raise TranslateError(f"--obs {path}: object_points must be ({want_o}, 3) or (B, {want_o}, 3), got {tuple(data['object_points'].shape)}")
+    if hp.shape[0] == 0:
+        raise TranslateError(f"--obs {path}: hand_points holds no grasps (shape {tuple(hp.shape)}); expected at least one")
     if hp.shape[1] != want_h:
         raise TranslateError(f"--obs {path}: {hp.shape[1]} hand points per grasp, the run was trained on {want_h}")
     if op.shape[1] != want_o:
@@ -111,7 +118,10 @@ def read_observation(path: str | Path, cfg: Any, source_hand: str) -> dict[str, 
         except (ValueError, ConfigError) as err:
             raise TranslateError(f"--obs {path}: unusable object_set ({err})") from None
     if "source_g" in data:
-        out["source_g"] = torch.as_tensor(np.asarray(data["source_g"], np.float32))
+        sg = data["source_g"]
+        if not np.issubdtype(sg.dtype, np.number) or sg.ndim != 2 or sg.shape[0] != hp.shape[0]:
+            raise TranslateError(f"--obs {path}: key 'source_g' must be ({hp.shape[0]}, param_dim) numbers, got {sg.dtype} {sg.shape}")
+        out["source_g"] = torch.as_tensor(np.asarray(sg, np.float32))
     return out
 
 
@@ -154,6 +164,9 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         obs = read_observation(obs_path, cfg, src_name)
         translator = load_translator(stage, dev, steps=steps)
     B = obs["hand_points"].shape[0]
+    if B * samples > MAX_GRASPS:
+        raise TranslateError(f"--samples {samples}: {B} observed grasps x {samples} = {B * samples} target grasps, "
+                             f"more than {MAX_GRASPS} in one call; split the observation or ask for fewer samples")
     objp = obs["object_points"].expand(B, -1, -1) if obs["object_points"].shape[0] == 1 else obs["object_points"]
     ocfg = cfg.loader.observation
     anchors, counts = contact_anchors(objp, obs["hand_points"], ocfg.anchor_threshold, ocfg.num_anchors)
@@ -179,6 +192,8 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
     arrays = {"g": result.g.numpy().astype(np.float32), "hand": np.array(translator.target_hand.name),
               "source_hand": np.array(obs["source_hand"]), "object_id": np.array(obs["object_id"]),
               "seconds": np.array(result.seconds)}
+    if "source_g" in obs:  # g2g eval, view and refine read the file as translations of these source grasps
+        arrays["source_g"] = obs["source_g"].numpy().astype(np.float32)
     out = Path(out)
     with atomic_path(out) as tmp:
         with open(tmp, "wb") as fh:
@@ -195,7 +210,10 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
 
         atomic_write_text(rec_path, "".join(json.dumps(r.to_dict()) + "\n" for r in records))
         ok = sum(bool(r.success) for r in records)
-        print(f"physics: {ok}/{len(records)} passed the six-push test -> {rec_path}")
+        strict = sum(bool(r.strict_success) for r in records)
+        depth = max((r.penetration for r in records if r.penetration == r.penetration), default=float("nan"))
+        print(f"physics: {ok}/{len(records)} passed the six-push test (the paper's success), {strict}/{len(records)} "
+              f"strictly (no deep penetration or drift; deepest penetration {1e3 * depth:.1f} mm) -> {rec_path}")
     return 0
 
 
@@ -246,7 +264,7 @@ def _write_rerun(rrd: Path, out: Path, obs: dict[str, Any], result: Any, transla
     print(f"rerun recording -> {rrd} (open it with `rerun {rrd}` or `g2g view {rrd}`)")
 
 
-def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: str = "", cfg: Any = None,
+def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: str | None = None, cfg: Any = None,
                     pretrained_target: str | None = None, pretrained_dir: str | Path | None = None) -> int:
     """Write an observation file of some stored grasps (``g2g data observe``).
 
@@ -263,19 +281,18 @@ def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: s
     hand = load_hand(hand_name)
     if rs.hand and rs.hand != hand.name:
         raise TranslateError(f"--grasps {grasps}: grasps of hand {rs.hand!r}, not {hand.name!r}")
-    idx = np.arange(len(rs))
-    if rows:
-        try:
-            if ":" in rows:
-                start, end = rows.split(":", 1)
-                idx = idx[int(start or 0): int(end) if end else None]
-            else:
-                idx = idx[[int(r) for r in rows.split(",")]]
-        except (ValueError, IndexError):
-            raise TranslateError(f"--rows {rows!r}: expected START:END or a comma list of row numbers") from None
-    if len(idx) == 0:
-        raise TranslateError(f"--rows {rows!r}: selects no grasp of {grasps} ({len(rs)} rows)")
+    idx = select_rows(rows, len(rs), grasps)
+    bad = [int(i) for i in idx if not np.isfinite(rs.g[i]).all()]
+    if bad:
+        raise TranslateError(f"--grasps {grasps}: row {bad[0]} holds NaN or infinite values ({len(bad)} such rows "
+                             "among those selected); pick other --rows")
     objects = load_object_set(cfg.objects)
+    if rs.object_id not in objects.ids():
+        from g2g import registry
+
+        raise TranslateError(f"--grasps {grasps}: object {rs.object_id!r} is not in object set {objects.name!r}"
+                             f"{registry.suggest(rs.object_id, objects.ids())}; give the set the grasps were made on "
+                             "(--config or --set objects...)")
     obj = objects.get(rs.object_id)
     obs_cfg, seed = cfg.loader.observation, cfg.seed
     if pretrained_target is not None:
@@ -292,6 +309,29 @@ def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: s
                      source_g=np.asarray(rs.g[idx], np.float32))
     print(f"{len(idx)} observed {hand.name} grasps of {rs.object_id} -> {out}")
     return 0
+
+
+def select_rows(rows: str | None, n: int, grasps: str | Path) -> np.ndarray:
+    """Row numbers of ``--rows`` (START:END or a comma list) among ``n``; None: the first 8 (fewer if there are
+    fewer). Rows outside the file, or none at all, are an error rather than a shorter observation."""
+    if rows is None:
+        return np.arange(min(8, n))
+    try:
+        if ":" in rows:
+            start_s, end_s = rows.split(":", 1)
+            start, end = int(start_s or 0), int(end_s) if end_s.strip() else n
+            picked = list(range(start, end))
+            out_of_range = start < 0 or end > n
+        else:
+            picked = [int(r) for r in rows.split(",")]
+            out_of_range = any(not 0 <= r < n for r in picked)
+    except ValueError:
+        raise TranslateError(f"--rows {rows!r}: expected START:END or a comma list of row numbers") from None
+    if out_of_range:
+        raise TranslateError(f"--rows {rows!r}: {grasps} has {n} rows (0 to {n - 1})")
+    if not picked:
+        raise TranslateError(f"--rows {rows!r}: selects no grasp of {grasps} ({n} rows)")
+    return np.asarray(picked, np.int64)
 
 
 def main_error(err: Exception) -> int:

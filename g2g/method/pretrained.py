@@ -71,9 +71,30 @@ def read_index(folder: str | os.PathLike | None = None) -> dict[str, Any]:
         index = json.loads(path.read_text())
     except ValueError as err:
         raise PretrainedError(f"{path}: not readable JSON ({err}); regenerate it: {REGENERATE}") from None
-    if index.get("format") != FORMAT:
-        raise PretrainedError(f"{path}: package format {index.get('format')!r}, this g2g reads {FORMAT}; regenerate: {REGENERATE}")
+    if not isinstance(index, dict) or index.get("format") != FORMAT or not isinstance(index.get("pairs"), dict):
+        fmt = index.get("format") if isinstance(index, dict) else None
+        raise PretrainedError(f"{path}: package format {fmt!r}, this g2g reads {FORMAT}; regenerate: {REGENERATE}")
+    for key, entry in index["pairs"].items():
+        _check_entry(path, key, entry)
     return index
+
+
+_FILE_KEYS = ("bridge", "encoder", "source_vae", "target_vae", "probe")
+
+
+def _check_entry(path: Path, key: str, entry: Any) -> None:
+    """Every file an index entry names is a plain file name inside the package: a crafted index.json must not
+    reach outside it (``../``, an absolute path) when the files are read, or pruned."""
+    if not isinstance(entry, dict):
+        raise PretrainedError(f"{path}: pair {key!r} is not a table; regenerate: {REGENERATE}")
+    for field in _FILE_KEYS:
+        name = entry.get(field)
+        if not name and field == "probe":  # a pair without a probe
+            continue
+        if not isinstance(name, str) or not name or name in (".", "..") or "/" in name or "\\" in name \
+                or Path(name).name != name or Path(name).is_absolute():
+            raise PretrainedError(f"{path}: pair {key!r}: {field} {name!r} is not a file name inside the package "
+                                  f"(no folders, no '..'); regenerate: {REGENERATE}")
 
 
 def available_pairs(folder: str | os.PathLike | None = None) -> list[tuple[str, str]]:
@@ -314,12 +335,12 @@ def export_run(run: str | os.PathLike, folder: str | os.PathLike | None = None, 
     """Export the bridge of ``run`` into the package folder; returns its index entry (also printed via ``log``)."""
     from g2g.config import load_config, save_config
     from g2g.experiment import ExperimentConfig
-    from g2g.method.runs import input_dirs, load_latent_stage, read_run_config, read_summary
+    from g2g.method.runs import input_dirs, load_latent_stage, read_run_config, read_stage_meta, read_summary
     from g2g.method.translators import translator_from_parts
 
     stage, run_folder = find_bridge_run(run)
     summary = read_summary(stage)  # also: a finished stage
-    meta = json.loads((stage / "stage.json").read_text())
+    meta = read_stage_meta(stage)
     if meta.get("stage") != "bridge":
         raise PretrainedError(f"--run {run}: a {meta.get('stage')} run; pretrained packages hold bridges")
     stage_cfg = read_run_config(stage)
@@ -333,7 +354,7 @@ def export_run(run: str | os.PathLike, folder: str | os.PathLike | None = None, 
     reference = translator_from_parts(parts, "cpu", sampler_cfg=cfg.bridge.sampler)
     dirs = input_dirs(stage)
     vae_cfgs = {r: dirs[r] / "config.toml" for r in ("source", "target")}
-    vae_roles = {r: json.loads((dirs[r] / "stage.json").read_text())["role"] for r in ("source", "target")}
+    vae_roles = {r: read_stage_meta(dirs[r])["role"] for r in ("source", "target")}
     bridge_stem = f"bridge-{src}-{tgt}"
     key = pair_key(src, tgt)
 

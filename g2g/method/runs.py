@@ -55,6 +55,20 @@ def read_run_config(run_dir: str | Path) -> Any:
     return load_config(ExperimentConfig, path)
 
 
+def read_stage_meta(run_dir: str | Path) -> dict[str, Any]:
+    """A stage folder's stage.json (what it is, what it was trained from); RunError when missing or damaged."""
+    path = Path(run_dir) / "stage.json"
+    try:
+        meta = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise RunError(f"{run_dir}: not a trained stage folder (no stage.json); train it with `g2g train ...`") from None
+    except (OSError, ValueError) as err:
+        raise RunError(f"{path}: not readable JSON ({type(err).__name__}); retrain the stage, or restore the file") from None
+    if not isinstance(meta, dict) or "stage" not in meta:
+        raise RunError(f"{path}: not a g2g stage.json (expected a table with 'stage')")
+    return meta
+
+
 def write_summary(run_dir: Path, summary: dict[str, Any]) -> None:
     atomic_write_text(Path(run_dir) / "summary.json", json.dumps(summary, indent=1, default=float) + "\n")
 
@@ -63,7 +77,10 @@ def read_summary(run_dir: str | Path) -> dict[str, Any]:
     path = Path(run_dir) / "summary.json"
     if not path.exists():
         raise RunError(f"{run_dir}: training has not finished (no summary.json); rerun the same `g2g train` to resume")
-    return json.loads(path.read_text())
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise RunError(f"{path}: not readable JSON ({type(err).__name__}); rerun the same `g2g train` to rewrite it") from None
 
 
 def _trainer(train_cfg: Any, run_dir: Path) -> Any:
@@ -76,6 +93,63 @@ def _objects(cfg: Any) -> Any:
     from g2g.objects import load_object_set
 
     return load_object_set(cfg.objects)
+
+
+# ----------------------------------------------------------------------------- one config per stage folder
+
+#: Trainer fields that change how a training runs, not what it trains: a resume may change them (more steps too).
+_RUNTIME_KEYS = ("steps", "device", "precision", "compile", "log_every", "val_every", "ckpt_every",
+                 "keep_checkpoints", "progress")
+_SPEC_OF = {"vae": "vae", "objects": "object_encoder", "bridge": "fit_bridge", "diffusion": "fit_diffusion"}
+
+
+def _stage_view(cfg: Any, stage: str, role: str | None) -> dict[str, Any]:
+    """What determines a stage folder's weights, flattened to dotted keys (the sweep's stage view, without the
+    data root and the run-time trainer fields)."""
+    from g2g.config import to_dict
+    from g2g.experiments.stages import SPECS, config_view
+
+    tree = to_dict(cfg)
+    spec = SPECS[_SPEC_OF[stage]]
+    view = config_view(tree, spec, tree.get(f"{role}_hand") if role else None)
+    train_key = next((k for k in view if k.startswith("train.")), None)
+    flat: dict[str, Any] = {}
+
+    def walk(prefix: str, node: Any) -> None:
+        if isinstance(node, dict) and node:
+            for k, v in node.items():
+                walk(f"{prefix}.{k}", v)
+        else:
+            flat[prefix] = node
+
+    for key, value in view.items():
+        walk(key, value)
+    skip = {"data.root", *SPECS["data"].exclude, *(f"{train_key}.{k}" for k in _RUNTIME_KEYS)}
+    return {k: v for k, v in flat.items() if k not in skip}
+
+
+def claim_stage_dir(cfg: Any, stage: str, run_dir: Path, role: str | None = None) -> None:
+    """Write ``cfg`` as the folder's config.toml, unless the folder already holds weights trained with a config
+    that differs where it matters: then RunError ("made with a different config: ...") and nothing is touched."""
+    from g2g.config import ConfigError
+    from g2g.train.trainer import checkpoint_path
+
+    run_dir = Path(run_dir)
+    if (run_dir / "config.toml").exists() and checkpoint_path(run_dir).exists():
+        try:
+            old = read_run_config(run_dir)
+            old_role = read_stage_meta(run_dir).get("role", role) if role else None
+        except (ConfigError, OSError, ValueError) as err:
+            raise RunError(f"{run_dir}: holds weights, but its config.toml or stage.json cannot be read ({err}); "
+                           f"use another output_dir, or delete {run_dir} to retrain") from None
+        before, now = _stage_view(old, stage, old_role), _stage_view(cfg, stage, role)
+        diffs = [f"{k} {before.get(k)!r} -> {now.get(k)!r}" for k in sorted(set(before) | set(now))
+                 if before.get(k) != now.get(k)]
+        if diffs:
+            more = f" and {len(diffs) - 3} more" if len(diffs) > 3 else ""
+            raise RunError(f"{run_dir}: made with a different config: {', '.join(diffs[:3])}{more}; "
+                           f"train into another output_dir, or delete {run_dir} to retrain")
+    save_config(cfg, run_dir / "config.toml")
 
 
 # ----------------------------------------------------------------------------- VAE
@@ -96,7 +170,7 @@ def train_vae(cfg: Any, role: str, run_dir: str | Path | None = None) -> dict[st
     hand_cfg = cfg.source_hand if role == "source" else cfg.target_hand
     hand = build_hand(hand_cfg)
     run_dir = Path(run_dir or stage_dir(cfg, "vae", hand.name))
-    save_config(cfg, run_dir / "config.toml")
+    claim_stage_dir(cfg, "vae", run_dir, role)
     atomic_write_text(run_dir / "stage.json", json.dumps({"stage": "vae", "role": role, "hand": hand.name}) + "\n")
     objects = _objects(cfg)
     train = HandGraspPool(cfg.data.root, hand, objects, "train")
@@ -141,7 +215,7 @@ def load_vae(run_dir: str | Path, device: Any = "cpu") -> tuple[torch.nn.Module,
     from g2g.train.trainer import load_weights
 
     cfg = read_run_config(run_dir)
-    meta = json.loads((Path(run_dir) / "stage.json").read_text())
+    meta = read_stage_meta(run_dir)
     read_summary(run_dir)
     hand_cfg = cfg.source_hand if meta["role"] == "source" else cfg.target_hand
     hand = build_hand(hand_cfg)
@@ -161,7 +235,7 @@ def train_objects(cfg: Any, run_dir: str | Path | None = None) -> dict[str, Any]
     from g2g.train.trainer import seeded_init
 
     run_dir = Path(run_dir or stage_dir(cfg, "objects"))
-    save_config(cfg, run_dir / "config.toml")
+    claim_stage_dir(cfg, "objects", run_dir)
     objects = _objects(cfg)
     n = cfg.loader.object_points
     train = ObjectCloudPool(objects, objects.train_ids(), n)
@@ -281,9 +355,11 @@ def train_latent_stage(cfg: Any, stage: str, run_dir: str | Path | None = None,
     vae_dirs, objects_dir = _stage_inputs(cfg, vae_dirs, objects_dir)
     run_dir = Path(run_dir or stage_dir(cfg, stage))
     train_cfg = cfg.train.bridge if stage == "bridge" else cfg.train.diffusion
+    if (run_dir / "config.toml").exists():  # refuse a different config before the (slow) inputs are built
+        claim_stage_dir(cfg, stage, run_dir)
     with seeded_init(train_cfg.seed):  # a joint object encoder is built here too
         parts = _latent_module_parts(cfg, vae_dirs, objects_dir)
-    save_config(cfg, run_dir / "config.toml")
+    claim_stage_dir(cfg, stage, run_dir)
     atomic_write_text(run_dir / "stage.json", json.dumps({
         "stage": stage, "vae_dirs": {k: str(Path(v).resolve()) for k, v in vae_dirs.items()},
         "objects_dir": str(Path(objects_dir).resolve()) if objects_dir else None,
@@ -317,7 +393,7 @@ def input_dirs(run_dir: str | Path) -> dict[str, Path | None]:
     output root brought back from the GPU machine) keeps them as siblings of the run in the same store,
     so a recorded path that does not exist is looked up there by its name."""
     run_dir = Path(run_dir)
-    meta = json.loads((run_dir / "stage.json").read_text())
+    meta = read_stage_meta(run_dir)
 
     def portable(recorded: str | None) -> Path | None:
         if recorded is None:
@@ -338,7 +414,7 @@ def load_latent_stage(run_dir: str | Path, device: Any = "cpu") -> dict[str, Any
     run_dir = Path(run_dir)
     cfg = read_run_config(run_dir)
     read_summary(run_dir)
-    meta = json.loads((run_dir / "stage.json").read_text())
+    meta = read_stage_meta(run_dir)
     stage = meta["stage"]
     dirs = input_dirs(run_dir)
     src_vae, src_hand = load_vae(dirs["source"], device)

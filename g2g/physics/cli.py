@@ -30,8 +30,12 @@ class GraspFileError(ValueError):
     """A grasps file that cannot be used; the message names the file and the key."""
 
 
-def read_grasps_file(path: Path, param_dim: int | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """object_id -> (grasps (n, P) float32, row indices (n,)) from either npz layout."""
+def read_grasps_file(path: Path, param_dim: int | None = None,
+                     hand: str | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """object_id -> (grasps (n, P) float32, row indices (n,)) from either npz layout.
+
+    A ``g`` of shape (S, K, P) (what ``g2g translate --out`` writes) is read as S * K rows in that order. With
+    ``hand``, a file whose ``hand`` key names another hand (dataset and translate files have one) is refused."""
     path = Path(path)
     if not path.exists():
         raise GraspFileError(f"grasps file not found: {path}")
@@ -43,8 +47,15 @@ def read_grasps_file(path: Path, param_dim: int | None = None) -> dict[str, tupl
         data = np.load(path, allow_pickle=False)
     except Exception as err:  # noqa: BLE001
         raise GraspFileError(f"cannot read grasps file {path}: {err} (expected an .npz)") from None
-    keys = list(data.keys())
+    try:
+        keys = list(data.keys())
+    except Exception as err:  # noqa: BLE001 - a damaged zip directory
+        raise GraspFileError(f"cannot read grasps file {path}: {type(err).__name__} (expected an .npz)") from None
     out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    if hand is not None and "hand" in keys:
+        named = data["hand"]
+        if named.ndim == 0 and named.dtype.kind in "US" and str(named) and str(named) != hand:
+            raise GraspFileError(f"{path}: grasps of hand {str(named)!r} (key 'hand'), not of {hand!r}")
 
     def check(key: str, g: np.ndarray) -> np.ndarray:
         if g.ndim != 2 or not np.issubdtype(g.dtype, np.number):
@@ -54,10 +65,13 @@ def read_grasps_file(path: Path, param_dim: int | None = None) -> dict[str, tupl
         return g.astype(np.float32)
 
     if "g" in keys:
-        g = check("g", data["g"])
+        g = _read_key(path, data, "g")
+        if g.ndim == 3:  # (S, K, P) translations
+            g = g.reshape(-1, g.shape[-1])
+        g = check("g", g)
         if "object_id" not in keys:
             raise GraspFileError(f"{path}: key 'object_id' missing (needed with 'g'; keys: {keys})")
-        ids = data["object_id"]
+        ids = _read_key(path, data, "object_id")
         if ids.ndim == 0 and ids.dtype.kind in "US":  # one object for every row (a g2g dataset file)
             ids = np.full(g.shape[0], str(ids))
         if ids.ndim != 1 or ids.shape[0] != g.shape[0] or ids.dtype.kind not in "US":
@@ -71,9 +85,17 @@ def read_grasps_file(path: Path, param_dim: int | None = None) -> dict[str, tupl
     if not per:
         raise GraspFileError(f"{path}: no grasps: expected keys 'g' + 'object_id', or 'g/<object_id>' (keys: {keys})")
     for k in per:
-        g = check(k, data[k])
+        g = check(k, _read_key(path, data, k))
         out[k[2:]] = (g, np.arange(g.shape[0]))
     return _nonempty(path, out)
+
+
+def _read_key(path: Path, data: Any, key: str) -> np.ndarray:
+    """One array of an npz; a truncated or damaged member is one line naming it."""
+    try:
+        return data[key]
+    except Exception as err:  # noqa: BLE001 - zlib/zip/format errors of a damaged file
+        raise GraspFileError(f"{path}: key {key!r} cannot be read ({type(err).__name__}); the file is damaged") from None
 
 
 def _nonempty(path: Path, groups: dict[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -98,7 +120,7 @@ def physics_test_command(hand: str, object_set_cfg: Any, grasps_file: Path, cfg:
     grasps_file = Path(grasps_file)
     try:
         hand_model = load_hand(hand)
-        groups = read_grasps_file(grasps_file, hand_model.param_dim)
+        groups = read_grasps_file(grasps_file, hand_model.param_dim, hand=hand_model.name)
         objects = load_object_set(object_set_cfg)
         known = set(objects.ids())
         unknown = [oid for oid in groups if oid not in known]

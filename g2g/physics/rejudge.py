@@ -50,6 +50,13 @@ def rejudge_dataset(root: Path, out: Path | None = None, cfg: PhysicsTestConfig 
         raise ValueError(f"--require-unanimous needs physics.ensemble >= 3 (got {cfg.ensemble}): a single run is always unanimous")
     root, out = Path(root), Path(out or root)
     manifest = read_manifest(root)
+    unknown = [h for h in hands or [] if h not in manifest["hands"]]
+    if unknown:
+        from g2g import registry
+
+        have = sorted(manifest["hands"])
+        raise ValueError(f"--hands {unknown[0]!r}: no grasps of that hand in the data root{registry.suggest(unknown[0], have)}; "
+                         f"it holds {', '.join(have) or 'none'}")
     objset = load_object_set(manifest.get("object_set", "procedural"))
     digest = _digest(cfg, require_strict, require_unanimous)
     if out != root:

@@ -86,8 +86,11 @@ class TrainerConfig:
             raise ValueError(f"final_lr_ratio must be in [0, 1], got {self.final_lr_ratio}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
-        if self.lr <= 0:
-            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if not self.lr > 0 or self.lr == float("inf"):  # nan fails the first test
+            raise ValueError(f"lr must be a finite number > 0, got {self.lr}")
+        from g2g.runtime import check_device_name
+
+        check_device_name(self.device)
         if self.grad_clip < 0:
             raise ValueError(f"grad_clip must be >= 0 (0 = off), got {self.grad_clip}")
         if not 0.0 <= self.ema_decay < 1.0:

@@ -35,6 +35,10 @@ CHECKPOINT_FORMAT = "g2g-train-checkpoint"
 CHECKPOINT_VERSION = 1
 
 
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be read (empty, truncated, foreign); one line naming it."""
+
+
 class TrainingInterrupted(Exception):
     """Training stopped by SIGINT/SIGTERM; ``checkpoint`` holds the state at ``step`` (None if none was saved)."""
 
@@ -132,9 +136,10 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # noqa: BLE001 - any unpickling failure means the same thing here
-        raise ValueError(f"cannot read checkpoint {path}: {str(err).splitlines()[0][:200]}") from None
+        first = (str(err).splitlines() or [type(err).__name__])[0][:200]  # an empty file's error has no text
+        raise CheckpointError(f"cannot read checkpoint {path}: {first} (delete it to train from the start)") from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not a g2g training checkpoint")
+        raise CheckpointError(f"{path} is not a g2g training checkpoint")
     return state
 
 
@@ -194,6 +199,16 @@ class _Window:
             value = value.detach().float() if isinstance(value, torch.Tensor) else float(value)
             self.sums[key] = self.sums[key] + value if key in self.sums else value
 
+    def state(self) -> dict[str, Any]:
+        """The sums so far, for a checkpoint: a resume then logs the same window means as an uninterrupted run."""
+        return {"count": self.count, "sums": {k: v.detach().cpu() if isinstance(v, torch.Tensor) else float(v)
+                                              for k, v in self.sums.items()}}
+
+    def load(self, state: dict[str, Any], device: torch.device) -> None:
+        self.reset()
+        self.count = int(state.get("count", 0))
+        self.sums = {k: v.to(device) if isinstance(v, torch.Tensor) else float(v) for k, v in state.get("sums", {}).items()}
+
     def means(self, device: torch.device) -> dict[str, float]:
         """Window means, averaged over ranks too (one all-reduce)."""
         keys = sorted(self.sums)
@@ -218,6 +233,7 @@ class Trainer:
         self.ema: EMA | None = None
         self._updating = False
         self._step_start_rng: dict[str, Any] | None = None
+        self._window = _Window()
 
     # ------------------------------------------------------------------ paths
 
@@ -256,6 +272,7 @@ class Trainer:
         self.ema = EMA(module, cfg.ema_decay, cfg.ema_start) if cfg.ema_decay > 0 else None
 
         start = 0
+        self._window = window = _Window()
         if resume and self.last_checkpoint.is_file():
             start = self._restore(load_checkpoint(self.last_checkpoint))
         else:
@@ -271,7 +288,7 @@ class Trainer:
         last_val: dict[str, float] = {}
         bar = self._progress_bar(start)
         stop = _StopRequest()
-        window = _Window()
+        window.started = time.perf_counter()
         params = [p for group in self.optimizer.param_groups for p in group["params"]]
         try:
             with stop.installed(), self._metrics_file() as metrics_file:
@@ -379,6 +396,7 @@ class Trainer:
         """Write checkpoints/last.pt atomically on rank 0 (every rank must call this; RNGs are gathered)."""
         assert self.module is not None and self.optimizer is not None and self.scheduler is not None
         rngs = distributed.all_gather_object(rng if rng is not None else rng_state(self.device))
+        windows = distributed.all_gather_object(self._window.state())
         if self.dist.is_main:
             state = {
                 "format": CHECKPOINT_FORMAT,
@@ -391,6 +409,7 @@ class Trainer:
                 "scheduler": self.scheduler.state_dict(),
                 "ema": self.ema.state_dict() if self.ema is not None else None,
                 "rng": rngs,
+                "log_window": windows,  # the metrics summed since the last metrics.jsonl line, per rank
             }
             with atomic_path(self.last_checkpoint) as tmp:
                 torch.save(state, tmp)
@@ -419,6 +438,9 @@ class Trainer:
                 self.ema = EMA(self.module, self.cfg.ema_decay, self.cfg.ema_start)
         step = int(state["step"])
         rngs = state.get("rng") or []
+        windows = state.get("log_window") or []
+        if len(windows) == self.dist.world_size:
+            self._window.load(windows[self.dist.rank], self.device)
         if len(rngs) == self.dist.world_size:
             set_rng_state(rngs[self.dist.rank], self.device)
         else:  # another world size: reproducible, but not the uninterrupted run's random stream

@@ -201,6 +201,29 @@ def read_rrd_summary(path: str | Path) -> dict[str, dict[str, Any]]:
     return out
 
 
+RRD_MAGIC = b"RRF"
+"""How every Rerun recording file starts (then a format version digit)."""
+
+
+def _check_rrd(path: Path) -> None:
+    """A Rerun recording, or ValueError naming the file (the viewer would open an empty window on anything else)."""
+    from g2g.eval.evaluate import EvalError
+
+    if path.is_dir():
+        raise EvalError(f"g2g view: {path} is a folder, not a .rrd recording")
+    with open(path, "rb") as fh:
+        head = fh.read(4)
+    if len(head) < 4 or not head.startswith(RRD_MAGIC):
+        raise EvalError(f"g2g view: {path} is not a Rerun recording (an .rrd starts with 'RRF', got {head!r})")
+
+
+def _recordings_in(folder: Path) -> list[Path]:
+    """The .rrd recordings of a run folder (translations.rrd first), else of its run sub-folders (a sweep folder
+    that `g2g run` wrote): the folder `g2g run` prints opens its recording."""
+    found = sorted(folder.glob("*.rrd"), key=lambda p: (p.name != "translations.rrd", p.name))
+    return found or sorted(folder.glob("*/translations.rrd"))
+
+
 def rerun_binary() -> str:
     """The rerun viewer binary itself (rerun_cli's), so that stopping it stops the server.
 
@@ -225,8 +248,10 @@ def view_command(target: str | Path, out: str | Path | None = None, serve: bool 
     target = Path(target)
     if not target.exists():
         raise FileNotFoundError(f"g2g view: {target} does not exist (expected a run folder, .rrd or translations .npz)")
-    if target.suffix == ".rrd":
-        rrd = target
+    recorded = _recordings_in(target) if target.is_dir() and not (target / "translations").is_dir() else []
+    if target.suffix == ".rrd" or (recorded and not out):
+        rrd = target if target.suffix == ".rrd" else recorded[0]
+        _check_rrd(rrd)
     elif target.is_dir() and (target / "translations").is_dir():
         existing = sorted(target.glob("*.rrd"))
         rrd = Path(out) if out else (existing[0] if existing else target / "translations.rrd")

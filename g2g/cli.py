@@ -286,6 +286,8 @@ def cmd_pretrained_export(args: argparse.Namespace) -> int:
     from g2g.method.pretrained import PretrainedError, export_run
     from g2g.method.runs import RunError
 
+    if args.dir is not None:
+        check_output(args.dir, "--dir", folder=True)
     try:
         export_run(args.run, args.dir, note=args.note, fp32=args.fp32, data_root=args.data,
                    probe_objects=args.probe_objects, probe_grasps=args.probe_grasps)
@@ -366,7 +368,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
             rrd = sweep_dir(sweep, Path(root)) / name / "translations.rrd"
             log_translations(translations, rrd)
-            print(f"rerun recording of {name} -> {rrd} (open: rerun {rrd})")
+            print(f"rerun recording of {name} -> {rrd} (open it: g2g view {rrd.parent})")
             break
     return 0 if outcome.ok else 1
 

@@ -83,8 +83,8 @@ def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, 
                  source_hand: str | None = None, target_hand: str | None = None, out: Path | None = None,
                  oracle: bool | None = None, json_out: bool = False, rerun: bool = False) -> int:
     """Score a run's translations (or a grasps file against its source grasps) with every metric."""
-    from g2g.eval.evaluate import (evaluate, evaluation_objects, oracle_translations, pair_grasps_files,
-                                   read_translations, write_outputs)
+    from g2g.eval.evaluate import (check_columns, evaluate, evaluation_objects, oracle_translations,
+                                   pair_grasps_files, read_translations, write_outputs)
     from g2g.objects import load_object_set
     from g2g.outputs import OutputPathError
     from g2g.physics.cli import GraspFileError
@@ -111,6 +111,7 @@ def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, 
             tgt = target_hand or _hand_name(cfg.target_hand)
             _same_hand("--target-hand" if target_hand else "[target_hand]", tgt, _file_hand(Path(grasps)), grasps)
             _same_hand("--source-hand" if source_hand else "[source_hand]", src, _file_hand(Path(source_grasps)), source_grasps)
+            check_columns(Path(grasps), items, src, tgt)
             out = Path(out or Path(grasps).with_name(Path(grasps).stem + ".eval"))
         else:
             raise EvalError("g2g eval: give --run RUN, or --grasps FILE (a `g2g translate --out` file, or with "

@@ -142,7 +142,28 @@ def read_translations(folder: str | Path) -> tuple[list[ObjectTranslations], str
     if len(hands) != 1:
         raise EvalError(f"{folder}: key 'source_hand'/'target_hand' differ between files: {sorted(hands)}")
     s, t = hands.pop()
+    check_columns(folder, out, s, t)
     return out, s, t
+
+
+def check_columns(folder: Path, items: list[ObjectTranslations], source: str, target: str) -> None:
+    """Each file's grasps have the columns of the hands it names (9 + dof): another hand's file, or a file
+    whose 'hand' key is wrong, is refused here rather than deep inside a metric."""
+    from g2g import registry
+    from g2g.hands import load_hand
+
+    for key, name, arrays in (("source_hand", source, [it.source_g for it in items]),
+                              ("target_hand", target, [it.target_g for it in items])):
+        if name not in registry.names("hand"):
+            try:
+                registry.get("hand", name, where=f"{folder} key {key!r}")  # a spec path registers here
+            except registry.RegistryError as err:
+                raise EvalError(str(err)) from None
+        want = load_hand(name).param_dim
+        bad = next((a for a in arrays if a.shape[-1] != want), None)
+        if bad is not None:
+            raise EvalError(f"{folder}: grasps with {bad.shape[-1]} columns, but key {key!r} names {name!r} "
+                            f"(param_dim {want})")
 
 
 def pair_grasps_files(grasps: Path, source: Path) -> list[ObjectTranslations]:

@@ -281,6 +281,9 @@ def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: s
     hand = load_hand(hand_name)
     if rs.hand and rs.hand != hand.name:
         raise TranslateError(f"--grasps {grasps}: grasps of hand {rs.hand!r}, not {hand.name!r}")
+    if rs.g.ndim != 2 or rs.g.shape[1] != hand.param_dim:
+        raise TranslateError(f"--grasps {grasps}: key 'g' has shape {tuple(rs.g.shape)}; hand {hand.name!r} needs "
+                             f"(N, {hand.param_dim})")
     idx = select_rows(rows, len(rs), grasps)
     bad = [int(i) for i in idx if not np.isfinite(rs.g[i]).all()]
     if bad:

@@ -12,7 +12,7 @@ from typing import Any, Callable, Sequence
 import g2g
 from g2g import registry
 from g2g.config import ConfigError, field_docs, load_config, save_config, to_toml
-from g2g.outputs import OutputPathError, check_output
+from g2g.outputs import OutputPathError, beside, check_output
 
 # Subcommands that later pieces of the roadmap fill in. Each says so and exits non-zero until then.
 _NOT_YET: dict[str, str] = {
@@ -170,20 +170,12 @@ def cmd_physics_test(args: argparse.Namespace) -> int:
     cfg = _experiment_config(args, [f"objects.name={args.objects}"] if args.objects else [])
     if _maybe_print_config(args, cfg):
         return 0
-    out = args.out or _default_records_path(args.grasps)
+    out = args.out or beside(args.grasps, args.grasps.stem + ".physics.jsonl")
     check_output(out, "--out")
     code = physics_test_command(args.hand, cfg.objects, args.grasps, cfg.physics, args.json, out)
     if out.exists():
         save_config(cfg, out.with_name(out.name.removesuffix(".jsonl") + ".config.toml"))
     return code
-
-
-def _default_records_path(grasps: Path) -> Path:
-    """Beside the grasps file, unless that lies in a data root (a folder with manifest.json above it): a test of
-    stored grasps must not add files to the dataset, so then the current folder."""
-    name = grasps.stem + ".physics.jsonl"
-    in_root = any((parent / "manifest.json").is_file() for parent in Path(grasps).resolve().parents)
-    return Path(name) if in_root else grasps.with_name(name)
 
 
 def cmd_physics_rejudge(args: argparse.Namespace) -> int:

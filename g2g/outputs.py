@@ -34,3 +34,11 @@ def check_output(path: str | os.PathLike, arg: str, folder: bool = False) -> Pat
     except OSError as err:
         raise OutputPathError(f"{arg} {path}: cannot write in {base} ({err.strerror or type(err).__name__})") from None
     return path
+
+
+def beside(input_path: str | os.PathLike, name: str) -> Path:
+    """Default output ``name`` beside an input file, unless that file lies in a data root (a folder above it holds
+    manifest.json): a command run on stored grasps must not add files to the dataset, so then the current folder."""
+    input_path = Path(input_path)
+    in_root = any((parent / "manifest.json").is_file() for parent in input_path.resolve().parents)
+    return Path(name) if in_root else input_path.with_name(name)

@@ -195,6 +195,28 @@ CELLS = [pytest.param(cmd, kind, id=f"{cmd}-{kind}", marks=pytest.mark.skip(reas
          for cmd in COMMANDS for kind in KINDS]
 
 
+_HANDS: dict[tuple, object] = {}
+
+
+@pytest.fixture(autouse=True)
+def _built_hands_once(monkeypatch):
+    """The registered hands are built once for the whole matrix (a command builds the same model each time; the
+    0.3-0.6 s of building it is not what a cell tests)."""
+    import g2g.hands as hands
+
+    real = hands.load_hand
+
+    def cached(name, device="cpu", dtype=None, config=None):
+        if config is not None or str(name).endswith(".toml"):
+            return real(name, device=device, config=config, **({"dtype": dtype} if dtype is not None else {}))
+        key = (str(name), str(device), str(dtype))
+        if key not in _HANDS:
+            _HANDS[key] = real(name, device=device, **({"dtype": dtype} if dtype is not None else {}))
+        return _HANDS[key]
+
+    monkeypatch.setattr(hands, "load_hand", cached)
+
+
 @pytest.fixture(autouse=True)
 def _in_tmp(tmp_path, monkeypatch):
     monkeypatch.chdir(ROOT)  # sweep presets are named from the project root

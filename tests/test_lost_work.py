@@ -408,17 +408,20 @@ def test_translate_physics_prints_paper_and_strict_success(translated, tmp_path,
     assert "3/3 passed the six-push test" in out and "0/3 strictly" in out and "33.0 mm" in out
 
 
-def test_physics_test_writes_no_records_into_the_data_root(translated, tmp_path, capsys, monkeypatch):
+def test_physics_test_and_eval_write_nothing_into_the_data_root(translated, tmp_path, capsys, monkeypatch):
     from g2g.physics.record import PhysicsRecord
 
     monkeypatch.setattr("g2g.physics.runner.run_physics_tests",
-                        lambda hand, jobs, cfg: [[PhysicsRecord(success=True, reason="ok") for _ in g] for _, g in jobs])
+                        lambda hand, jobs, cfg, *workers: [[PhysicsRecord(success=True, reason="ok") for _ in g] for _, g in jobs])
     monkeypatch.chdir(tmp_path)
     root = translated / "data"
     before = snapshot(root)
     assert main(["physics", "test", "--hand", "human", "--grasps", str(root / "grasps/human/box_000.npz"), *OBJ]) == 0
     assert snapshot(root) == before
     assert (tmp_path / "box_000.physics.jsonl").exists() and (tmp_path / "box_000.physics.config.toml").exists()
+    assert main(["eval", "--grasps", str(root / "grasps/allegro/box_000.npz"), "--source-grasps",
+                 str(root / "grasps/human/box_000.npz"), "--no-oracle", *OBJ]) == 0
+    assert snapshot(root) == before and (tmp_path / "box_000.eval" / "metrics.json").exists()
 
 
 def test_g2g_run_out_keeps_its_dataset_inside_and_the_stage_ids(tmp_path):

@@ -25,6 +25,12 @@ def test_quickstart_smoke_runs_end_to_end(tmp_path):
 
     entities = read_rrd_summary(rrd)
     assert any("object" in e for e in entities) and max(len(v["steps"]) for v in entities.values()) == 3
+    # --out X keeps the dataset in X (issue 33), and the folder it prints opens its recording
+    assert (out / "data" / "g2g-smoke" / "manifest.json").exists() and not (tmp_path / "data").exists()
+    assert f"g2g view {rrd.parent}" in r.stdout
+    v = subprocess.run([sys.executable, "-m", "g2g", "view", str(rrd.parent), "--log-only"], capture_output=True,
+                       text=True, timeout=300, cwd=tmp_path)
+    assert v.returncode == 0 and f"recording: {rrd}" in v.stdout, v.stderr
     # resumable: a second run reuses every stage
     r2 = subprocess.run([sys.executable, "-m", "g2g", "run", str(ROOT / "conf" / "quickstart.toml"), "--smoke",
                          "--out", str(out)], capture_output=True, text=True, timeout=900, cwd=tmp_path)

@@ -1,7 +1,7 @@
 """`g2g eval --run RUN | --grasps FILE --source-grasps FILE`: score translations, print and write the metrics.
 
 Writes ``metrics.json`` and ``records.jsonl`` (formats in :mod:`g2g.eval.evaluate`) to ``--out``
-(default: the run folder, or beside the grasps file), plus ``oracle.json`` / ``oracle.records.jsonl``
+(default: the run folder, or beside the grasps file; in the current folder for a file inside a data root), plus ``oracle.json`` / ``oracle.records.jsonl``
 when the oracle is scored. Exit 0 done, 2 bad input (one line naming the file and key).
 """
 
@@ -86,7 +86,7 @@ def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, 
     from g2g.eval.evaluate import (check_columns, evaluate, evaluation_objects, oracle_translations,
                                    pair_grasps_files, read_translations, write_outputs)
     from g2g.objects import load_object_set
-    from g2g.outputs import OutputPathError
+    from g2g.outputs import OutputPathError, beside, check_output
     from g2g.physics.cli import GraspFileError
     from g2g.registry import RegistryError
 
@@ -104,7 +104,7 @@ def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, 
             items, src, tgt = read_translations(Path(grasps))  # `g2g translate --out` (or one translations file)
             _same_hand("--source-hand", source_hand, src, grasps)
             _same_hand("--target-hand", target_hand, tgt, grasps)
-            out = Path(out or Path(grasps).with_name(Path(grasps).stem + ".eval"))
+            out = Path(out or beside(grasps, Path(grasps).stem + ".eval"))
         elif grasps is not None and source_grasps is not None:
             items = pair_grasps_files(Path(grasps), Path(source_grasps))
             src = source_hand or _hand_name(cfg.source_hand)
@@ -112,13 +112,11 @@ def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, 
             _same_hand("--target-hand" if target_hand else "[target_hand]", tgt, _file_hand(Path(grasps)), grasps)
             _same_hand("--source-hand" if source_hand else "[source_hand]", src, _file_hand(Path(source_grasps)), source_grasps)
             check_columns(Path(grasps), items, src, tgt)
-            out = Path(out or Path(grasps).with_name(Path(grasps).stem + ".eval"))
+            out = Path(out or beside(grasps, Path(grasps).stem + ".eval"))
         else:
             raise EvalError("g2g eval: give --run RUN, or --grasps FILE (a `g2g translate --out` file, or with "
                             "--source-grasps FILE)")
         _check_names(src, tgt)
-        from g2g.outputs import check_output
-
         check_output(out, "--out", folder=True)
         want_oracle = ecfg.oracle if oracle is None else oracle
         if oracle:  # asked for on the command line: the dataset must be there, before the work

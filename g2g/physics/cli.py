@@ -8,7 +8,8 @@ Grasps file (``.npz``), either layout:
 
 Records are written as JSON lines (one :class:`PhysicsRecord` per grasp, with ``object_id`` and
 ``index`` = the row in the flat array, or in that object's array), atomically, to ``out``
-(default: ``<grasps file stem>.physics.jsonl`` beside the grasps file). Exit codes: 0 done,
+(default: ``<grasps file stem>.physics.jsonl`` beside the grasps file, or in the current folder when the file lies
+in a data root: the dataset gets no new files). Exit codes: 0 done,
 2 bad input (one message naming the file and key), 3 done but some grasps hit a simulator error.
 """
 

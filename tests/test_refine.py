@@ -78,7 +78,7 @@ def test_refine_command_refines_stored_translations_as_refine_grasps_does(scene,
 
     hand, obj, cfg, g0 = scene
     run = tmp_path / "run"
-    src = np.zeros((3, 22), np.float32)
+    src = np.zeros((3, 29), np.float32)  # human grasps (9 + 20 joints)
     write_translations(run / "translations", ObjectTranslations("box_000", src, g0.numpy().reshape(3, 2, -1), 0.5,
                                                                 np.arange(3)), "human", "allegro")
     exp = load_config(ExperimentConfig, None, ["objects.count=16"])

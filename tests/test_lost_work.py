@@ -85,6 +85,34 @@ def test_every_torch_load_is_weights_only():
     assert not offenders, offenders
 
 
+class _Planted:
+    """A pickle that touches a file when unpickled: what a crafted cache file does."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (self.marker,))
+
+
+def test_a_planted_bench_cache_file_runs_no_code(tmp_path, monkeypatch):
+    import pickle
+    from types import SimpleNamespace
+
+    import torch
+
+    from g2g.bench.physics import _cached_grasps
+
+    marker = tmp_path / "ran"
+    monkeypatch.setenv("G2G_CACHE", str(tmp_path))
+    monkeypatch.setenv("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")  # flips torch.load's default, not an explicit True
+    (tmp_path / "bench_physics").mkdir()
+    torch.save(_Planted(marker), tmp_path / "bench_physics" / "allegro-box_000-4-0-v2.pt")
+    with pytest.raises(pickle.UnpicklingError):
+        _cached_grasps(SimpleNamespace(name="allegro"), SimpleNamespace(id="box_000"), 4, 0)
+    assert not marker.exists()
+
+
 @pytest.mark.parametrize("name", ["../outside", "/etc/passwd", "sub/bridge", ".."])
 def test_pretrained_index_paths_stay_in_the_package(tmp_path, capsys, name):
     from g2g.method.pretrained import PretrainedError, read_index

@@ -12,6 +12,10 @@ Observation files (what ``g2g translate --obs`` reads; ``g2g data observe`` writ
 
 Nh and No must be the model's ``loader.observation.hand_points`` / ``object_points`` (``g2g data observe
 --pretrained --target T`` uses those of a pretrained pair).
+
+What ``g2g translate --out`` writes, npz: ``g`` (B, K, 9 + dof) target grasps, ``hand`` (the target hand),
+``source_hand``, ``object_id``, ``seconds`` and, when the observation has them, ``source_g``: ``g2g eval
+--grasps``, ``physics test``, ``refine`` and ``view`` read it as it is.
 """
 
 from __future__ import annotations

@@ -110,6 +110,11 @@ def _read_one(path: Path) -> tuple[ObjectTranslations, str, str]:
             d = {k: z[k] for k in z.files}
     except Exception as err:  # noqa: BLE001
         raise EvalError(f"{path}: cannot read translations file ({err})") from None
+    if "target_g" not in d and "g" in d:  # what `g2g translate --out` writes: g (S, K, P) and hand
+        if "source_g" not in d:
+            raise EvalError(f"{path}: a `g2g translate` output without key 'source_g' (its observation had none; "
+                            "`g2g data observe` writes it): nothing to compare the translations with")
+        d["target_g"], d["target_hand"] = d.pop("g"), d.get("hand", d.get("target_hand"))
     for key in ("object_id", "source_hand", "target_hand", "source_g", "target_g"):
         if key not in d:
             raise EvalError(f"{path}: key {key!r} missing (translations files need object_id, source_hand, "
@@ -137,7 +142,28 @@ def read_translations(folder: str | Path) -> tuple[list[ObjectTranslations], str
     if len(hands) != 1:
         raise EvalError(f"{folder}: key 'source_hand'/'target_hand' differ between files: {sorted(hands)}")
     s, t = hands.pop()
+    check_columns(folder, out, s, t)
     return out, s, t
+
+
+def check_columns(folder: Path, items: list[ObjectTranslations], source: str, target: str) -> None:
+    """Each file's grasps have the columns of the hands it names (9 + dof): another hand's file, or a file
+    whose 'hand' key is wrong, is refused here rather than deep inside a metric."""
+    from g2g import registry
+    from g2g.hands import load_hand
+
+    for key, name, arrays in (("source_hand", source, [it.source_g for it in items]),
+                              ("target_hand", target, [it.target_g for it in items])):
+        if name not in registry.names("hand"):
+            try:
+                registry.get("hand", name, where=f"{folder} key {key!r}")  # a spec path registers here
+            except registry.RegistryError as err:
+                raise EvalError(str(err)) from None
+        want = load_hand(name).param_dim
+        bad = next((a for a in arrays if a.shape[-1] != want), None)
+        if bad is not None:
+            raise EvalError(f"{folder}: grasps with {bad.shape[-1]} columns, but key {key!r} names {name!r} "
+                            f"(param_dim {want})")
 
 
 def pair_grasps_files(grasps: Path, source: Path) -> list[ObjectTranslations]:

@@ -1,7 +1,7 @@
 """Re-judge a dataset's stored grasps with the current physics test (new records, same grasps).
 
 ``rejudge_dataset(root, out, cfg)`` reads every ``grasps/<hand>/<object>.npz`` of the data root
-``root``, runs :func:`g2g.physics.run_physics_tests` on its ``g``, replaces the ``rec/*`` columns
+``root``, judges its ``g`` (:func:`g2g.physics.judge_many`, the engine [physics] names), replaces the ``rec/*`` columns
 with the new records and ``success`` with the new verdict (the paper's, or the strict one with
 ``require_strict``; with ``require_unanimous`` only grasps whose every ensemble run passed), and
 writes the file under ``out`` (atomically, one file at a time, then the manifest); ``out == root``
@@ -52,6 +52,13 @@ def rejudge_dataset(root: Path, out: Path | None = None, cfg: PhysicsTestConfig 
         raise ValueError(f"--require-unanimous needs physics.ensemble >= 3 (got {cfg.ensemble}): a single run is always unanimous")
     root, out = Path(root), Path(out or root)
     manifest = read_manifest(root)
+    unknown = [h for h in hands or [] if h not in manifest["hands"]]
+    if unknown:
+        from g2g import registry
+
+        have = sorted(manifest["hands"])
+        raise ValueError(f"--hands {unknown[0]!r}: no grasps of that hand in the data root{registry.suggest(unknown[0], have)}; "
+                         f"it holds {', '.join(have) or 'none'}")
     objset = load_object_set(manifest.get("object_set", "procedural"))
     digest = _digest(cfg, require_strict, require_unanimous)
     if out != root:

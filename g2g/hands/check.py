@@ -73,15 +73,17 @@ def fk_vs_sapien(hand: Any, n: int = 6, seed: int = 0) -> CheckResult:
     if art is None:
         return CheckResult("fk_vs_sapien", False, "not loaded", f"SAPIEN could not load {hand.urdf_path}")
     joints = [j.name for j in art.get_active_joints()]
-    if sorted(joints) != sorted(hand.joint_names):
-        return CheckResult("fk_vs_sapien", False, "joints differ", f"SAPIEN {joints} vs ours {hand.joint_names}")
+    if sorted(joints) != sorted(hand.chain_joint_names):
+        return CheckResult("fk_vs_sapien", False, "joints differ", f"SAPIEN {joints} vs ours {hand.chain_joint_names}")
     links = {link.name: link for link in art.get_links()}
     roots = hand.root_pose(g).detach().cpu().double().numpy()
     poses = hand.link_poses(g)
+    q_all = hand.chain_joints(g[:, 9:]).detach().cpu().double().numpy()  # mimic joints follow their parents
+    order = [hand.chain_joint_names.index(j) for j in joints]
     err = 0.0
     for b in range(n):
         art.set_root_pose(sapien.Pose(roots[b].astype(np.float32)))
-        art.set_qpos(np.array([float(g[b, 9 + hand.joint_names.index(j)]) for j in joints], dtype=np.float32))
+        art.set_qpos(q_all[b, order].astype(np.float32))
         for name, link in links.items():
             if name not in poses:
                 continue
@@ -186,6 +188,61 @@ def _jointed_pairs(hand: Any) -> set[frozenset]:
             if a != b and (body(a) == body(b) or frozenset((body(a), body(b))) in bodies)}
 
 
+def distal_links(hand: Any) -> list[str]:
+    """Links with collision geometry at the end of a movable chain: for every leaf of the URDF tree,
+    itself or its nearest ancestor that has geometry, where a movable joint lies above it."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(hand.urdf_path).getroot()
+    parent = {j.find("child").get("link"): (j.find("parent").get("link"), j.get("type")) for j in root.findall("joint")}
+    has_geo = {n for n, geo in hand.link_geometry.items() if geo.primitives}
+    parents = {p for p, _ in parent.values()}
+    out: list[str] = []
+    for leaf in hand.link_names:
+        if leaf in parents:
+            continue
+        link = leaf
+        while link not in has_geo and link in parent:
+            link = parent[link][0]
+        up, movable = link, False
+        while up in parent and not movable:
+            movable, up = parent[up][1] != "fixed", parent[up][0]
+        if link in has_geo and movable and link not in out:
+            out.append(link)
+    return out
+
+
+def rigid_body(hand: Any, link: str) -> set[str]:
+    """``link`` and every link fixed to it (directly or through other fixed joints)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(hand.urdf_path).getroot()
+    fixed = [(j.find("parent").get("link"), j.find("child").get("link")) for j in root.findall("joint") if j.get("type") == "fixed"]
+    body, grew = {link}, True
+    while grew:
+        grew = False
+        for a, b in fixed:
+            if (a in body) != (b in body):
+                body |= {a, b}
+                grew = True
+    return body
+
+
+def fingers_covered(hand: Any) -> CheckResult:
+    """Every distal link with collision geometry is a finger's tip (its rigid body holds a fingertip link)
+    or listed in the spec's ``ignored_links``: a finger the spec misses (Schunk SVH's little finger was
+    dropped when ring and little share a chain) fails here instead of silently never touching anything."""
+    tips, ignored = set(hand.fingertip_links), set(hand.spec.ignored_links)
+    distal = distal_links(hand)
+    missed = [d for d in distal if not rigid_body(hand, d) & (tips | ignored)]
+    value = f"{len(distal) - len(missed)} of {len(distal)} distal links are fingertips or ignored"
+    detail = ""
+    if missed:
+        detail = (f"not covered: {missed}; add each finger to fingertips (and keypoints, contact_candidates), "
+                  f"or list it in the spec: ignored_links = [{', '.join(repr(m).replace(chr(39), chr(34)) for m in missed)}]")
+    return CheckResult("fingers_covered", not missed, value, detail)
+
+
 def contacts_on_surface(hand: Any) -> CheckResult:
     """Distance of each contact candidate to its link's collision mesh, and its normal against the face's."""
     import trimesh
@@ -228,7 +285,8 @@ def check_hand(name_or_spec: str | Path) -> list[CheckResult]:
     from g2g.hands import load_hand
 
     hand = load_hand(name_or_spec, dtype=torch.float64)
-    return [fk_vs_sapien(hand), palm_frame(hand), self_collision(hand), contacts_on_surface(hand), joint_limits(hand)]
+    return [fk_vs_sapien(hand), fingers_covered(hand), palm_frame(hand), self_collision(hand), contacts_on_surface(hand),
+            joint_limits(hand)]
 
 
 def format_results(results: list[CheckResult]) -> str:

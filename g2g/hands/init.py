@@ -93,6 +93,21 @@ def _deepest_path(link: str, children: dict[str, list[_Joint]]) -> list[str]:
     return best
 
 
+def _finger_chains(link: str, children: dict[str, list[_Joint]], prefix: list[str]) -> list[list[str]]:
+    """The finger chains from ``link`` down, each from the palm's child to its tip link.
+
+    A chain splits where two or more subtrees hold movable joints (Schunk SVH: ring and little finger
+    share one link on a palm-arch joint), so every finger is found; below the last movable joint it
+    ends along the deepest run of fixed links (the tip link)."""
+    path = [*prefix, link]
+    branches = [j for j in children.get(link, []) if j.kind != "fixed" or _movable_below(j.child, children)]
+    if len(branches) >= 2:
+        return [c for j in branches for c in _finger_chains(j.child, children, path)]
+    if len(branches) == 1:
+        return _finger_chains(branches[0].child, children, path)
+    return [[*prefix, *_deepest_path(link, children)]]
+
+
 def _find_palm(root: str, children: dict[str, list[_Joint]], urdf: Path) -> str:
     link = root
     while True:
@@ -152,8 +167,8 @@ def draft_spec(urdf_path: str | Path, spec_path: str | Path, name: str | None = 
     name = name or re.sub(r"[^A-Za-z0-9_\-]", "_", info.robot_name or urdf.stem) or "my_hand"
     root, children = _tree(urdf)
     palm = _find_palm(root, children, urdf)
-    chains = [_deepest_path(j.child, children) for j in children[palm]
-              if j.kind != "fixed" or _movable_below(j.child, children)]
+    chains = [c for j in children[palm] if j.kind != "fixed" or _movable_below(j.child, children)
+              for c in _finger_chains(j.child, children, [])]
     tips = [c[-1] for c in chains]
     notes: list[str] = []
 

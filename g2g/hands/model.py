@@ -38,7 +38,7 @@ from g2g.config import ComponentConfig
 from g2g.runtime import cache_dir as _cache_dir
 from g2g.geometry import make_transform, matrix_to_quat_wxyz, pose_from_g, quat_wxyz_to_matrix
 from g2g.hands.collision import LinkGeometry, allot, read_collision_geometry
-from g2g.hands.spec import KEYPOINT_NAMES, HandSpec, HandSpecError, load_spec, read_urdf_info, spec_path_for
+from g2g.hands.spec import KEYPOINT_NAMES, HandSpec, HandSpecError, load_spec, mimic_sources, read_urdf_info, spec_path_for
 
 
 @dataclass
@@ -184,7 +184,13 @@ class HandModel(torch.nn.Module):
         # ---- kinematic chain (built in float64 on the CPU, moved at the end)
         self.chain = _quiet_chain(self.urdf_path.read_text()).to(dtype=torch.float64)
         _refine_precision(self.chain, self.urdf_path)
-        self.joint_names: list[str] = list(self.chain.get_joint_parameter_names())
+        info = read_urdf_info(self.urdf_path)
+        self.chain_joint_names: list[str] = list(self.chain.get_joint_parameter_names())
+        """Every movable joint of the URDF (what the FK chain and SAPIEN take), mimic joints included."""
+        self.mimic_joints = {j: m for j, m in info.mimic.items() if j in self.chain_joint_names}
+        """mimic joint -> its rule (MimicJoint): it follows its parent and is no degree of freedom."""
+        self.joint_names: list[str] = [j for j in self.chain_joint_names if j not in self.mimic_joints]
+        """The actuated joints: the order of q in g."""
         self.dof = len(self.joint_names)
         self.param_dim = 9 + self.dof
         n_frames = len(self.chain.idx_to_frame)
@@ -196,14 +202,23 @@ class HandModel(torch.nn.Module):
             if lp.link not in self._link_index:
                 raise HandSpecError(f"{spec.path}: link {lp.link!r} is not in the kinematic tree of {self.urdf_path}")
 
-        info = read_urdf_info(self.urdf_path)
         lim = np.array([info.joints[j][1:] for j in self.joint_names], dtype=np.float64).reshape(-1, 2)
         self.joint_limits = torch.tensor(lim, dtype=torch.float64)
+
+        # ---- mimic joints: q_chain = q @ _mimic_matrix.T + _mimic_offset (None without mimic joints: q_chain = q)
+        self._mimic_matrix: torch.Tensor | None = None
+        self._mimic_offset: torch.Tensor | None = None
+        if self.mimic_joints:
+            index, mult, off = mimic_sources(self.chain_joint_names, self.joint_names, self.mimic_joints)
+            M = torch.zeros(len(self.chain_joint_names), self.dof, dtype=torch.float64)
+            M[torch.arange(len(index)), torch.tensor(index)] = torch.tensor(mult, dtype=torch.float64)
+            self._mimic_matrix, self._mimic_offset = M, torch.tensor(off, dtype=torch.float64)
 
         # ---- palm frame in the root frame (must not move with the joints)
         q0 = torch.zeros(1, self.dof, dtype=torch.float64)
         gen = torch.Generator().manual_seed(1)
         q1 = (self.joint_limits[:, 0] + torch.rand(self.dof, generator=gen, dtype=torch.float64) * (self.joint_limits[:, 1] - self.joint_limits[:, 0]))[None]
+        q0, q1 = self.chain_joints(q0), self.chain_joints(q1)
         pi = self._link_index[self.palm_link]
         T0 = self.chain.forward_kinematics_tensor(q0)[pi, 0]
         T1 = self.chain.forward_kinematics_tensor(q1)[pi, 0]
@@ -282,7 +297,7 @@ class HandModel(torch.nn.Module):
 
     _TENSORS = (
         "joint_limits", "_T_root_palm", "_T_palm_root", "_sp_local", "_sn_local", "_mv_local",
-        "_kp_local", "_ft_local", "_cc_local", "_cn_local",
+        "_kp_local", "_ft_local", "_cc_local", "_cn_local", "_mimic_matrix", "_mimic_offset",
     )
     _INDEX_TENSORS = (
         "surface_point_link", "mesh_faces", "mesh_vertex_link", "keypoint_link", "fingertip_link",
@@ -396,10 +411,17 @@ class HandModel(torch.nn.Module):
         if B == 0:
             return torch.zeros(*lead, len(self.link_names), 4, 4, device=self.device, dtype=self.dtype)
         root = pose_from_g(gf[:, :9]) @ self._T_palm_root  # (B, 4, 4)
-        q = gf[:, 9:]
+        q = self.chain_joints(gf[:, 9:])
         analytical = self.config.analytical_fk_grad and fwAD.unpack_dual(q).tangent is None  # forward-mode: autograd
         local = self.chain.forward_kinematics_tensor(q, analytical_grad=analytical).permute(1, 0, 2, 3)  # (B, L, 4, 4)
         return (root[:, None] @ local).reshape(*lead, len(self.link_names), 4, 4)
+
+    def chain_joints(self, q: torch.Tensor) -> torch.Tensor:
+        """(..., dof) actuated joints -> (..., len(chain_joint_names)) every movable joint, mimic joints
+        following their parents (multiplier * parent + offset); q itself when the hand has no mimic joints."""
+        if self._mimic_matrix is None:
+            return q
+        return q @ self._mimic_matrix.to(q.dtype).T + self._mimic_offset.to(q.dtype)
 
     def link_poses(self, g: torch.Tensor) -> dict[str, torch.Tensor]:
         """link name -> (..., 4, 4) pose in the object frame."""
@@ -549,6 +571,8 @@ class HandModel(torch.nn.Module):
             "dof": self.dof,
             "param_dim": self.param_dim,
             "joint_names": list(self.joint_names),
+            "mimic_joints": {j: {"parent": m.parent, "multiplier": m.multiplier, "offset": m.offset}
+                             for j, m in self.mimic_joints.items()},
             "joint_limits": [[float(a), float(b)] for a, b in lim],
             "open_joints": [float(v) for v in self.open_joints().detach().cpu().tolist()],
             "links": list(self.link_names),

@@ -47,6 +47,8 @@ _TOP_KEYS = {
     "contact_candidates": "list of {link, offset, normal[, to, count]}",
     "dataset_joint_order": "joint names in the external dataset's dof order",
     "opened_joints": "table joint name -> value of the open hand",
+    "closing": "table joint name -> +1 / -1 (the sign that closes the hand) or 0 (no part in closing)",
+    "ignored_links": "links with collision geometry that are no finger (hands check skips them)",
 }
 
 
@@ -73,12 +75,49 @@ class ContactPoint:
 
 
 @dataclass(frozen=True)
+class MimicJoint:
+    """A URDF ``<mimic>`` joint: ``q[joint] = multiplier * q[parent] + offset`` (no degree of freedom of its own)."""
+
+    joint: str
+    parent: str
+    multiplier: float = 1.0
+    offset: float = 0.0
+
+
+@dataclass(frozen=True)
 class UrdfInfo:
     """What the spec checker needs from a URDF: link names, movable joints and their limits."""
 
     robot_name: str
     links: tuple[str, ...]
     joints: dict[str, tuple[str, float, float]]  # movable joint -> (type, lower, upper)
+    mimic: dict[str, MimicJoint] = field(default_factory=dict)  # mimic joint -> its rule
+
+    @property
+    def actuated(self) -> list[str]:
+        """Movable joints that are no mimic joints (the hand's degrees of freedom), in file order."""
+        return [j for j in self.joints if j not in self.mimic]
+
+
+def mimic_sources(names: list[str], actuated: list[str], mimic: dict[str, MimicJoint]) -> tuple[list[int], list[float], list[float]]:
+    """For each joint of ``names``: (index into ``actuated``, multiplier, offset) with
+    ``q[name] = multiplier * q_actuated[index] + offset``, following chains of mimic joints."""
+    index, mult, off = [], [], []
+    for name in names:
+        m, o, seen = 1.0, 0.0, set()
+        while name in mimic:
+            if name in seen:
+                raise HandSpecError(f"mimic joints form a cycle through {name!r}")
+            seen.add(name)
+            rule = mimic[name]
+            m, o = m * rule.multiplier, o + m * rule.offset
+            name = rule.parent
+        if name not in actuated:
+            raise HandSpecError(f"joint {name!r} is neither actuated nor a mimic joint")
+        index.append(actuated.index(name))
+        mult.append(m)
+        off.append(o)
+    return index, mult, off
 
 
 @dataclass
@@ -96,6 +135,8 @@ class HandSpec:
     description: str = ""
     dataset_joint_order: list[str] | None = None
     opened_joints: dict[str, float] = field(default_factory=dict)
+    closing: dict[str, int] | None = None  # joint -> +1 / -1 / 0; None: inferred from the geometry (g2g.hands.closing)
+    ignored_links: list[str] = field(default_factory=list)
 
 
 def read_urdf_info(urdf_path: Path) -> UrdfInfo:
@@ -108,6 +149,7 @@ def read_urdf_info(urdf_path: Path) -> UrdfInfo:
         raise HandSpecError(f"cannot parse URDF {urdf_path}: {err}") from None
     links = tuple(el.get("name", "") for el in root.findall("link"))
     joints: dict[str, tuple[str, float, float]] = {}
+    mimic: dict[str, MimicJoint] = {}
     for el in root.findall("joint"):
         jtype = el.get("type", "")
         if jtype == "fixed":
@@ -120,7 +162,22 @@ def read_urdf_info(urdf_path: Path) -> UrdfInfo:
         else:
             lo, hi = float(lim.get("lower", 0.0)), float(lim.get("upper", 0.0))
         joints[el.get("name", "")] = (jtype, lo, hi)
-    return UrdfInfo(root.get("name", ""), links, joints)
+        mim = el.find("mimic")
+        if mim is not None:
+            try:
+                mimic[el.get("name", "")] = MimicJoint(el.get("name", ""), mim.get("joint", ""),
+                                                       float(mim.get("multiplier", 1.0)), float(mim.get("offset", 0.0)))
+            except ValueError:
+                raise HandSpecError(f"URDF {urdf_path}: joint {el.get('name')!r}: <mimic> multiplier/offset must be numbers") from None
+    for m in mimic.values():
+        if m.parent not in joints:
+            raise HandSpecError(f"URDF {urdf_path}: joint {m.joint!r} mimics {m.parent!r}, which is not a movable joint")
+    info = UrdfInfo(root.get("name", ""), links, joints, mimic)
+    try:
+        mimic_sources(list(mimic), info.actuated, mimic)
+    except HandSpecError as err:
+        raise HandSpecError(f"URDF {urdf_path}: {err}") from None
+    return info
 
 
 def _vec3(value: Any, where: str) -> tuple[float, float, float]:
@@ -276,13 +333,15 @@ def load_spec(path: str | Path) -> HandSpec:
         if not isinstance(order, list) or not all(isinstance(j, str) for j in order):
             raise HandSpecError(f"{src} [dataset_joint_order]: expected a list of joint names")
         for j in order:
+            if j in info.mimic:
+                raise HandSpecError(f"{src} [dataset_joint_order]: {j!r} is a mimic joint (it follows {info.mimic[j].parent!r}); list the actuated joints only")
             if j not in info.joints:
                 raise HandSpecError(f"{src} [dataset_joint_order]: unknown joint {j!r}{registry.suggest(j, info.joints)}")
-        if sorted(order) != sorted(info.joints):
-            missing = sorted(set(info.joints) - set(order))
+        if sorted(order) != sorted(info.actuated):
+            missing = sorted(set(info.actuated) - set(order))
             raise HandSpecError(
-                f"{src} [dataset_joint_order]: must list every movable joint exactly once; missing {missing}, "
-                f"got {len(order)} names for {len(info.joints)} joints"
+                f"{src} [dataset_joint_order]: must list every actuated joint exactly once; missing {missing}, "
+                f"got {len(order)} names for {len(info.actuated)} joints"
             )
 
     opened = data.get("opened_joints", {})
@@ -290,6 +349,8 @@ def load_spec(path: str | Path) -> HandSpec:
         raise HandSpecError(f"{src} [opened_joints]: expected a table joint name -> value")
     opened_joints: dict[str, float] = {}
     for j, v in opened.items():
+        if j in info.mimic:
+            raise HandSpecError(f"{src} [opened_joints]: {j!r} is a mimic joint (it follows {info.mimic[j].parent!r}); open its parent")
         if j not in info.joints:
             raise HandSpecError(f"{src} [opened_joints]: unknown joint {j!r}{registry.suggest(j, info.joints)}")
         if not isinstance(v, (int, float)) or isinstance(v, bool):
@@ -298,6 +359,23 @@ def load_spec(path: str | Path) -> HandSpec:
         if not lo - 1e-9 <= v <= hi + 1e-9:
             raise HandSpecError(f"{src} [opened_joints.{j}]: {v} is outside the joint limits [{lo}, {hi}]")
         opened_joints[j] = float(v)
+
+    closing = data.get("closing")
+    if closing is not None:
+        if not isinstance(closing, dict):
+            raise HandSpecError(f"{src} [closing]: expected a table joint name -> +1, -1 or 0")
+        for j, v in closing.items():
+            if j not in info.actuated:
+                what = f"a mimic joint (it follows {info.mimic[j].parent!r})" if j in info.mimic else "not an actuated joint"
+                raise HandSpecError(f"{src} [closing]: {j!r} is {what}{registry.suggest(j, info.actuated)}")
+            if v not in (-1, 0, 1) or isinstance(v, bool):
+                raise HandSpecError(f"{src} [closing.{j}]: expected +1, -1 or 0, got {v!r}")
+        closing = {j: int(closing.get(j, 0)) for j in info.actuated}
+
+    ignored = data.get("ignored_links", [])
+    if not isinstance(ignored, list):
+        raise HandSpecError(f"{src} [ignored_links]: expected a list of link names")
+    ignored_links = [_link(n, info, f"{src} [ignored_links]") for n in ignored]
 
     return HandSpec(
         name=name,
@@ -311,6 +389,8 @@ def load_spec(path: str | Path) -> HandSpec:
         description=description,
         dataset_joint_order=list(order) if order is not None else None,
         opened_joints=opened_joints,
+        closing=closing,
+        ignored_links=ignored_links,
     )
 
 

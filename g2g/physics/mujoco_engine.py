@@ -59,10 +59,25 @@ def _origin(el) -> np.ndarray:
     return T
 
 
-def hand_mjcf(urdf_path: str | Path, cfg: PhysicsTestConfig) -> tuple[str, str, list[str]]:
-    """(body XML of the hand's root body, actuator XML, active joint names) from a collision URDF."""
-    from g2g.hands.collision import read_collision_geometry
+def _mimic_depth(joint: str, mimic: dict) -> int:
+    """How many mimic joints lie between ``joint`` and the actuated joint it follows (parents first)."""
+    depth = 0
+    while joint in mimic and depth <= len(mimic):
+        joint, depth = mimic[joint].parent, depth + 1
+    return depth
 
+
+def hand_mjcf(urdf_path: str | Path, cfg: PhysicsTestConfig) -> tuple[str, str, list[str]]:
+    """(body XML of the hand's root body, actuator XML, actuated joint names) from a collision URDF.
+
+    A URDF mimic joint gets no actuator: a joint equality (``polycoef = offset, multiplier``) makes it
+    follow its parent, as the linkage of a real hand does. Its ``<equality>`` section travels in the
+    actuator XML (MJCF allows repeated sections), so the scene template needs no change.
+    """
+    from g2g.hands.collision import read_collision_geometry
+    from g2g.hands.spec import read_urdf_info
+
+    mimic = read_urdf_info(Path(urdf_path)).mimic
     root = ET.parse(urdf_path).getroot()
     geo = read_collision_geometry(urdf_path)
     children: dict[str, list[ET.Element]] = {}
@@ -105,7 +120,8 @@ def hand_mjcf(urdf_path: str | Path, cfg: PhysicsTestConfig) -> tuple[str, str, 
                     rng = f'limited="true" range="{float(lim.get("lower", 0)):.9g} {float(lim.get("upper", 0)):.9g}"'
                 kind = "slide" if jtype == "prismatic" else "hinge"
                 inner = f'<joint name="{j.get("name")}" type="{kind}" axis="{ax}" {rng} armature="{cfg.armature}"/>'
-                joints.append(j.get("name"))
+                if j.get("name") not in mimic:
+                    joints.append(j.get("name"))
             s += f'<body name="{child}" pos="{_fmt(T[:3, 3])}" quat="{_fmt(_quat(T[:3, :3]))}">{inner}{body(child)}</body>'
         return s
 
@@ -113,6 +129,10 @@ def hand_mjcf(urdf_path: str | Path, cfg: PhysicsTestConfig) -> tuple[str, str, 
     act = "".join(
         f'<position joint="{n}" kp="{cfg.stiffness}" kv="{cfg.damping}" forcelimited="true" '
         f'forcerange="{-cfg.force_limit} {cfg.force_limit}"/>' for n in joints)
+    if mimic:
+        eq = "".join(f'<joint joint1="{m.joint}" joint2="{m.parent}" polycoef="{m.offset:.9g} {m.multiplier:.9g} 0 0 0"/>'
+                     for m in sorted(mimic.values(), key=lambda m: _mimic_depth(m.joint, mimic)))
+        act += f"</actuator><equality>{eq}</equality><actuator>"
     return hand_xml, act, joints
 
 
@@ -154,6 +174,10 @@ def _run_one(model_xml: str, joint_names: list[str], grasp_joints: list[str], q_
     lo, hi = m.jnt_range[[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in joint_names]].T
     qi, qt = np.clip(q_init[perm], lo, hi), np.clip(q_target[perm], lo, hi)
     d.qpos[qadr] = qi
+    for e in range(m.neq):  # mimic joints (joint equalities, parents first) start where they belong
+        if m.eq_type[e] == mujoco.mjtEq.mjEQ_JOINT:
+            c = m.eq_data[e]
+            d.qpos[m.jnt_qposadr[m.eq_obj1id[e]]] = c[0] + c[1] * d.qpos[m.jnt_qposadr[m.eq_obj2id[e]]]
     d.ctrl[:] = qt
     fj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object_free")
     pa, va = m.jnt_qposadr[fj], m.jnt_dofadr[fj]

@@ -86,6 +86,18 @@ def _configure_physx(cfg: PhysicsTestConfig) -> None:
 
 
 _ART_BUILDERS: dict[tuple, object] = {}
+_MIMIC: dict[str, dict] = {}
+
+
+def _mimic_joints(urdf_path: str) -> dict:
+    """mimic joint -> MimicJoint of a hand URDF, cached per process."""
+    if str(urdf_path) not in _MIMIC:
+        from pathlib import Path
+
+        from g2g.hands.spec import read_urdf_info
+
+        _MIMIC[str(urdf_path)] = read_urdf_info(Path(urdf_path)).mimic
+    return _MIMIC[str(urdf_path)]
 
 
 def _articulation_builder(scene, urdf_path: str, cfg: PhysicsTestConfig):
@@ -175,19 +187,34 @@ class GraspScene:
         self.obj = oc
 
         names = [j.name for j in self.joints]
+        mimic = _mimic_joints(hand.urdf_path)  # URDF mimic joints: driven to follow their parents
         missing = [n for n in hand.joint_names if n not in names]
-        extra = [n for n in names if n not in hand.joint_names]
+        extra = [n for n in names if n not in hand.joint_names and n not in mimic]
         if missing or extra:
             raise ValueError(
                 f"{hand.urdf_path}: URDF active joints do not match the hand's joint_names "
                 f"(missing in URDF: {missing}, not in joint_names: {extra})"
             )
-        self.perm = np.array([hand.joint_names.index(n) for n in names], dtype=np.int64)  # sapien <- grasp order
+        if mimic:
+            from g2g.hands.spec import mimic_sources
+
+            index, mult, off = mimic_sources(names, list(hand.joint_names), mimic)
+            self.perm = np.array(index, dtype=np.int64)
+            self._mimic = (np.array(mult, dtype=np.float64), np.array(off, dtype=np.float64))
+        else:
+            self.perm = np.array([hand.joint_names.index(n) for n in names], dtype=np.int64)  # sapien <- grasp order
+            self._mimic = None
         self.qlimits = np.asarray(art.get_qlimits(), dtype=np.float64).reshape(-1, 2)
         self.mass = float(oc.mass)
         self.dof = art.dof
 
     # ------------------------------------------------------------------ helpers
+    def _sapien_joints(self, q: np.ndarray) -> np.ndarray:
+        """(dof,) grasp joints -> SAPIEN's active joints, mimic joints at multiplier * parent + offset."""
+        if self._mimic is None:
+            return q[self.perm]
+        return np.asarray(q, dtype=np.float64)[self.perm] * self._mimic[0] + self._mimic[1]
+
     def _step(self, force: np.ndarray | None = None) -> None:
         # system.step is what scene.step calls (one Python wrapper less); PhysX clears applied forces
         # after every simulate, so the push force is added before each substep
@@ -224,8 +251,8 @@ class GraspScene:
         import sapien
 
         cfg = self.cfg
-        qi = np.clip(q_init[self.perm], self.qlimits[:, 0], self.qlimits[:, 1])
-        qt = np.clip(q_target[self.perm], self.qlimits[:, 0], self.qlimits[:, 1])
+        qi = np.clip(self._sapien_joints(q_init), self.qlimits[:, 0], self.qlimits[:, 1])
+        qt = np.clip(self._sapien_joints(q_target), self.qlimits[:, 0], self.qlimits[:, 1])
         r = dict(reason="", displacement=[math.nan] * 6, settle_displacement=math.nan,
                  settle_rotation=math.nan, joint_error=math.nan, num_contacts=0, settle_steps=0)
         art, oc = self.art, self.obj

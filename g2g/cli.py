@@ -110,7 +110,10 @@ def cmd_hands_show(args: argparse.Namespace) -> int:
 def cmd_hands_init(args: argparse.Namespace) -> int:
     from g2g.hands.init import format_link_frames, write_draft
 
-    draft = write_draft(args.urdf, args.out, name=args.name, force=args.force)
+    from g2g.hands.init import parse_closing, parse_palm_frame
+
+    draft = write_draft(args.urdf, args.out, name=args.name, force=args.force,
+                        closing=parse_closing(args.closing), palm_frame=parse_palm_frame(args.palm_frame))
     print(format_link_frames(draft))
     fingers = ", ".join(f"{f} -> {links[-1]}" for f, links in draft.fingers.items())
     print(f"palm link {draft.palm_link!r}; fingers {fingers}; a {draft.handedness} hand")
@@ -438,6 +441,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="spec file to write, e.g. my_hand.toml")
     p.add_argument("--name", default=None, help="hand name (default: the URDF's robot name)")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    p.add_argument("--closing", action="append", metavar="JOINT=+|-", default=None,
+                   help="the side JOINT closes the hand to, overriding the inference (repeatable; JOINT=0: no part)")
+    p.add_argument("--palm-frame", default=None, metavar="'z=X,Y,Z [y=X,Y,Z] [origin=X,Y,Z]'",
+                   help="palm frame axes / origin in palm_link coordinates, overriding the inference")
     p.set_defaults(func=cmd_hands_init)
     p = hands.add_parser("check", help="run every check of a hand spec (FK, palm frame, collisions, contacts, limits)")
     p.add_argument("spec", help="hand spec .toml path or registered hand name")

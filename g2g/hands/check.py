@@ -1,9 +1,12 @@
 """Checks a hand spec must pass (`g2g hands check SPEC.toml`), each with the number behind it.
 
 * ``fk_vs_sapien``: link poses of our FK against SAPIEN's on random grasps (the physics test's view).
+* ``fingers_covered``: every distal link with collision geometry is a finger's tip or listed in the
+  spec's ``ignored_links``.
 * ``palm_frame``: the convention of docs/add_a_hand.md, judged by the fingers that exist: the open
-  fingers point +y, closing them (each joint to the larger side of its range) raises their tips in
-  z, and the finger pads face +z. The thumb is reported (its side gives the handedness) but not
+  fingers point +y, closing them (each joint toward the side the spec's ``[closing]`` table names, or,
+  without one, the side inferred from the geometry: g2g.hands.closing) raises their tips in z, and the
+  finger pads face +z. On failure it names the spec lines to change. The thumb is reported (its side gives the handedness) but not
   required to close toward +z: real thumbs oppose the fingers at very different angles.
 * ``self_collision``: at most 1 % of the surface points lie (over 1 mm deep) inside another link at the
   open pose; links up to two joints apart (knuckles) or fixed together may overlap.
@@ -21,6 +24,8 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from g2g.hands.closing import closing_joints
 
 FK_TOLERANCE = 1e-5
 """Largest FK position error (m) against SAPIEN (rotations count x 10 cm of lever)."""
@@ -40,18 +45,6 @@ class CheckResult:
     passed: bool
     value: str
     detail: str = ""
-
-
-def closing_joints(hand: Any, fraction: float = 0.5) -> torch.Tensor:
-    """(dof,) joints moved from open to the larger side of each range by ``fraction`` of it.
-
-    Joints whose range is (nearly) symmetric about the open value (abduction) stay open.
-    """
-    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
-    q0 = hand.open_joints()
-    up, down = hi - q0, q0 - lo
-    target = torch.where(up >= down, q0 + fraction * up, q0 - fraction * down)
-    return torch.where((up - down).abs() < 0.1 * (hi - lo), q0, target)
 
 
 def fk_vs_sapien(hand: Any, n: int = 6, seed: int = 0) -> CheckResult:

@@ -56,6 +56,7 @@ class Draft:
     handedness: str
     link_frames: dict[str, np.ndarray] = field(default_factory=dict)  # link -> (4, 4) in palm coordinates
     notes: list[str] = field(default_factory=list)
+    closing: dict[str, int] = field(default_factory=dict)  # joint -> +1/-1/0 as written to [closing]
 
 
 def _tree(urdf: Path) -> tuple[str, dict[str, list[_Joint]]]:
@@ -121,16 +122,6 @@ def _find_palm(root: str, children: dict[str, list[_Joint]], urdf: Path) -> str:
                             f"(stopped at {link!r}); write palm_link by hand")
 
 
-def _closing_joints(hand: Any) -> torch.Tensor:
-    """(dof,) joints with each joint moved to the larger side of its range, by half of it (symmetric ones stay)."""
-    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
-    q0 = hand.open_joints()
-    up, down = hi - q0, q0 - lo
-    target = torch.where(up >= down, q0 + 0.5 * up, q0 - 0.5 * down)
-    symmetric = (up - down).abs() < 0.1 * (hi - lo)
-    return torch.where(symmetric, q0, target)
-
-
 def _provisional(name: str, urdf: Path, palm: str, tips: list[str], frame: np.ndarray) -> Any:
     from g2g.hands.model import HandConfig, HandModel
 
@@ -158,8 +149,49 @@ def _fmt(v: Any) -> str:
     return "[" + ", ".join(f"{float(x):.5g}" if abs(float(x)) > 1e-9 else "0" for x in v) + "]"
 
 
-def draft_spec(urdf_path: str | Path, spec_path: str | Path, name: str | None = None) -> Draft:
-    """Draft the spec of the hand in ``urdf_path`` as it would be written to ``spec_path``."""
+def parse_closing(items: list[str] | None, where: str = "--closing") -> dict[str, int]:
+    """``["JOINT=+", "JOINT=-", "JOINT=0"]`` -> {joint: +1/-1/0}."""
+    out: dict[str, int] = {}
+    for item in items or []:
+        joint, sep, sign = item.rpartition("=")
+        value = {"+": 1, "+1": 1, "-": -1, "-1": -1, "0": 0}.get(sign.strip())
+        if not sep or not joint or value is None:
+            raise HandSpecError(f"{where} {item!r}: expected JOINT=+ or JOINT=- (or JOINT=0: takes no part in closing)")
+        out[joint] = value
+    return out
+
+
+def parse_palm_frame(text: str | None, where: str = "--palm-frame") -> dict[str, np.ndarray]:
+    """``"z=0,-1,0 y=0,0,1 origin=0,0,0.01"`` (any of the three keys, palm_link coordinates) -> {key: vector}."""
+    out: dict[str, np.ndarray] = {}
+    for item in (text or "").replace(";", " ").split():
+        key, sep, value = item.partition("=")
+        key = {"y": "y_axis", "z": "z_axis"}.get(key, key)
+        try:
+            vec = np.array([float(v) for v in value.split(",")])
+        except ValueError:
+            vec = np.zeros(0)
+        if not sep or key not in ("origin", "y_axis", "z_axis") or vec.shape != (3,) or not np.isfinite(vec).all():
+            raise HandSpecError(f"{where} {item!r}: expected origin=X,Y,Z, y=X,Y,Z or z=X,Y,Z (palm_link coordinates, m)")
+        if key != "origin" and np.linalg.norm(vec) < 1e-9:
+            raise HandSpecError(f"{where} {item!r}: zero axis")
+        out[key] = vec
+    return out
+
+
+def _toml_key(name: str) -> str:
+    return name if re.fullmatch(r"[A-Za-z0-9_\-]+", name) else '"' + name.replace('"', '\\"') + '"'
+
+
+def draft_spec(urdf_path: str | Path, spec_path: str | Path, name: str | None = None,
+               closing: dict[str, int] | None = None, palm_frame: dict[str, np.ndarray] | None = None) -> Draft:
+    """Draft the spec of the hand in ``urdf_path`` as it would be written to ``spec_path``.
+
+    ``closing``: joint -> +1/-1/0 overriding the inferred closing side (``--closing``); ``palm_frame``:
+    any of origin / y_axis / z_axis (palm_link coordinates) overriding the inferred frame (``--palm-frame``).
+    """
+    from g2g.hands.closing import closing_joints, infer_closing
+
     urdf = Path(urdf_path).resolve()
     if not urdf.is_file():
         raise HandSpecError(f"URDF not found: {urdf}")
@@ -174,9 +206,12 @@ def draft_spec(urdf_path: str | Path, spec_path: str | Path, name: str | None = 
 
     # --- FK at the open pose in palm_link coordinates (the palm frame is the identity for now)
     hand = _provisional(name, urdf, palm, tips, np.eye(4))
+    for j in closing or {}:
+        if j not in hand.joint_names:
+            what = f"a mimic joint (it follows {hand.mimic_joints[j].parent!r})" if j in hand.mimic_joints else "not a joint"
+            raise HandSpecError(f"--closing {j}: {what} of {urdf.name}; actuated joints: {', '.join(hand.joint_names)}")
     g0 = hand.canonical_g()
     poses = {k: v.numpy() for k, v in hand.link_poses(g0).items()}
-    closed = {k: v.numpy() for k, v in hand.link_poses(hand.canonical_g(_closing_joints(hand))).items()}
     sp = hand.surface_points(g0).numpy()
     sn = hand.surface_normals(g0).numpy()
     sl = np.array([hand.link_names[i] for i in hand.surface_point_link.tolist()])
@@ -196,6 +231,18 @@ def draft_spec(urdf_path: str | Path, spec_path: str | Path, name: str | None = 
         tip_pos.append(extreme(c, d))
     dirs = [(t - b) / max(np.linalg.norm(t - b), 1e-9) for t, b in zip(tip_pos, base)]
 
+    # --- closing side of each joint, judged by the fingertips' extreme surface points (not the leaf origins)
+    leaf = torch.tensor([hand.link_names.index(c[-1]) for c in chains])
+    tip_local = torch.tensor(np.stack([poses[c[-1]][:3, :3].T @ (p - poses[c[-1]][:3, 3]) for c, p in zip(chains, tip_pos)]))
+
+    def tips_of(g: torch.Tensor) -> torch.Tensor:
+        T = hand.link_pose_tensor(g)[..., leaf, :, :]
+        return (T[..., :3, :3] @ tip_local[..., None]).squeeze(-1) + T[..., :3, 3]
+
+    inferred = infer_closing(hand, tips_of)
+    signs = {**inferred, **(closing or {})}
+    closed = {k: v.numpy() for k, v in hand.link_poses(hand.canonical_g(closing_joints(hand, signs))).items()}
+
     # --- which chain is the thumb
     named = [i for i, c in enumerate(chains) if any("thumb" in link.lower() or re.search(r"(^|_)th", link.lower()) for link in c)]
     if named:
@@ -210,10 +257,12 @@ def draft_spec(urdf_path: str | Path, spec_path: str | Path, name: str | None = 
         notes.append(f"thumb: {len(chains)} fingers, the first ({chains[0][-1]}) plays the thumb")
     others = [i for i in range(len(chains)) if i != thumb] or [thumb]
 
-    # --- palm frame: y along the fingers, z out of the palm (toward closing), origin on the palm surface
+    # --- palm frame: y along the fingers, z out of the palm toward where the fingers close, origin on the palm
     y = np.mean([dirs[i] for i in others], axis=0)
     y = y / max(np.linalg.norm(y), 1e-9)
     palm_pts = sp[sl == palm] if (sl == palm).any() else np.array([poses[palm][:3, 3]])
+    move = np.sum([closed[chains[i][-1]][:3, 3] - poses[chains[i][-1]][:3, 3] for i in others], axis=0)
+    move_perp = move - (move @ y) * y
     if len(palm_pts) >= 3:
         centred = palm_pts - palm_pts.mean(0)
         _, _, vt = np.linalg.svd(centred, full_matrices=False)
@@ -221,12 +270,27 @@ def draft_spec(urdf_path: str | Path, spec_path: str | Path, name: str | None = 
     else:
         z = np.cross(y, [1.0, 0, 0]) if abs(y[0]) < 0.9 else np.cross(y, [0, 1.0, 0])
     z = z - (z @ y) * y
-    if np.linalg.norm(z) < 1e-6:  # thin direction along the fingers: take any normal
+    along = np.linalg.norm(z) < 0.5  # the palm's thin direction runs along the fingers (a claw)
+    if np.linalg.norm(z) < 1e-6:  # take any normal
         z = np.cross(y, [1.0, 0, 0]) if abs(y[0]) < 0.9 else np.cross(y, [0, 1.0, 0])
     z = z / np.linalg.norm(z)
-    move = np.sum([closed[chains[i][-1]][:3, 3] - poses[chains[i][-1]][:3, 3] for i in others], axis=0)
     if move @ z < 0:
         z = -z
+    if np.linalg.norm(move_perp) > 1e-3 and (along or (move_perp @ z) < 0.5 * np.linalg.norm(move_perp)):
+        # the palm's thin side is not where the fingers close (a claw whose fingers stand out of the palm,
+        # a gripper): z is the closing motion itself
+        z = move_perp / np.linalg.norm(move_perp)
+        notes.append("palm frame: +z along the closing motion of the fingertips (the palm's thinnest extent is not where they close)")
+    if palm_frame:
+        if "z_axis" in palm_frame:
+            z = palm_frame["z_axis"] / np.linalg.norm(palm_frame["z_axis"])
+        if "y_axis" in palm_frame:
+            y = palm_frame["y_axis"]
+        y = y - (y @ z) * z
+        if np.linalg.norm(y) < 1e-6:
+            raise HandSpecError("--palm-frame: y is parallel to z; give both y=... and z=...")
+        y = y / np.linalg.norm(y)
+        notes.append(f"palm frame: {', '.join(sorted(palm_frame))} from --palm-frame")
     x = np.cross(y, z)
     handedness = "right" if (tip_pos[thumb] - palm_pts.mean(0)) @ x > 0 else "left"
     R = np.stack([x, y, z], axis=1)
@@ -235,6 +299,8 @@ def draft_spec(urdf_path: str | Path, spec_path: str | Path, name: str | None = 
     # put the origin at the middle of the finger bases across the palm (x), halfway up to them (y)
     across = [(base[i] - origin) @ x for i in others]
     origin = origin + x * float(np.mean(across)) * (len(others) > 1)
+    if palm_frame and "origin" in palm_frame:
+        origin = np.asarray(palm_frame["origin"], dtype=float)
     frame = np.eye(4)
     frame[:3, :3], frame[:3, 3] = R, origin
 
@@ -360,6 +426,13 @@ def draft_spec(urdf_path: str | Path, spec_path: str | Path, name: str | None = 
         f"y_axis = {_fmt(y)}",
         f"z_axis = {_fmt(z)}",
         "",
+        "# the side each actuated joint closes the hand to (+1 / -1), 0: no part in closing (spread, abduction);",
+        "# inferred from the geometry (toward the palm's grasp centre and each other); `hands check` closes the hand",
+        "# with it. Override one with `g2g hands init --closing JOINT=+|-`.",
+        "[closing]",
+        *[f"{_toml_key(j)} = {v:+d}" + ("  # --closing" if j in (closing or {}) and closing[j] != inferred[j] else "")
+          for j, v in signs.items()],
+        "",
         "# joints of the open hand (others: 0 clamped into their limits); add lines like \"joint\" = value",
         "[opened_joints]",
         "",
@@ -369,7 +442,7 @@ def draft_spec(urdf_path: str | Path, spec_path: str | Path, name: str | None = 
     for k, T in poses.items():
         link_frames[k] = Tinv @ T
     return Draft(text=text, name=name, palm_link=palm, fingers=fingers, handedness=handedness,
-                 link_frames=link_frames, notes=notes)
+                 link_frames=link_frames, notes=notes, closing=signs)
 
 
 def format_link_frames(draft: Draft) -> str:
@@ -382,7 +455,8 @@ def format_link_frames(draft: Draft) -> str:
     return "\n".join(lines)
 
 
-def write_draft(urdf_path: str | Path, out: str | Path, name: str | None = None, force: bool = False) -> Draft:
+def write_draft(urdf_path: str | Path, out: str | Path, name: str | None = None, force: bool = False,
+                closing: dict[str, int] | None = None, palm_frame: dict[str, np.ndarray] | None = None) -> Draft:
     """Draft the spec and write it to ``out`` (atomically; an existing file only with ``force``)."""
     from g2g.atomic import atomic_write_text
     from g2g.hands.spec import load_spec
@@ -390,7 +464,7 @@ def write_draft(urdf_path: str | Path, out: str | Path, name: str | None = None,
     out = Path(out)
     if out.exists() and not force:
         raise HandSpecError(f"{out} exists; pass --force to overwrite it")
-    draft = draft_spec(urdf_path, out, name)
+    draft = draft_spec(urdf_path, out, name, closing=closing, palm_frame=palm_frame)
     with tempfile.TemporaryDirectory() as tmp:  # the draft must load before it is written
         probe = Path(tmp) / "draft.toml"
         urdf_abs = Path(urdf_path).resolve().as_posix()

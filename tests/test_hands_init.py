@@ -80,7 +80,8 @@ def test_init_drafts_a_spec_that_passes_check_and_synthesises(urdf, tmp_path, ca
 
     assert main(["hands", "check", str(spec), "--json"]) == 0
     results = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
-    assert set(results) == {"fk_vs_sapien", "palm_frame", "self_collision", "contacts_on_surface", "joint_limits"}
+    assert set(results) == {"fk_vs_sapien", "fingers_covered", "palm_frame", "self_collision", "contacts_on_surface",
+                            "joint_limits"}
     assert all(r["passed"] for r in results.values()), results
 
     # the spec path works where a hand name does: show, and synthesis on one object (real physics, tiny)

@@ -45,6 +45,8 @@ class CheckResult:
     passed: bool
     value: str
     detail: str = ""
+    fix: str = ""
+    """Spec lines to change (printed under a failed check)."""
 
 
 def fk_vs_sapien(hand: Any, n: int = 6, seed: int = 0) -> CheckResult:
@@ -114,7 +116,44 @@ def palm_frame(hand: Any) -> CheckResult:
     side = "right" if float(tips[0, 0]) > 0 else "left"
     value = (f"closing dz min {100 * float(dz_f.min()):+.1f} cm over {len(dz_f)} fingers, "
              f"pads facing +z {100 * facing:.0f} %, thumb dz {100 * float(dz[0]):+.1f} cm ({side} hand)")
-    return CheckResult("palm_frame", not problems, value, "; ".join(problems))
+    fix = suggest_palm_frame(hand) if problems else ""
+    return CheckResult("palm_frame", not problems, value, "; ".join(problems), fix)
+
+
+def _section(text: str, header: str) -> list[str]:
+    """The key lines of one [table] of a drafted spec."""
+    lines = text.splitlines()
+    if header not in lines:
+        return []
+    out = []
+    for line in lines[lines.index(header) + 1:]:
+        if not line.strip() or line.startswith("["):
+            break
+        if not line.startswith("#"):
+            out.append(line)
+    return out
+
+
+def suggest_palm_frame(hand: Any) -> str:
+    """The spec lines that would pass: [closing] lines where the spec disagrees with the closing sides the
+    geometry gives (g2g.hands.closing), and the palm frame `hands init` infers with the resulting sides."""
+    from g2g.hands.closing import infer_closing
+    from g2g.hands.init import draft_spec
+
+    closing = dict(hand.spec.closing) if hand.spec.closing is not None else None
+    lines = [f"change these lines of {hand.spec.path}:"]
+    if closing is not None:
+        inferred = infer_closing(hand)
+        wrong = [j for j, v in closing.items() if v != inferred[j]]
+        if wrong:
+            lines += ["[closing]  (the geometry closes these joints the other way)", *[f"{j} = {inferred[j]:+d}" for j in wrong]]
+            closing.update({j: inferred[j] for j in wrong})
+    try:
+        draft = draft_spec(hand.source_urdf_path, hand.spec.path, hand.spec.name, closing=closing)
+    except Exception as err:  # noqa: BLE001 - a suggestion must never hide the check's result
+        return f"(no suggestion: drafting a spec from {hand.source_urdf_path.name} failed: {err})"
+    lines += ["[palm_frame]", *_section(draft.text, "[palm_frame]")]
+    return "\n".join(lines)
 
 
 def self_collision(hand: Any) -> CheckResult:
@@ -285,5 +324,9 @@ def check_hand(name_or_spec: str | Path) -> list[CheckResult]:
 def format_results(results: list[CheckResult]) -> str:
     """One line per check: PASS/FAIL, name, the number, and what was expected or went wrong."""
     width = max(len(r.name) for r in results)
-    return "\n".join(f"{'PASS' if r.passed else 'FAIL'}  {r.name:<{width}}  {r.value}" + (f"  ({r.detail})" if r.detail else "")
-                     for r in results)
+    lines = []
+    for r in results:
+        lines.append(f"{'PASS' if r.passed else 'FAIL'}  {r.name:<{width}}  {r.value}" + (f"  ({r.detail})" if r.detail else ""))
+        if not r.passed and r.fix:
+            lines += [f"      {line}" for line in r.fix.splitlines()]
+    return "\n".join(lines)

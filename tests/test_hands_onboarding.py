@@ -328,3 +328,77 @@ def test_mimic_hand_in_both_physics_judges(tmp_path):
     xml, act, joints = hand_mjcf(hand.urdf_path, cfg)
     assert joints == ["a_j1", "b_j1"] and act.count("<joint joint1=") == 2
     assert [r.success for r in run_mujoco_test(hand, obj, g2, cfg)] == [r.success for r in run_mujoco_test(plain, obj, g4, cfg)] == ref
+
+
+# ----------------------------------------------------------------------------- end to end
+
+
+def test_fixture_hand_onboarded_end_to_end_as_target(tmp_path, capsys):
+    """init -> check -> data synth (real optimisation and physics, tiny) -> train (VAEs, object encoder, bridge)
+    -> translate from the human hand, with the mimic fixture hand as the target (3 DoF: g has 12 entries).
+    Training data beside the synthesised pair are plausible fake grasps (as in test_method_pipeline): this
+    tests the plumbing a new hand goes through, not its grasp quality."""
+    from test_method_pipeline import tiny_overrides
+
+    from g2g.config import load_config
+    from g2g.data.storage import GraspRecordSet, load_grasps, save_grasps, write_manifest
+    from g2g.experiment import ExperimentConfig
+    from g2g.geometry import matrix_to_rot6d
+    from g2g.hands import load_hand
+    from g2g.method import runs
+    from g2g.objects import load_object_set
+
+    spec = _draft("mimic_hand", tmp_path)
+    assert _check(spec, capsys)[0] == 0
+    objects = load_object_set("procedural", count=16)
+    ids = objects.train_ids()[:3] + objects.test_ids()[:1]
+    root, out = tmp_path / "data", tmp_path / "runs"
+    _forget()
+    code = main(["data", "synth", "--hands", str(spec), "--out", str(root),
+                 "--set", f"data.objects=['{ids[0]}']", "--set", "data.candidates=4", "--set", "data.iterations=5",
+                 "--set", "data.rounds=1", "--set", "data.num_valid=1", "--set", "data.jobs=1",
+                 "--set", "data.object_points=64", "--set", "data.hand_points=64", "--set", "physics.workers=1",
+                 "--set", "physics.settle_steps=10", "--set", "physics.settle_min_steps=5", "--set", "physics.push_steps=5"])
+    assert code == 0, capsys.readouterr().err
+    synthesised = load_grasps(root / "grasps" / "mimic_hand" / f"{ids[0]}.npz")
+    assert synthesised.g.shape[1] == 12
+
+    rng = np.random.default_rng(0)
+    for hname, key in (("human", "human"), (str(spec), "mimic_hand")):
+        hand = load_hand(hname)
+        lo, hi = hand.joint_limits[:, 0].numpy(), hand.joint_limits[:, 1].numpy()
+        for oid in ids[1:] if key == "mimic_hand" else ids:
+            n = 12
+            d = rng.normal(size=(n, 3))
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            z = -d
+            y = np.cross(z, rng.normal(size=(n, 3)))
+            y /= np.linalg.norm(y, axis=1, keepdims=True)
+            R = torch.as_tensor(np.stack([np.cross(y, z), y, z], -1))
+            q = lo + (hi - lo) * rng.uniform(0.2, 0.6, size=(n, len(lo)))
+            g = np.concatenate([d * 0.07, matrix_to_rot6d(R).numpy(), q], 1).astype(np.float32)
+            save_grasps(root / "grasps" / key / f"{oid}.npz", GraspRecordSet(
+                hand=key, object_id=oid, g=g, success=np.ones(n, bool), object_set="procedural", split=objects.split(oid)))
+    if not synthesised.success.any():  # the tiny synthesis may hold nothing: one plausible grasp keeps the VAE fed
+        save_grasps(root / "grasps" / "mimic_hand" / f"{ids[0]}.npz", GraspRecordSet(
+            hand="mimic_hand", object_id=ids[0], g=g[:4], success=np.ones(4, bool), object_set="procedural",
+            split=objects.split(ids[0])))
+    write_manifest(root)
+
+    _forget()
+    cfg = load_config(ExperimentConfig, None, [*tiny_overrides(root, out), f"target_hand.name={json.dumps(str(spec))}"])
+    for stage in ("source", "target"):
+        runs.train_vae(cfg, stage)
+    runs.train_objects(cfg)
+    runs.train_latent_stage(cfg, "bridge")
+    obs, res = tmp_path / "obs.npz", tmp_path / "res.npz"
+    over = sum((["--set", o] for o in tiny_overrides(root, out)), [])
+    capsys.readouterr()
+    _forget()
+    assert main(["data", "observe", "--hand", "human", "--grasps", str(root / "grasps" / "human" / f"{ids[-1]}.npz"),
+                 "--rows", "0:2", "--out", str(obs), *over]) == 0, capsys.readouterr().err
+    _forget()
+    assert main(["translate", "--run", str(out), "--obs", str(obs), "--out", str(res), "--samples", "2", "--steps", "3"]) == 0, \
+        capsys.readouterr().err
+    g = np.load(res)["g"]
+    assert g.shape == (2, 2, 12) and np.isfinite(g).all()

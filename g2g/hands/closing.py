@@ -1,22 +1,24 @@
 """Which way each joint closes the hand, inferred from the geometry (not from the larger side of its range).
 
-A joint closes the hand when moving it brings the fingertips toward each other and toward the palm's
-grasp centre. Each actuated joint is moved a small step (``STEP`` rad, at most half the room to its
-limit) to each side of the open pose, and the fingertips are measured:
+A joint closes the hand when moving it brings the fingertips toward the palm's grasp centre and
+toward each other. Each actuated joint is stepped (``STEP`` rad, at most half the room to its limit)
+to each side of the open pose, and the fingertips ``p_i`` are scored with
 
-1. toward each other: ``f = sum_i |p_i - c| + sum_{i<k} |p_i - p_k| / (F - 1)``, ``c`` the open
-   fingertips' centroid. A side that lowers ``f`` by clearly more than the other (by over
-   ``DECISIVE`` x the tips' displacement) is the closing side: this settles opposed fingers (Barrett
-   BH8, D'Claw, three-finger grippers) and the distal joints of most hands, whatever their ranges;
-2. toward the grasp centre in front of the palm: for the joints step 1 leaves open (the flexion of a
-   flat finger moves its tip as far from the centroid either way), ``c`` becomes the palm centre
-   moved along the palm normal by half a finger, on the side where the open fingertips hang (D'Claw),
-   else where the joints of step 1 move them, else where the thumb tip sits; the same test then
-   decides them;
-3. a joint that moves the tips by under ``MIN_MOVE`` (a thumb rotating about itself), or that neither
-   test finds toward anything (spread and abduction joints that swing fingers sideways) gets 0: it
-   takes no part in closing. Only when the palm has no normal to offer (no collision geometry on it)
-   does the old rule fill in: the larger side of the range, 0 when symmetric.
+    f(c) = sum_i |p_i - c| + sum_{i<k} |p_i - p_k| / (F - 1)
+
+1. ``c`` = the grasp centre: the palm link's centre moved along its normal (thinnest extent) by half
+   the fingertips' median distance, on the side where the open fingertips hang (by over 2 cm: a claw,
+   a gripper whose fingers stand out of the palm), else on the side the joints' steps approach most
+   (summed over joints; a flat hand's curling fingers, an opposed thumb). The side that lowers ``f``
+   by clearly more than the other side (``DECISIVE`` x the tips' displacement) closes. This settles
+   flexion whatever the ranges: symmetric (D'Claw), or positive-opens (Barrett BH8, grippers);
+2. a joint step 1 leaves undecided is scored with ``c`` = the open fingertips' centroid (toward each
+   other: opposed fingers, adduction);
+3. a joint that moves no tip by ``MIN_MOVE`` (a thumb rotating about itself), or that neither score
+   decides (spread joints swinging fingers sideways), gets 0: it takes no part in closing.
+
+Without palm geometry the grasp centre is the fingertips' centroid. ``range_sign`` is the rule this
+replaces (the larger side of the range), kept for comparison.
 
 ``hands init`` writes the result as the spec's ``[closing]`` table (``--closing JOINT=+|-``
 overrides one joint); ``hands check`` closes the hand with it.

@@ -96,6 +96,12 @@ def cmd_hands_show(args: argparse.Namespace) -> int:
         print(json.dumps(info, indent=2))
         return 0
     for key, value in info.items():
+        if key == "mimic_joints":
+            if value:
+                print(f"mimic_joints ({len(value)}, no DoF of their own):")
+                for jn, m in value.items():
+                    print(f"  {jn:>12} = {m['multiplier']:g} * {m['parent']} {m['offset']:+g}")
+            continue
         if isinstance(value, list) and value and isinstance(value[0], (list, tuple)) and key == "joint_limits":
             print(f"{key}:")
             for jn, lim in zip(info.get("joint_names", []), value):

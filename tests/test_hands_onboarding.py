@@ -278,6 +278,12 @@ def test_mimic_hand_gradients_vae_and_specs(tmp_path):
     bad.write_text(text.replace("[opened_joints]\n", '[opened_joints]\n"index_j1" = 0.1\n'))
     with pytest.raises(HandSpecError, match="index_j1.*mimic joint.*index_j0"):
         load_spec(bad)
+    bad.write_text(text.replace("[closing]\n", "[closing]\nindex_j1 = 1\n"))
+    with pytest.raises(HandSpecError, match=r"\[closing\].*index_j1.*mimic joint"):
+        load_spec(bad)
+    bad.write_text(text.replace("index_j0 = +1", "index_j0 = 2"))
+    with pytest.raises(HandSpecError, match=r"closing.index_j0.*expected \+1, -1 or 0"):
+        load_spec(bad)
 
 
 def test_mimic_hand_in_both_physics_judges(tmp_path):

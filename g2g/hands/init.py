@@ -5,11 +5,15 @@ file says what was guessed and how to change it:
 
 * palm link: the first link (following fixed joints from the root) where two or more chains of
   movable joints start -- one chain per finger;
-* fingers: the deepest leaf of each chain is its fingertip link; the thumb is the chain whose name
-  says so, else the one pointing furthest away from the others;
+* fingers: one per chain, split where a chain branches below a movable joint (Schunk SVH's ring
+  and little finger); below its last movable joint a finger ends at the deepest leaf; the thumb is
+  the chain whose name says so, else the one pointing furthest away from the others;
+* closing side of each actuated joint: inferred from the geometry (g2g.hands.closing), written as the
+  ``[closing]`` table; ``--closing JOINT=+|-`` overrides one;
 * palm frame: +y along the mean direction of the other fingers (base to tip, open hand), +z the
-  palm's thinnest extent, signed toward where the fingers close (each joint moved to the larger side
-  of its range), origin the palm's centre on that surface;
+  palm's thinnest extent signed toward where the fingers close, or the closing motion itself where
+  that extent runs along the fingers or disagrees with it (claws, grippers); origin the palm's
+  centre on that surface; ``--palm-frame`` overrides any of origin / y / z;
 * keypoints: joint centres along each finger (the last three distinct ones), its tip, the wrist;
 * contact candidates: surface points of the two distal links of each finger whose normals face the
   way the link moves when it closes, plus three on the palm.

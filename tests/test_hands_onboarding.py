@@ -274,6 +274,10 @@ def test_mimic_hand_gradients_vae_and_specs(tmp_path):
     loss, metrics = vae.loss(hand.surface_points(gb).float(), gb)
     loss.backward()
     assert torch.isfinite(loss) and metrics["mesh"] > 0
+    from g2g.baselines.common import finger_joints
+
+    fj = finger_joints(hand)  # the baselines' joint groups: actuated joints only (mimic ones follow)
+    assert [hand.joint_names[i] for i in fj["thumb"]] == ["thumb_j0"] and [hand.joint_names[i] for i in fj["index"]] == ["index_j0"]
     bad = tmp_path / "bad.toml"
     bad.write_text(text.replace("[opened_joints]\n", '[opened_joints]\n"index_j1" = 0.1\n'))
     with pytest.raises(HandSpecError, match="index_j1.*mimic joint.*index_j0"):

@@ -71,12 +71,21 @@ def finger_joints(hand: Any) -> dict[str, list[int]]:
     A joint belongs to the first finger (MANO order) whose keypoints it moves, so a hand that repeats
     its ring finger's keypoints as the little finger's (Allegro) has no little-finger joints.
     """
+    mimic = getattr(hand, "mimic_joints", {})
+
+    def actuated(joint: str) -> str:  # a mimic joint moves with the actuated joint it follows
+        for _ in range(len(mimic) + 1):
+            if joint not in mimic:
+                break
+            joint = mimic[joint].parent
+        return joint
+
     claimed: set[str] = set()
     out: dict[str, list[int]] = {}
     for f, finger in enumerate(FINGERS):
         names: list[str] = []
         for k in range(1 + 4 * f, 5 + 4 * f):
-            for j in movable_joints_to(hand, hand.spec.keypoints[k].link):
+            for j in map(actuated, movable_joints_to(hand, hand.spec.keypoints[k].link)):
                 if j not in claimed and j not in names:
                     names.append(j)
         claimed.update(names)

@@ -9,7 +9,6 @@ mimic joints of Inspire / Ability / SVH.
 from __future__ import annotations
 
 import json
-import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -295,13 +294,13 @@ def test_mimic_hand_in_both_physics_judges(tmp_path):
     hand with q = (pi/2, pi/2) holds the cylinder as the independent hand with all four at pi/2 does, in
     SAPIEN and in MuJoCo, and the mimic joints start where their parents put them."""
     pytest.importorskip("sapien")
-    from test_physics import POWER, R, Cylinder, TinyHand, grasp
+    from test_physics import POWER, Cylinder, R, TinyHand, grasp
 
     from g2g.physics import PhysicsTestConfig, run_physics_test
     from g2g.physics.sim import GraspScene, HandSpec, ObjectSpec
 
     class MimicTinyHand(TinyHand):
-        joint_names = ["a_j1", "b_j1"]
+        joint_names = ("a_j1", "b_j1")
 
         def __init__(self, directory: Path):
             super().__init__(directory)
@@ -335,7 +334,7 @@ def test_mimic_hand_in_both_physics_judges(tmp_path):
     pytest.importorskip("mujoco")
     from g2g.physics.mujoco_engine import hand_mjcf, run_mujoco_test
 
-    xml, act, joints = hand_mjcf(hand.urdf_path, cfg)
+    _, act, joints = hand_mjcf(hand.urdf_path, cfg)
     assert joints == ["a_j1", "b_j1"] and act.count("<joint joint1=") == 2
     assert [r.success for r in run_mujoco_test(hand, obj, g2, cfg)] == [r.success for r in run_mujoco_test(plain, obj, g4, cfg)] == ref
 
@@ -351,7 +350,12 @@ def test_fixture_hand_onboarded_end_to_end_as_target(tmp_path, capsys):
     from test_method_pipeline import tiny_overrides
 
     from g2g.config import load_config
-    from g2g.data.storage import GraspRecordSet, load_grasps, save_grasps, write_manifest
+    from g2g.data.storage import (
+        GraspRecordSet,
+        load_grasps,
+        save_grasps,
+        write_manifest,
+    )
     from g2g.experiment import ExperimentConfig
     from g2g.geometry import matrix_to_rot6d
     from g2g.hands import load_hand
@@ -402,7 +406,7 @@ def test_fixture_hand_onboarded_end_to_end_as_target(tmp_path, capsys):
     runs.train_objects(cfg)
     runs.train_latent_stage(cfg, "bridge")
     obs, res = tmp_path / "obs.npz", tmp_path / "res.npz"
-    over = sum((["--set", o] for o in tiny_overrides(root, out)), [])
+    over = [arg for o in tiny_overrides(root, out) for arg in ("--set", o)]
     capsys.readouterr()
     _forget()
     assert main(["data", "observe", "--hand", "human", "--grasps", str(root / "grasps" / "human" / f"{ids[-1]}.npz"),

@@ -26,7 +26,8 @@ overrides one joint); ``hands check`` closes the hand with it.
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch

@@ -1,9 +1,12 @@
 """Checks a hand spec must pass (`g2g hands check SPEC.toml`), each with the number behind it.
 
 * ``fk_vs_sapien``: link poses of our FK against SAPIEN's on random grasps (the physics test's view).
+* ``fingers_covered``: every distal link with collision geometry is a finger's tip or listed in the
+  spec's ``ignored_links``.
 * ``palm_frame``: the convention of docs/add_a_hand.md, judged by the fingers that exist: the open
-  fingers point +y, closing them (each joint to the larger side of its range) raises their tips in
-  z, and the finger pads face +z. The thumb is reported (its side gives the handedness) but not
+  fingers point +y, closing them (each joint toward the side the spec's ``[closing]`` table names, or,
+  without one, the side inferred from the geometry: g2g.hands.closing) raises their tips in z, and the
+  finger pads face +z. On failure it names the spec lines to change. The thumb is reported (its side gives the handedness) but not
   required to close toward +z: real thumbs oppose the fingers at very different angles.
 * ``self_collision``: at most 1 % of the surface points lie (over 1 mm deep) inside another link at the
   open pose; links up to two joints apart (knuckles) or fixed together may overlap.
@@ -21,6 +24,8 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from g2g.hands.closing import closing_joints
 
 FK_TOLERANCE = 1e-5
 """Largest FK position error (m) against SAPIEN (rotations count x 10 cm of lever)."""
@@ -40,18 +45,8 @@ class CheckResult:
     passed: bool
     value: str
     detail: str = ""
-
-
-def closing_joints(hand: Any, fraction: float = 0.5) -> torch.Tensor:
-    """(dof,) joints moved from open to the larger side of each range by ``fraction`` of it.
-
-    Joints whose range is (nearly) symmetric about the open value (abduction) stay open.
-    """
-    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
-    q0 = hand.open_joints()
-    up, down = hi - q0, q0 - lo
-    target = torch.where(up >= down, q0 + fraction * up, q0 - fraction * down)
-    return torch.where((up - down).abs() < 0.1 * (hi - lo), q0, target)
+    fix: str = ""
+    """Spec lines to change (printed under a failed check)."""
 
 
 def fk_vs_sapien(hand: Any, n: int = 6, seed: int = 0) -> CheckResult:
@@ -73,15 +68,17 @@ def fk_vs_sapien(hand: Any, n: int = 6, seed: int = 0) -> CheckResult:
     if art is None:
         return CheckResult("fk_vs_sapien", False, "not loaded", f"SAPIEN could not load {hand.urdf_path}")
     joints = [j.name for j in art.get_active_joints()]
-    if sorted(joints) != sorted(hand.joint_names):
-        return CheckResult("fk_vs_sapien", False, "joints differ", f"SAPIEN {joints} vs ours {hand.joint_names}")
+    if sorted(joints) != sorted(hand.chain_joint_names):
+        return CheckResult("fk_vs_sapien", False, "joints differ", f"SAPIEN {joints} vs ours {hand.chain_joint_names}")
     links = {link.name: link for link in art.get_links()}
     roots = hand.root_pose(g).detach().cpu().double().numpy()
     poses = hand.link_poses(g)
+    q_all = hand.chain_joints(g[:, 9:]).detach().cpu().double().numpy()  # mimic joints follow their parents
+    order = [hand.chain_joint_names.index(j) for j in joints]
     err = 0.0
     for b in range(n):
         art.set_root_pose(sapien.Pose(roots[b].astype(np.float32)))
-        art.set_qpos(np.array([float(g[b, 9 + hand.joint_names.index(j)]) for j in joints], dtype=np.float32))
+        art.set_qpos(q_all[b, order].astype(np.float32))
         for name, link in links.items():
             if name not in poses:
                 continue
@@ -119,7 +116,44 @@ def palm_frame(hand: Any) -> CheckResult:
     side = "right" if float(tips[0, 0]) > 0 else "left"
     value = (f"closing dz min {100 * float(dz_f.min()):+.1f} cm over {len(dz_f)} fingers, "
              f"pads facing +z {100 * facing:.0f} %, thumb dz {100 * float(dz[0]):+.1f} cm ({side} hand)")
-    return CheckResult("palm_frame", not problems, value, "; ".join(problems))
+    fix = suggest_palm_frame(hand) if problems else ""
+    return CheckResult("palm_frame", not problems, value, "; ".join(problems), fix)
+
+
+def _section(text: str, header: str) -> list[str]:
+    """The key lines of one [table] of a drafted spec."""
+    lines = text.splitlines()
+    if header not in lines:
+        return []
+    out = []
+    for line in lines[lines.index(header) + 1:]:
+        if not line.strip() or line.startswith("["):
+            break
+        if not line.startswith("#"):
+            out.append(line)
+    return out
+
+
+def suggest_palm_frame(hand: Any) -> str:
+    """The spec lines that would pass: [closing] lines where the spec disagrees with the closing sides the
+    geometry gives (g2g.hands.closing), and the palm frame `hands init` infers with the resulting sides."""
+    from g2g.hands.closing import infer_closing
+    from g2g.hands.init import draft_spec
+
+    closing = dict(hand.spec.closing) if hand.spec.closing is not None else None
+    lines = [f"change these lines of {hand.spec.path}:"]
+    if closing is not None:
+        inferred = infer_closing(hand)
+        wrong = [j for j, v in closing.items() if v != inferred[j]]
+        if wrong:
+            lines += ["[closing]  (the geometry closes these joints the other way)", *[f"{j} = {inferred[j]:+d}" for j in wrong]]
+            closing.update({j: inferred[j] for j in wrong})
+    try:
+        draft = draft_spec(hand.source_urdf_path, hand.spec.path, hand.spec.name, closing=closing)
+    except Exception as err:  # noqa: BLE001 - a suggestion must never hide the check's result
+        return f"(no suggestion: drafting a spec from {hand.source_urdf_path.name} failed: {err})"
+    lines += ["[palm_frame]", *_section(draft.text, "[palm_frame]")]
+    return "\n".join(lines)
 
 
 def self_collision(hand: Any) -> CheckResult:
@@ -186,6 +220,61 @@ def _jointed_pairs(hand: Any) -> set[frozenset]:
             if a != b and (body(a) == body(b) or frozenset((body(a), body(b))) in bodies)}
 
 
+def distal_links(hand: Any) -> list[str]:
+    """Links with collision geometry at the end of a movable chain: for every leaf of the URDF tree,
+    itself or its nearest ancestor that has geometry, where a movable joint lies above it."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(hand.urdf_path).getroot()
+    parent = {j.find("child").get("link"): (j.find("parent").get("link"), j.get("type")) for j in root.findall("joint")}
+    has_geo = {n for n, geo in hand.link_geometry.items() if geo.primitives}
+    parents = {p for p, _ in parent.values()}
+    out: list[str] = []
+    for leaf in hand.link_names:
+        if leaf in parents:
+            continue
+        link = leaf
+        while link not in has_geo and link in parent:
+            link = parent[link][0]
+        up, movable = link, False
+        while up in parent and not movable:
+            movable, up = parent[up][1] != "fixed", parent[up][0]
+        if link in has_geo and movable and link not in out:
+            out.append(link)
+    return out
+
+
+def rigid_body(hand: Any, link: str) -> set[str]:
+    """``link`` and every link fixed to it (directly or through other fixed joints)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(hand.urdf_path).getroot()
+    fixed = [(j.find("parent").get("link"), j.find("child").get("link")) for j in root.findall("joint") if j.get("type") == "fixed"]
+    body, grew = {link}, True
+    while grew:
+        grew = False
+        for a, b in fixed:
+            if (a in body) != (b in body):
+                body |= {a, b}
+                grew = True
+    return body
+
+
+def fingers_covered(hand: Any) -> CheckResult:
+    """Every distal link with collision geometry is a finger's tip (its rigid body holds a fingertip link)
+    or listed in the spec's ``ignored_links``: a finger the spec misses (Schunk SVH's little finger was
+    dropped when ring and little share a chain) fails here instead of silently never touching anything."""
+    tips, ignored = set(hand.fingertip_links), set(hand.spec.ignored_links)
+    distal = distal_links(hand)
+    missed = [d for d in distal if not rigid_body(hand, d) & (tips | ignored)]
+    value = f"{len(distal) - len(missed)} of {len(distal)} distal links are fingertips or ignored"
+    detail = ""
+    if missed:
+        detail = (f"not covered: {missed}; add each finger to fingertips (and keypoints, contact_candidates), "
+                  f"or list it in the spec: ignored_links = [{', '.join(repr(m).replace(chr(39), chr(34)) for m in missed)}]")
+    return CheckResult("fingers_covered", not missed, value, detail)
+
+
 def contacts_on_surface(hand: Any) -> CheckResult:
     """Distance of each contact candidate to its link's collision mesh, and its normal against the face's."""
     import trimesh
@@ -228,11 +317,16 @@ def check_hand(name_or_spec: str | Path) -> list[CheckResult]:
     from g2g.hands import load_hand
 
     hand = load_hand(name_or_spec, dtype=torch.float64)
-    return [fk_vs_sapien(hand), palm_frame(hand), self_collision(hand), contacts_on_surface(hand), joint_limits(hand)]
+    return [fk_vs_sapien(hand), fingers_covered(hand), palm_frame(hand), self_collision(hand), contacts_on_surface(hand),
+            joint_limits(hand)]
 
 
 def format_results(results: list[CheckResult]) -> str:
     """One line per check: PASS/FAIL, name, the number, and what was expected or went wrong."""
     width = max(len(r.name) for r in results)
-    return "\n".join(f"{'PASS' if r.passed else 'FAIL'}  {r.name:<{width}}  {r.value}" + (f"  ({r.detail})" if r.detail else "")
-                     for r in results)
+    lines = []
+    for r in results:
+        lines.append(f"{'PASS' if r.passed else 'FAIL'}  {r.name:<{width}}  {r.value}" + (f"  ({r.detail})" if r.detail else ""))
+        if not r.passed and r.fix:
+            lines += [f"      {line}" for line in r.fix.splitlines()]
+    return "\n".join(lines)

@@ -28,7 +28,7 @@ from g2g.frames import rpy_to_matrix
 from g2g.physics.config import PhysicsTestConfig
 from g2g.physics.record import PhysicsRecord
 
-__all__ = ["run_mujoco_test", "hand_mjcf"]
+__all__ = ["run_mujoco_test", "hand_mjcf", "scene_xml"]
 
 # Contact settings (measured on 38 stored allegro grasps against SAPIEN's verdicts): MuJoCo's default
 # soft friction (impratio 1) lets held objects creep out (7 vs 20 passes, 61 % agreement); impratio
@@ -141,6 +141,14 @@ def _scene_xml(hand_xml: str, act: str, root7: np.ndarray, parts: tuple[str, ...
   </worldbody>
   <actuator>{act}</actuator>
 </mujoco>"""
+
+
+def scene_xml(hand_xml: str, act: str, root7: np.ndarray, ospec: Any, cfg: PhysicsTestConfig) -> str:
+    """The judge's MJCF scene: the hand (hand_mjcf's body and actuators) welded at root7, the object of
+    ``ospec`` (runner.object_spec) free at the origin. run_mujoco_test builds one per grasp; the hand-frame
+    scene (g2g.physics.hand_frame) is this with the root at the origin."""
+    return _scene_xml(hand_xml, act, root7, ospec.part_files, ospec.mass, np.asarray(ospec.com),
+                      np.asarray(ospec.inertia), cfg)
 
 
 def _run_one(model_xml: str, joint_names: list[str], grasp_joints: list[str], q_init: np.ndarray,

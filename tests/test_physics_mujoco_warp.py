@@ -1,0 +1,48 @@
+"""The MuJoCo Warp judge on Warp's CPU device against CPU MuJoCo (skips without mujoco_warp).
+
+The first run compiles MuJoCo Warp's kernels for the CPU (about 100 s on 2 cores; Warp caches them under
+~/.cache/warp, later runs take about 10 s each).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from g2g.physics.mujoco_warp_engine import MujocoWarpConfig, available, run_mujoco_warp_test  # noqa: E402
+
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(bool(available()), reason=available() or "")]
+
+from g2g.physics.mujoco_batch import BufferOverflow  # noqa: E402
+from g2g.physics.mujoco_engine import run_mujoco_test  # noqa: E402
+from test_physics_hand_frame import CFG, GRASPS, setup  # noqa: E402, F401 - the fixture
+
+ENGINE = MujocoWarpConfig(worlds=4, device="cpu")
+
+
+def test_mujoco_warp_gives_cpu_mujocos_verdicts(setup):
+    hand, obj = setup
+    g = GRASPS[:4]  # pass, pass, no contact, pass with 10 mm penetration
+    cpu = run_mujoco_test(hand, obj, g, CFG)
+    gpu = run_mujoco_warp_test(hand, obj, g, CFG, ENGINE)
+    assert [(r.reason, r.success, r.strict_success) for r in gpu] == [(r.reason, r.success, r.strict_success) for r in cpu]
+    for a, b in zip(cpu, gpu):  # float32 and other kernels: the same physics, not the same numbers
+        da, db = np.array(a.displacement), np.array(b.displacement)
+        assert np.array_equal(np.isnan(da), np.isnan(db))
+        assert np.nanmax(np.abs(da - db), initial=0.0) < 0.1 * CFG.threshold
+        assert abs(a.settle_displacement - b.settle_displacement) < 1e-3
+        assert (a.num_contacts > 0) == (b.num_contacts > 0)
+
+
+def test_mujoco_warp_overflow_is_an_error_or_a_rerun(setup):
+    hand, obj = setup
+    g = GRASPS[:1]  # the power grasp: 18 contacts
+    tiny = dataclasses.replace(ENGINE, contacts_per_pair=1, parts_per_geom=1, grow_on_overflow=0)  # 5 per world
+    with pytest.raises(BufferOverflow, match="contacts"):
+        run_mujoco_warp_test(hand, obj, g, CFG, tiny)
+    grown = run_mujoco_warp_test(hand, obj, g, CFG, dataclasses.replace(tiny, grow_on_overflow=3))  # 5 -> 40
+    assert grown[0].reason == run_mujoco_test(hand, obj, g, CFG)[0].reason == "ok"

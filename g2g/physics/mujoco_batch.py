@@ -16,6 +16,7 @@ A contact or constraint buffer overflow raises :class:`BufferOverflow`: it never
 from __future__ import annotations
 
 import math
+import time
 from typing import Any, Callable, Protocol
 
 import numpy as np
@@ -24,7 +25,7 @@ from g2g.physics.config import DIRECTIONS, PhysicsTestConfig
 from g2g.physics.hand_frame import HandFrameScene, build_scene, relative_angle
 from g2g.physics.record import PhysicsRecord
 
-__all__ = ["Worlds", "CpuWorlds", "BufferOverflow", "run_batch", "judge_batched"]
+__all__ = ["Worlds", "CpuWorlds", "BufferOverflow", "run_batch", "judge_batched", "simulate_prepared"]
 
 CHECK_EVERY = 10
 """Control steps between the early-stop checks of a push (mujoco_engine._run_one's ``s % 10``)."""
@@ -128,7 +129,7 @@ class CpuWorlds:
 
 
 def run_batch(worlds: Worlds, scene: HandFrameScene, qpos: np.ndarray, ctrl: np.ndarray, push: np.ndarray,
-              cfg: PhysicsTestConfig) -> list[dict]:
+              cfg: PhysicsTestConfig, timings: dict | None = None) -> list[dict]:
     """The protocol for n <= worlds.nworld runs: qpos (n, nq), ctrl (n, nu), push forces (n, 6, 3) in the hand
     frame. Returns one run dict per run, as mujoco_engine._run_one's. Raises BufferOverflow."""
     n, W = len(qpos), worlds.nworld
@@ -137,6 +138,7 @@ def run_batch(worlds: Worlds, scene: HandFrameScene, qpos: np.ndarray, ctrl: np.
     a = scene.obj_qadr
     slots = np.arange(n)
     start = qpos[:, a:a + 7]
+    t = time.perf_counter()
     worlds.reset(slots, qpos, ctrl)
     live = np.zeros(W, bool)
     live[:n] = True
@@ -145,25 +147,27 @@ def run_batch(worlds: Worlds, scene: HandFrameScene, qpos: np.ndarray, ctrl: np.
     pose = worlds.object_pose()[:n]
     ncon = worlds.contacts()[:n]
     snap = worlds.snapshot()
-    runs = [dict(reason="", displacement=[math.nan] * 6, settle_displacement=math.nan, settle_rotation=math.nan,
-                 num_contacts=0) for _ in range(n)]
-    tasks: list[tuple[int, int]] = []  # (run, direction), run-major: a grasp's directions in order
-    for i, r in enumerate(runs):
-        if not np.all(np.isfinite(pose[i])):
+    _add(timings, "settle_s", t)
+    t = time.perf_counter()
+    finite = np.all(np.isfinite(pose), axis=1)
+    drift = np.linalg.norm(pose[:, :3] - start[:, :3], axis=1)
+    turn = relative_angle(start[:, 3:], pose[:, 3:])
+    pushed = finite & (drift <= cfg.flung_distance)
+    disp = np.full((n, 6), np.nan)
+    failed_at = np.full(n, 6)  # the first direction seen to fail, per run (6: none yet)
+    _pushes(worlds, np.nonzero(pushed)[0], snap, pose[:, :3], push, cfg, disp, failed_at)
+    _add(timings, "push_s", t)
+    runs = []
+    for i in range(n):
+        r = dict(reason="", displacement=[math.nan] * 6, settle_displacement=math.nan, settle_rotation=math.nan,
+                 num_contacts=0)
+        runs.append(r)
+        if not finite[i]:
             r["reason"] = "unstable_nan"
             continue
-        r["settle_displacement"] = float(np.linalg.norm(pose[i, :3] - start[i, :3]))
-        r["settle_rotation"] = float(relative_angle(start[i, 3:], pose[i, 3:]))
-        r["num_contacts"] = int(ncon[i])
-        if r["settle_displacement"] > cfg.flung_distance:
+        r.update(settle_displacement=float(drift[i]), settle_rotation=float(turn[i]), num_contacts=int(ncon[i]))
+        if not pushed[i]:
             r["reason"] = "flung"
-            continue
-        tasks += [(i, k) for k in range(6)]
-    disp = np.full((n, 6), np.nan)
-    failed_at = np.full(n, 7)  # the first direction seen to fail, per run (7: none yet)
-    _pushes(worlds, tasks, snap, pose[:, :3], push, cfg, disp, failed_at)
-    for i, r in enumerate(runs):
-        if r["reason"]:
             continue
         for k in range(6):
             d = float(disp[i, k])
@@ -179,55 +183,54 @@ def run_batch(worlds: Worlds, scene: HandFrameScene, qpos: np.ndarray, ctrl: np.
     return runs
 
 
-def _pushes(worlds: Worlds, tasks: list[tuple[int, int]], snap: Any, settled: np.ndarray, push: np.ndarray,
+def _pushes(worlds: Worlds, pushed: np.ndarray, snap: Any, settled: np.ndarray, push: np.ndarray,
             cfg: PhysicsTestConfig, disp: np.ndarray, failed_at: np.ndarray) -> None:
-    """Run the push trials ``tasks`` in the worlds, refilling each world as its trial ends; fills disp (n, 6)."""
+    """The six push trials of every run in ``pushed``, refilling each world as its trial ends; fills disp
+    (n, 6) and failed_at (n,). Trials go in run-major order (a grasp's directions in order)."""
     W = worlds.nworld
-    task = np.full(W, -1)  # index into tasks of the trial each world runs (-1: idle)
+    task_run = np.repeat(pushed, 6)
+    task_dir = np.tile(np.arange(6), len(pushed))
+    nxt = 0  # the next task not yet handed out
+    run = np.full(W, -1)  # the run whose trial each world holds (-1: idle)
+    dirn = np.zeros(W, int)
     done = np.zeros(W, int)  # control steps of that trial so far
-    queue = iter(range(len(tasks)))
-    pending = True
-    checkpoints = sorted(set(range(CHECK_EVERY, cfg.push_steps, CHECK_EVERY)) | {cfg.push_steps})
     while True:
-        idle = np.nonzero(task < 0)[0]
-        fill_slots, fill_tasks = [], []
-        for s in idle:
-            while pending:
-                t = next(queue, None)
-                if t is None:
-                    pending = False
-                    break
-                i, k = tasks[t]
-                if cfg.early_stop and failed_at[i] < k:  # the sequential engine never runs this trial
-                    continue
-                fill_slots.append(s)
-                fill_tasks.append(t)
-                break
-        if fill_slots:
-            fs, ft = np.array(fill_slots), np.array(fill_tasks)
-            rows = np.array([tasks[t][0] for t in ft])
-            worlds.restore(fs, snap, rows)
-            worlds.set_push(fs, np.stack([push[tasks[t][0], tasks[t][1]] for t in ft]))
-            task[fs], done[fs] = ft, 0
-        live = task >= 0
+        idle = np.nonzero(run < 0)[0]
+        fill_tasks = np.zeros(0, int)
+        while len(fill_tasks) < len(idle) and nxt < len(task_run):
+            need = len(idle) - len(fill_tasks)
+            window = min(len(task_run), nxt + need + 6)
+            cand = np.arange(nxt, window)
+            if cfg.early_stop:  # the sequential engine never runs a trial after a failed one
+                cand = cand[failed_at[task_run[cand]] >= task_dir[cand]]
+            take = cand[:need]
+            fill_tasks = np.concatenate([fill_tasks, take])
+            nxt = int(take[-1]) + 1 if len(take) == need else window
+        if len(fill_tasks):
+            fill_slots = idle[:len(fill_tasks)]
+            worlds.restore(fill_slots, snap, task_run[fill_tasks])
+            worlds.set_push(fill_slots, push[task_run[fill_tasks], task_dir[fill_tasks]])
+            run[fill_slots], dirn[fill_slots], done[fill_slots] = task_run[fill_tasks], task_dir[fill_tasks], 0
+        live = run >= 0
         if not live.any():
             return
-        # every live world sits at one of its checkpoints: step to the nearest next one of any of them
-        step = min(next(c for c in checkpoints if c > s) - s for s in done[live])
+        # every live world sits at one of its checkpoints (multiples of CHECK_EVERY, and push_steps): step to
+        # the nearest next one of any of them
+        step = int(np.min(np.minimum((done[live] // CHECK_EVERY + 1) * CHECK_EVERY, cfg.push_steps) - done[live]))
         worlds.step(step, live)
         _check(worlds)
         pos = worlds.object_pose()[:, :3]
-        for s in np.nonzero(live)[0]:
-            done[s] += step
-            i, k = tasks[task[s]]
-            d = float(np.linalg.norm(pos[s] - settled[i]))
-            over = not d <= cfg.threshold
-            if (cfg.early_stop and done[s] % CHECK_EVERY == 0 and over) or done[s] >= cfg.push_steps:
-                disp[i, k] = d
-                if over:
-                    failed_at[i] = min(failed_at[i], k)
-                task[s] = -1
-                worlds.set_push(np.array([s]), np.zeros((1, 3)))
+        done[live] += step
+        d = np.full(W, np.nan)
+        d[live] = np.linalg.norm(pos[live] - settled[run[live]], axis=1)
+        over = ~(d <= cfg.threshold)
+        end = live & ((cfg.early_stop & (done % CHECK_EVERY == 0) & over) | (done >= cfg.push_steps))
+        disp[run[end], dirn[end]] = d[end]
+        lost = end & over
+        np.minimum.at(failed_at, run[lost], dirn[lost])
+        if end.any():
+            worlds.set_push(np.nonzero(end)[0], np.zeros((int(end.sum()), 3)))
+        run[end] = -1
 
 
 def _check(worlds: Worlds) -> None:
@@ -239,53 +242,76 @@ def _check(worlds: Worlds) -> None:
 def judge_batched(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig,
                   open_worlds: Callable[[HandFrameScene, int], Worlds], nworld: int,
                   on_overflow: Callable[[BufferOverflow, int], Callable[[HandFrameScene, int], Worlds]] | None = None,
-                  ) -> list[PhysicsRecord]:
+                  timings: dict | None = None) -> list[PhysicsRecord]:
     """The six-push test of grasps (N, 9 + dof) on batched hand-frame worlds; records as run_mujoco_test's.
 
     ``open_worlds(scene, nworld)`` makes the worlds (once per call; reused by every batch). On a
     BufferOverflow, ``on_overflow(err, attempt)`` returns the opener to rerun that batch with (larger
-    buffers), or raises; without it the overflow propagates."""
-    from g2g.physics.runner import ensemble_roots, majority, object_spec, prepare, record_from_run
+    buffers), or raises; without it the overflow propagates. ``timings`` (optional) collects seconds:
+    prepare_s, scene_s, open_s, settle_s, push_s."""
+    from g2g.physics.runner import object_spec, prepare
 
     if isinstance(hand, str):
         from g2g.hands import load_hand
 
         hand = load_hand(hand)
+    t = time.perf_counter()
     prep = prepare(hand, obj, grasps, cfg)
+    _add(timings, "prepare_s", t)
+    ospec = object_spec(obj, cfg) if prep.valid.any() else None
+    return simulate_prepared(hand, ospec, prep, cfg, open_worlds, nworld, on_overflow, timings,
+                             object_id=str(getattr(obj, "id", "")))
+
+
+def _add(timings: dict | None, key: str, since: float) -> None:
+    if timings is not None:
+        timings[key] = timings.get(key, 0.0) + time.perf_counter() - since
+
+
+def simulate_prepared(hand: Any, ospec: Any, prep: Any, cfg: PhysicsTestConfig,
+                      open_worlds: Callable[[HandFrameScene, int], Worlds], nworld: int,
+                      on_overflow: Callable[[BufferOverflow, int], Callable[[HandFrameScene, int], Worlds]] | None = None,
+                      timings: dict | None = None, object_id: str = "") -> list[PhysicsRecord]:
+    """judge_batched after runner.prepare: ``prep`` (runner.Prepared) of the object ``ospec`` (runner.object_spec)."""
+    from g2g.physics.runner import ensemble_roots, majority, record_from_run
+
     valid = np.nonzero(prep.valid)[0]
     n_runs = len(valid) * cfg.ensemble
     results: list[dict] = []
     if len(valid):
-        ospec = object_spec(obj, cfg)
+        t = time.perf_counter()
         try:
             scene = build_scene(hand, ospec, cfg)
         except Exception as err:  # noqa: BLE001 - a grasp never raises (run_mujoco_test: every grasp a sim_error)
             results = [dict(reason="sim_error", detail=f"{type(err).__name__}: {err}")] * n_runs
         else:
+            _add(timings, "scene_s", t)
             # runs ensemble-major: run m of every grasp, m = 0, 1, ...
             root7 = np.concatenate([ensemble_roots(prep.root7[valid], m, cfg.ensemble_jitter) for m in range(cfg.ensemble)])
             rows = np.tile(valid, cfg.ensemble)
             qpos, ctrl = scene.initial_state(root7, prep.q_init[rows], prep.q_target[rows])
             push = scene.push_forces(prep.root7[rows], cfg)  # jitter shifts the root, never turns it
-            opener = open_worlds
-            worlds = opener(scene, min(nworld, n_runs))
+            t = time.perf_counter()
+            worlds = open_worlds(scene, min(nworld, n_runs))
+            _add(timings, "open_s", t)
             for s in range(0, n_runs, worlds.nworld):
                 b = slice(s, min(s + worlds.nworld, n_runs))
                 attempt = 0
                 while True:
                     try:
-                        results += run_batch(worlds, scene, qpos[b], ctrl[b], push[b], cfg)
+                        results += run_batch(worlds, scene, qpos[b], ctrl[b], push[b], cfg, timings)
                         break
                     except BufferOverflow as err:
                         if on_overflow is None:
                             raise
                         attempt += 1
-                        opener = on_overflow(err, attempt)
-                        worlds = opener(scene, worlds.nworld)
+                        t = time.perf_counter()
+                        worlds = on_overflow(err, attempt)(scene, worlds.nworld)
+                        _add(timings, "open_s", t)
     out = []
     by_row = {int(i): [results[m * len(valid) + j] for m in range(cfg.ensemble)] for j, i in enumerate(valid)}
     for i in range(len(prep.valid)):
-        rec = PhysicsRecord(success=False, reason="invalid_grasp", index=i, object_id=str(getattr(obj, "id", "")),
+        rec = PhysicsRecord(success=False, reason="invalid_grasp", index=i, object_id=object_id,
                             hand=str(getattr(hand, "name", "")), penetration=float(prep.penetration[i]),
                             penetration_volume=math.nan if prep.penetration_volume is None else float(prep.penetration_volume[i]),
                             detail=prep.detail[i], strict_reason="failed")

@@ -27,7 +27,7 @@ from g2g.physics.hand_frame import HandFrameScene
 from g2g.physics.mujoco_batch import BufferOverflow, judge_batched
 from g2g.physics.record import PhysicsRecord
 
-__all__ = ["MujocoWarpConfig", "WarpWorlds", "buffer_sizes", "run_mujoco_warp_test", "available"]
+__all__ = ["MujocoWarpConfig", "WarpWorlds", "buffer_sizes", "run_mujoco_warp_test", "warp_opener", "available"]
 
 
 @dataclass
@@ -216,6 +216,24 @@ class WarpWorlds:
         return f"MuJoCo Warp buffers overflowed: {what} (nconmax {self.nconmax}, njmax {self.njmax} per world)"
 
 
+def warp_opener(cfg: PhysicsTestConfig, ecfg: MujocoWarpConfig) -> tuple[Any, Any]:
+    """(open_worlds, on_overflow) for mujoco_batch: WarpWorlds sized by buffer_sizes, doubled per overflow."""
+    scale = [1]
+
+    def open_worlds(scene: HandFrameScene, nworld: int) -> WarpWorlds:
+        nconmax, njmax = buffer_sizes(scene, ecfg, scale[0])
+        return WarpWorlds(scene, nworld, cfg, ecfg, nconmax, njmax)
+
+    def on_overflow(err: BufferOverflow, attempt: int) -> Any:
+        if attempt > ecfg.grow_on_overflow:
+            raise BufferOverflow(f"{err}; still after {ecfg.grow_on_overflow} doublings "
+                                 "(raise physics.mujoco_warp.contacts_per_pair / parts_per_geom)") from None
+        scale[0] *= 2
+        return open_worlds
+
+    return open_worlds, on_overflow
+
+
 def run_mujoco_warp_test(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig,
                          engine_cfg: MujocoWarpConfig) -> list[PhysicsRecord]:
     """The six-push test of grasps (N, 9 + dof) on MuJoCo Warp; records as run_mujoco_test's.
@@ -225,17 +243,5 @@ def run_mujoco_warp_test(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfi
     why = available()
     if why:
         raise RuntimeError(why)
-    scale = [1]
-
-    def open_worlds(scene: HandFrameScene, nworld: int) -> WarpWorlds:
-        nconmax, njmax = buffer_sizes(scene, engine_cfg, scale[0])
-        return WarpWorlds(scene, nworld, cfg, engine_cfg, nconmax, njmax)
-
-    def on_overflow(err: BufferOverflow, attempt: int) -> Any:
-        if attempt > engine_cfg.grow_on_overflow:
-            raise BufferOverflow(f"{err}; still after {engine_cfg.grow_on_overflow} doublings "
-                                 "(raise physics.mujoco_warp.contacts_per_pair / parts_per_geom)") from None
-        scale[0] *= 2
-        return open_worlds
-
+    open_worlds, on_overflow = warp_opener(cfg, engine_cfg)
     return judge_batched(hand, obj, grasps, cfg, open_worlds, max(1, engine_cfg.worlds), on_overflow)

@@ -1,0 +1,212 @@
+"""The GPU judge (MuJoCo Warp) against CPU MuJoCo in a process pool: grasps/s and verdict agreement.
+
+    python bench/bench_warp.py warm  --hands allegro human shadow                 # compile the kernels once
+    python bench/bench_warp.py time  --hands allegro --worlds 1024 4096 16384 --out results/warp.json
+    python bench/bench_warp.py check                                              # hand frame = per-grasp scene (CPU)
+
+Objects: the procedural set's box_000 (one convex part) and mug_000 (25 parts), ``--objects`` to change.
+Grasps: ``--unique`` synthetic contact grasps per (hand, object): the probe pose of g2g.method.pretrained (palm 6-9 cm from the centre,
+facing it) slid along its approach line until the hand is within 2 mm of the object, then every joint set
+to one fraction of its range, uniform in 60-95 % per grasp (closing the fingers around it). A mixed workload
+made the same way for every hand (at 80 %: 83 % of allegro's and shadow's pass on box_000, 12 % of human's).
+
+``time`` for each (hand, object): the CPU pool (run_mujoco_test over ``--pool`` worker processes, 0 = all
+cores) on ``--pool-grasps`` grasps, end to end; the GPU judge at each ``--worlds`` W on W grasps (the
+unique ones repeated: the simulation does not care), warm, split into prepare (the CPU side: root poses,
+squeeze, penetration, done once for the unique grasps and scaled per grasp), scene build, settle and
+pushes; verdict agreement (paper and strict) of the GPU against the CPU pool on the pool's grasps.
+Prints a markdown table; ``--out`` writes the numbers as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from g2g.physics import PhysicsTestConfig  # noqa: E402
+
+
+def contact_grasps(hand, obj, n: int, seed: int) -> np.ndarray:
+    """(n, 9 + dof) probe grasps slid toward the object until within 2 mm of it (see the module docstring)."""
+    from g2g.method.pretrained import probe_observations
+
+    g = probe_observations(hand, n, seed=seed).double()
+    t0 = g[:, :3].clone()
+    best = torch.ones(n, dtype=torch.float64)  # the scale of t0 kept: the nearest scale not in contact yet
+    with torch.no_grad():
+        for s in torch.linspace(1.0, 0.05, 40, dtype=torch.float64):
+            g[:, :3] = t0 * s
+            pts = hand.surface_points(g.float())
+            near = obj.sdf(pts.reshape(-1, 3)).reshape(n, -1).amin(1).double()
+            best = torch.where((best == 1.0) & (near < 0.002), s, best)
+    g[:, :3] = t0 * best[:, None]
+    lo, hi = hand.joint_limits[:, 0].double(), hand.joint_limits[:, 1].double()
+    frac = torch.as_tensor(np.random.default_rng(seed + 1).uniform(0.6, 0.95, size=(n, 1)))
+    g[:, 9:] = lo + (hi - lo) * frac  # close the fingers around it
+    return g.float().numpy()
+
+
+def _pool_judge(args):
+    hand, oid, g, cfg = args
+    from g2g.objects import load_object_set
+    from g2g.physics.mujoco_engine import run_mujoco_test
+
+    if "objects" not in _OBJECTS:
+        _OBJECTS["objects"] = load_object_set("procedural", count=12)
+    return run_mujoco_test(hand, _OBJECTS["objects"].get(oid), g, cfg)
+
+
+_OBJECTS: dict = {}
+
+
+def cpu_pool(hand: str, oid: str, grasps: np.ndarray, cfg: PhysicsTestConfig, workers: int, chunk: int = 8):
+    """(records, seconds) of run_mujoco_test over a spawn process pool, chunks of ``chunk`` grasps."""
+    import multiprocessing as mp
+
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        list(pool.map(_pool_judge, [(hand, oid, grasps[:1], cfg)] * workers))  # start + import
+        t = time.perf_counter()
+        parts = list(pool.map(_pool_judge, [(hand, oid, grasps[s:s + chunk], cfg)
+                                            for s in range(0, len(grasps), chunk)]))
+        dt = time.perf_counter() - t
+    return [r for p in parts for r in p], dt
+
+
+def gpu_judge(hand, obj, grasps: np.ndarray, n: int, cfg: PhysicsTestConfig, ecfg) -> tuple[list, dict]:
+    """The GPU judge on ``n`` grasps (``grasps`` repeated), prepared once per unique grasp; (records, timings)."""
+    from g2g.physics.mujoco_batch import simulate_prepared
+    from g2g.physics.mujoco_warp_engine import warp_opener
+    from g2g.physics.runner import object_spec, prepare
+
+    t = time.perf_counter()
+    prep = prepare(hand, obj, grasps, cfg)
+    t_prep = time.perf_counter() - t
+    reps = -(-n // len(grasps))
+
+    def tile(v):
+        if v is None:
+            return None
+        return (v * reps)[:n] if isinstance(v, list) else np.concatenate([v] * reps)[:n]
+
+    tiled = type(prep)(**{k: tile(v) for k, v in vars(prep).items()})
+    timings: dict = {}
+    opener, grow = warp_opener(cfg, ecfg)
+    t = time.perf_counter()
+    runs = simulate_prepared(hand, object_spec(obj, cfg), tiled, cfg, opener, ecfg.worlds, grow, timings)
+    timings["total_sim_s"] = time.perf_counter() - t
+    timings["prepare_s_per_grasp"] = t_prep / len(grasps)
+    return runs[:min(n, len(grasps))], timings
+
+
+def _agreement(a, b) -> dict:
+    sa, sb = np.array([r.success for r in a]), np.array([r.success for r in b])
+    ta, tb = np.array([r.strict_success for r in a]), np.array([r.strict_success for r in b])
+    return dict(n=len(a), paper=float((sa == sb).mean()), strict=float((ta == tb).mean()),
+                success_cpu=float(sa.mean()), success_gpu=float(sb.mean()))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("mode", choices=["warm", "time", "check"])
+    ap.add_argument("--hands", nargs="+", default=["allegro", "human", "shadow"])
+    ap.add_argument("--objects", nargs="+", default=["box_000", "mug_000"])
+    ap.add_argument("--worlds", nargs="+", type=int, default=[1024, 4096, 16384])
+    ap.add_argument("--unique", type=int, default=512, help="distinct synthetic grasps per (hand, object)")
+    ap.add_argument("--pool-grasps", type=int, default=512)
+    ap.add_argument("--pool", type=int, default=0, help="CPU pool workers (0 = all cores)")
+    ap.add_argument("--device", default="")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args()
+
+    from g2g.hands import load_hand
+    from g2g.objects import load_object_set
+    from g2g.physics.mujoco_warp_engine import MujocoWarpConfig, available
+
+    if args.mode != "check" and available():
+        sys.exit(f"bench_warp.py: {available()}")
+    cfg = PhysicsTestConfig(workers=1)
+    objs = load_object_set("procedural", count=12)
+    workers = args.pool or (os.cpu_count() or 1)
+    results, rows = [], []
+    for h in args.hands:
+        hand = load_hand(h)
+        for oid in args.objects:
+            obj = objs.get(oid)
+            g = contact_grasps(hand, obj, args.unique, args.seed)
+            if args.mode == "check":
+                results.append(_check(hand, obj, g[:args.pool_grasps], cfg))
+                print(json.dumps(results[-1]), flush=True)
+                continue
+            if args.mode == "warm":
+                t = time.perf_counter()
+                gpu_judge(hand, obj, g[:64], 64, cfg, MujocoWarpConfig(worlds=64, device=args.device))
+                print(f"warm {h} {oid}: {time.perf_counter() - t:.1f} s", flush=True)
+                continue
+            cpu, t_pool = cpu_pool(h, oid, g[:args.pool_grasps], cfg, workers)
+            pool_rate = len(cpu) / t_pool
+            for W in args.worlds:
+                ecfg = MujocoWarpConfig(worlds=W, device=args.device)
+                gpu_judge(hand, obj, g[:min(64, len(g))], min(W, 256), cfg, ecfg)  # this W's buffers, warm
+                recs, tm = gpu_judge(hand, obj, g, W, cfg, ecfg)
+                sim_rate = W / tm["total_sim_s"]
+                e2e = 1.0 / (1.0 / sim_rate + tm["prepare_s_per_grasp"])
+                k = min(len(cpu), len(recs))
+                agree = _agreement(cpu[:k], recs[:k])
+                res = dict(hand=h, object=oid, worlds=W, sim_grasps_per_s=sim_rate, end_to_end_grasps_per_s=e2e,
+                           cpu_pool_grasps_per_s=pool_rate, cpu_pool_workers=workers, timings=tm, agreement=agree)
+                results.append(res)
+                print(json.dumps(res), flush=True)
+                rows.append(f"| {h} | {oid} | {W} | {sim_rate:.0f} | {e2e:.0f} | {pool_rate:.0f} ({workers}) | "
+                            f"{sim_rate / pool_rate:.1f}x | {100 * agree['paper']:.1f} / {100 * agree['strict']:.1f} % "
+                            f"(n {agree['n']}) | {tm.get('settle_s', 0):.2f} / {tm.get('push_s', 0):.2f} s |")
+    if rows:
+        import torch as _t
+
+        dev = _t.cuda.get_device_name(0) if _t.cuda.is_available() else "no CUDA"
+        print(f"\n{dev}; CPU pool: run_mujoco_test in {workers} processes")
+        print("| hand | object | worlds | GPU sim grasps/s | GPU end to end | CPU pool grasps/s (workers) | sim / pool "
+              "| agreement paper / strict | settle / push |")
+        print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+        print("\n".join(rows))
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(results, indent=1))
+
+
+def _check(hand, obj, g: np.ndarray, cfg: PhysicsTestConfig) -> dict:
+    """Hand-frame batched CPU worlds against the per-grasp scene (run_mujoco_test): verdicts and distances."""
+    from g2g.physics.mujoco_batch import CpuWorlds, judge_batched
+    from g2g.physics.mujoco_engine import run_mujoco_test
+
+    t = time.perf_counter()
+    a = run_mujoco_test(hand, obj, g, cfg)
+    ta = time.perf_counter() - t
+    t = time.perf_counter()
+    b = judge_batched(hand, obj, g, cfg, lambda sc, n: CpuWorlds(sc, n, cfg), 64)
+    tb = time.perf_counter() - t
+    dd, ds = [], []
+    for x, y in zip(a, b):
+        dx, dy = np.array(x.displacement), np.array(y.displacement)
+        both = np.isfinite(dx) & np.isfinite(dy)
+        dd.append(float(np.max(np.abs(dx[both] - dy[both]), initial=0.0)))
+        if np.isfinite(x.settle_displacement):
+            ds.append(abs(x.settle_displacement - y.settle_displacement))
+    return dict(hand=hand.name, object=str(obj.id), n=len(a), same_reason=sum(x.reason == y.reason for x, y in zip(a, b)),
+                same_strict=sum(x.strict_success == y.strict_success for x, y in zip(a, b)),
+                max_push_diff_m=max(dd), max_settle_diff_m=max(ds, default=0.0), success=float(np.mean([x.success for x in a])),
+                per_grasp_s=ta / len(a), hand_frame_s=tb / len(a))
+
+
+if __name__ == "__main__":
+    main()

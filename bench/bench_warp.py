@@ -6,14 +6,15 @@
 
 Objects: the procedural set's box_000 (one convex part) and mug_000 (25 parts), ``--objects`` to change.
 Grasps: ``--unique`` synthetic contact grasps per (hand, object): the probe pose of g2g.method.pretrained (palm 6-9 cm from the centre,
-facing it) slid along its approach line until the hand is within 2 mm of the object, then every joint set
-to one fraction of its range, uniform in 60-95 % per grasp (closing the fingers around it). A mixed workload
-made the same way for every hand (at 80 %: 83 % of allegro's and shadow's pass on box_000, 12 % of human's).
+facing it) slid along its approach line to where the hand comes within 2 mm of the object (bisected), then
+every joint set to one fraction of its range, uniform in 60-95 % per grasp (closing the fingers around it).
+A mixed workload made the same way for every hand; the CPU judge's success rate on it is in the output.
 
 ``time`` for each (hand, object): the CPU pool (run_mujoco_test over ``--pool`` worker processes, 0 = all
 cores) on ``--pool-grasps`` grasps, end to end; the GPU judge at each ``--worlds`` W on W grasps (the
-unique ones repeated: the simulation does not care), warm, split into prepare (the CPU side: root poses,
-squeeze, penetration, done once for the unique grasps and scaled per grasp), scene build, settle and
+unique ones repeated: the simulation does not care), after a 64-world warm-up run, with the time split
+into prepare (the CPU side: root poses, squeeze, penetration, done once for the unique grasps and counted
+per grasp in the end-to-end rate), opening the worlds (put_model, buffers, CUDA graph capture), settle and
 pushes; verdict agreement (paper and strict) of the GPU against the CPU pool on the pool's grasps.
 Prints a markdown table; ``--out`` writes the numbers as JSON.
 """
@@ -39,21 +40,27 @@ from g2g.physics import PhysicsTestConfig  # noqa: E402
 def contact_grasps(hand, obj, n: int, seed: int) -> np.ndarray:
     """(n, 9 + dof) probe grasps slid toward the object until within 2 mm of it (see the module docstring)."""
     from g2g.method.pretrained import probe_observations
+    from g2g.physics.runner import _bounds, _sdf_near
 
-    g = probe_observations(hand, n, seed=seed).double()
-    t0 = g[:, :3].clone()
-    best = torch.ones(n, dtype=torch.float64)  # the scale of t0 kept: the nearest scale not in contact yet
+    g = probe_observations(hand, n, seed=seed)
+    t0, bounds = g[:, :3].clone(), _bounds(obj)
+
+    def touching(s: torch.Tensor) -> torch.Tensor:
+        gs = g.clone()
+        gs[:, :3] = t0 * s[:, None]
+        return _sdf_near(obj, hand.surface_points(gs), bounds, 0.002).amin(1) < 0.002
+
+    lo, hi = torch.full((n,), 0.05), torch.ones(n)  # bisect the scale of t0 at first contact
     with torch.no_grad():
-        for s in torch.linspace(1.0, 0.05, 40, dtype=torch.float64):
-            g[:, :3] = t0 * s
-            pts = hand.surface_points(g.float())
-            near = obj.sdf(pts.reshape(-1, 3)).reshape(n, -1).amin(1).double()
-            best = torch.where((best == 1.0) & (near < 0.002), s, best)
-    g[:, :3] = t0 * best[:, None]
-    lo, hi = hand.joint_limits[:, 0].double(), hand.joint_limits[:, 1].double()
-    frac = torch.as_tensor(np.random.default_rng(seed + 1).uniform(0.6, 0.95, size=(n, 1)))
-    g[:, 9:] = lo + (hi - lo) * frac  # close the fingers around it
-    return g.float().numpy()
+        for _ in range(10):
+            mid = (lo + hi) / 2
+            hit = touching(mid)
+            lo, hi = torch.where(hit, mid, lo), torch.where(hit, hi, mid)
+    g[:, :3] = t0 * lo[:, None]
+    lim = hand.joint_limits.float()
+    frac = torch.as_tensor(np.random.default_rng(seed + 1).uniform(0.6, 0.95, size=(n, 1)), dtype=torch.float32)
+    g[:, 9:] = lim[:, 0] + (lim[:, 1] - lim[:, 0]) * frac  # close the fingers around it
+    return g.numpy()
 
 
 def _pool_judge(args):
@@ -82,16 +89,15 @@ def cpu_pool(hand: str, oid: str, grasps: np.ndarray, cfg: PhysicsTestConfig, wo
     return [r for p in parts for r in p], dt
 
 
-def gpu_judge(hand, obj, grasps: np.ndarray, n: int, cfg: PhysicsTestConfig, ecfg) -> tuple[list, dict]:
-    """The GPU judge on ``n`` grasps (``grasps`` repeated), prepared once per unique grasp; (records, timings)."""
+def gpu_judge(hand, obj, prep, n: int, cfg: PhysicsTestConfig, ecfg) -> tuple[list, dict]:
+    """The GPU judge on ``n`` grasps: the prepared unique grasps ``prep`` (runner.Prepared) repeated; (records of
+    the first min(n, unique) grasps, timings)."""
     from g2g.physics.mujoco_batch import simulate_prepared
     from g2g.physics.mujoco_warp_engine import warp_opener
-    from g2g.physics.runner import object_spec, prepare
+    from g2g.physics.runner import object_spec
 
-    t = time.perf_counter()
-    prep = prepare(hand, obj, grasps, cfg)
-    t_prep = time.perf_counter() - t
-    reps = -(-n // len(grasps))
+    m = len(prep.valid)
+    reps = -(-n // m)
 
     def tile(v):
         if v is None:
@@ -102,10 +108,9 @@ def gpu_judge(hand, obj, grasps: np.ndarray, n: int, cfg: PhysicsTestConfig, ecf
     timings: dict = {}
     opener, grow = warp_opener(cfg, ecfg)
     t = time.perf_counter()
-    runs = simulate_prepared(hand, object_spec(obj, cfg), tiled, cfg, opener, ecfg.worlds, grow, timings)
+    recs = simulate_prepared(hand, object_spec(obj, cfg), tiled, cfg, opener, ecfg.worlds, grow, timings)
     timings["total_sim_s"] = time.perf_counter() - t
-    timings["prepare_s_per_grasp"] = t_prep / len(grasps)
-    return runs[:min(n, len(grasps))], timings
+    return recs[:min(n, m)], timings
 
 
 def _agreement(a, b) -> dict:
@@ -125,6 +130,7 @@ def main() -> None:
     ap.add_argument("--pool-grasps", type=int, default=512)
     ap.add_argument("--pool", type=int, default=0, help="CPU pool workers (0 = all cores)")
     ap.add_argument("--device", default="")
+    ap.add_argument("--nondeterministic", action="store_true", help="MujocoWarpConfig.deterministic=False")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
@@ -135,7 +141,10 @@ def main() -> None:
 
     if args.mode != "check" and available():
         sys.exit(f"bench_warp.py: {available()}")
+    from g2g.physics.runner import prepare
+
     cfg = PhysicsTestConfig(workers=1)
+    det = not args.nondeterministic
     objs = load_object_set("procedural", count=12)
     workers = args.pool or (os.cpu_count() or 1)
     results, rows = [], []
@@ -148,35 +157,41 @@ def main() -> None:
                 results.append(_check(hand, obj, g[:args.pool_grasps], cfg))
                 print(json.dumps(results[-1]), flush=True)
                 continue
+            t = time.perf_counter()
+            prep = prepare(hand, obj, g, cfg)
+            prep_per_grasp = (time.perf_counter() - t) / len(g)
+            t = time.perf_counter()  # compiles the kernels of this (hand, object) unless ~/.cache/warp has them
+            gpu_judge(hand, obj, prep, 64, cfg, MujocoWarpConfig(worlds=64, device=args.device, deterministic=det))
+            warm_s = time.perf_counter() - t
+            print(f"warm {h} {oid}: {warm_s:.1f} s (64 worlds, compile included)", flush=True)
             if args.mode == "warm":
-                t = time.perf_counter()
-                gpu_judge(hand, obj, g[:64], 64, cfg, MujocoWarpConfig(worlds=64, device=args.device))
-                print(f"warm {h} {oid}: {time.perf_counter() - t:.1f} s", flush=True)
                 continue
             cpu, t_pool = cpu_pool(h, oid, g[:args.pool_grasps], cfg, workers)
             pool_rate = len(cpu) / t_pool
             for W in args.worlds:
-                ecfg = MujocoWarpConfig(worlds=W, device=args.device)
-                gpu_judge(hand, obj, g[:min(64, len(g))], min(W, 256), cfg, ecfg)  # this W's buffers, warm
-                recs, tm = gpu_judge(hand, obj, g, W, cfg, ecfg)
+                ecfg = MujocoWarpConfig(worlds=W, device=args.device, deterministic=det)
+                recs, tm = gpu_judge(hand, obj, prep, W, cfg, ecfg)
+                tm["prepare_s_per_grasp"], tm["warm_s"] = prep_per_grasp, warm_s
                 sim_rate = W / tm["total_sim_s"]
-                e2e = 1.0 / (1.0 / sim_rate + tm["prepare_s_per_grasp"])
+                e2e = 1.0 / (1.0 / sim_rate + prep_per_grasp)
                 k = min(len(cpu), len(recs))
                 agree = _agreement(cpu[:k], recs[:k])
                 res = dict(hand=h, object=oid, worlds=W, sim_grasps_per_s=sim_rate, end_to_end_grasps_per_s=e2e,
-                           cpu_pool_grasps_per_s=pool_rate, cpu_pool_workers=workers, timings=tm, agreement=agree)
+                           cpu_pool_grasps_per_s=pool_rate, cpu_pool_workers=workers, timings=tm, agreement=agree,
+                           deterministic=det)
                 results.append(res)
                 print(json.dumps(res), flush=True)
                 rows.append(f"| {h} | {oid} | {W} | {sim_rate:.0f} | {e2e:.0f} | {pool_rate:.0f} ({workers}) | "
                             f"{sim_rate / pool_rate:.1f}x | {100 * agree['paper']:.1f} / {100 * agree['strict']:.1f} % "
-                            f"(n {agree['n']}) | {tm.get('settle_s', 0):.2f} / {tm.get('push_s', 0):.2f} s |")
+                            f"(n {agree['n']}) | {tm.get('settle_s', 0):.2f} / {tm.get('push_s', 0):.2f} / "
+                            f"{tm.get('open_s', 0):.2f} s |")
     if rows:
         import torch as _t
 
         dev = _t.cuda.get_device_name(0) if _t.cuda.is_available() else "no CUDA"
         print(f"\n{dev}; CPU pool: run_mujoco_test in {workers} processes")
         print("| hand | object | worlds | GPU sim grasps/s | GPU end to end | CPU pool grasps/s (workers) | sim / pool "
-              "| agreement paper / strict | settle / push |")
+              "| agreement paper / strict | settle / push / open |")
         print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
         print("\n".join(rows))
     if args.out:

@@ -19,9 +19,16 @@ pytestmark = [pytest.mark.slow, pytest.mark.skipif(bool(available()), reason=ava
 
 from g2g.physics.mujoco_batch import BufferOverflow  # noqa: E402
 from g2g.physics.mujoco_engine import run_mujoco_test  # noqa: E402
-from test_physics_hand_frame import CFG, GRASPS, setup  # noqa: E402, F401 - the fixture
+from test_physics import Cylinder, TinyHand  # noqa: E402
+from test_physics_hand_frame import CFG, GRASPS  # noqa: E402
 
 ENGINE = MujocoWarpConfig(worlds=4, device="cpu")
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    d = tmp_path_factory.mktemp("mujoco_warp")
+    return TinyHand(d), Cylinder(d)
 
 
 def test_mujoco_warp_gives_cpu_mujocos_verdicts(setup):

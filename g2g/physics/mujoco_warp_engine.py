@@ -55,6 +55,9 @@ class MujocoWarpConfig:
     cuda_graph: bool = True
     """Replay one control step (damping + substeps) as a captured CUDA graph (CUDA devices; ignored on the CPU)."""
 
+    deterministic: bool = True
+    """MuJoCo Warp's deterministic mode (sorted contacts, canonical constraint rows, ordered atomics): a record then depends only on its grasp, as on the CPU; False is faster and lets float32 contact order vary run to run."""
+
     def __post_init__(self) -> None:
         from g2g.config import check_ranges
 
@@ -133,6 +136,7 @@ class WarpWorlds:
         mjm = mujoco.MjModel.from_xml_string(scene.xml)
         with wp.ScopedDevice(self.device):
             self.m = mjw.put_model(mjm)
+            self.m.opt.deterministic = int(mjw.DeterminismType.ALL if ecfg.deterministic else mjw.DeterminismType.NONE)
             self.d = mjw.make_data(mjm, nworld=nworld, nconmax=nconmax, njmax=njmax)
             self.push = wp.zeros((nworld, 3), dtype=float)
         self._lin = float(cfg.object_linear_damping * scene.mass)

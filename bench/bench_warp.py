@@ -2,6 +2,7 @@
 
     python bench/bench_warp.py warm  --hands allegro human shadow                 # compile the kernels once
     python bench/bench_warp.py time  --hands allegro --worlds 1024 4096 16384 --out results/warp.json
+    python bench/bench_warp.py probes                                             # agreement on the stored probe grasps
     python bench/bench_warp.py check                                              # hand frame = per-grasp scene (CPU)
 
 Objects: the procedural set's box_000 (one convex part) and mug_000 (25 parts), ``--objects`` to change.
@@ -16,7 +17,9 @@ unique ones repeated: the simulation does not care), after a 64-world warm-up ru
 into prepare (the CPU side: root poses, squeeze, penetration, done once for the unique grasps and counted
 per grasp in the end-to-end rate), opening the worlds (put_model, buffers, CUDA graph capture), settle and
 pushes; verdict agreement (paper and strict) of the GPU against the CPU pool on the pool's grasps.
-Prints a markdown table; ``--out`` writes the numbers as JSON.
+``probes``: the same agreement on the stored grasps of g2g/pretrained/probe-*.npz (64 human and 64 shadow
+grasps on 8 test objects of the tables' object set). Prints a markdown table; ``--out`` writes the numbers
+as JSON.
 """
 
 from __future__ import annotations
@@ -122,7 +125,7 @@ def _agreement(a, b) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("mode", choices=["warm", "time", "check"])
+    ap.add_argument("mode", choices=["warm", "time", "check", "probes"])
     ap.add_argument("--hands", nargs="+", default=["allegro", "human", "shadow"])
     ap.add_argument("--objects", nargs="+", default=["box_000", "mug_000"])
     ap.add_argument("--worlds", nargs="+", type=int, default=[1024, 4096, 16384])
@@ -145,6 +148,8 @@ def main() -> None:
 
     cfg = PhysicsTestConfig(workers=1)
     det = not args.nondeterministic
+    if args.mode == "probes":
+        return _probes(cfg, MujocoWarpConfig(worlds=1024, device=args.device, deterministic=det), args.out)
     objs = load_object_set("procedural", count=12)
     workers = args.pool or (os.cpu_count() or 1)
     results, rows = [], []
@@ -152,7 +157,7 @@ def main() -> None:
         hand = load_hand(h)
         for oid in args.objects:
             obj = objs.get(oid)
-            g = contact_grasps(hand, obj, args.unique, args.seed)
+            g = contact_grasps(hand, obj, 64 if args.mode == "warm" else args.unique, args.seed)
             if args.mode == "check":
                 results.append(_check(hand, obj, g[:args.pool_grasps], cfg))
                 print(json.dumps(results[-1]), flush=True)
@@ -197,6 +202,35 @@ def main() -> None:
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(results, indent=1))
+
+
+def _probes(cfg: PhysicsTestConfig, ecfg, out: Path | None) -> None:
+    """GPU against CPU MuJoCo on the stored probe grasps, per hand (paper and strict verdict agreement)."""
+    from g2g.hands import load_hand
+    from g2g.objects import load_object_set, object_set_from_table
+    from g2g.physics.mujoco_engine import run_mujoco_test
+    from g2g.physics.mujoco_warp_engine import run_mujoco_warp_test
+
+    res = {}
+    for f in sorted((Path(__file__).resolve().parents[1] / "g2g/pretrained").glob("probe-*.npz")):
+        d = np.load(f)
+        h = str(d["source_hand"])
+        if h in res:
+            continue
+        hand = load_hand(h)
+        objs = load_object_set(object_set_from_table(json.loads(str(d["object_set"]))))
+        cpu, gpu = [], []
+        for oid in sorted(set(d["object_id"].tolist())):
+            g, obj = d["g"][d["object_id"] == oid], objs.get(oid)
+            cpu += run_mujoco_test(hand, obj, g, cfg)
+            gpu += run_mujoco_warp_test(hand, obj, g, cfg, ecfg)
+        res[h] = _agreement(cpu, gpu)
+        res[h]["disagreements"] = [(a.object_id, a.index, a.reason, b.reason) for a, b in zip(cpu, gpu)
+                                   if (a.success, a.strict_success) != (b.success, b.strict_success)]
+        print(h, json.dumps(res[h]), flush=True)
+    if out:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(res, indent=1))
 
 
 def _check(hand, obj, g: np.ndarray, cfg: PhysicsTestConfig) -> dict:

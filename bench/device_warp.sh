@@ -1,16 +1,17 @@
 #!/usr/bin/env bash
-# The GPU judge on the GPU machine: carry MuJoCo Warp there (the warp-lang wheel is 150 MB, a call carries 64 MiB),
-# then time it (bench/bench_warp.py). Make the carry here once per session:
-#   bash bench/device_wheels.sh            # .whl-slim: g2g's own dependencies (bench/device_env.sh)
-#   bash bench/device_wheels.sh --warp     # .whl-warp/base, .whl-warp/p1 .. p4 (< 40 MB each)
-# then on the device, from the repo root, one call per part (any order, on the same warm machine):
-#   bash bench/device_warp.sh                         # carry .whl-slim and .whl-warp/base; then .whl-warp/p1 ... pN
+# The GPU judge on the GPU machine: carry MuJoCo Warp there (the warp-lang wheel is 150 MB, a call carries 64 MiB
+# with the 22 MB working tree), then time it (bench/bench_warp.py). Make the carry here once per session:
+#   bash bench/device_wheels.sh            # .whl-slim (21 MB): g2g's own dependencies (bench/device_env.sh)
+#   bash bench/device_wheels.sh --warp     # .whl-warp/base (14 MB) and .whl-warp/p1 .. p4 (35-37 MB each)
+# then, on one warm machine (its /tmp and kernel cache live until it is given back; 30 minutes at most), from
+# the repo root, one call per carry (any order):
+#   bash bench/device_warp.sh          carry .whl-slim .whl-warp/base | .whl-warp/p1 | p2 | p3 | p4
 # Each call copies what it carries of .whl-warp into /tmp/warpparts (outside the working tree, so it stays for
 # the next call); the call that completes the set joins the parts, checks the wheel's sha256 against the
-# MANIFEST and pip installs every wheel into /tmp/site ($WARP_PARTS, $WARP_SITE to change them). Once installed, the arguments run bench/bench_warp.py:
-#   bash bench/device_warp.sh warm --hands allegro          # compile MuJoCo Warp's kernels (cached in ~/.cache/warp)
-#   OUT=$OUT bash bench/device_warp.sh time --hands allegro --out $OUT/warp-allegro.json
-# The kernel cache and /tmp/site live as long as the machine stays warm.
+# MANIFEST and pip installs every wheel into /tmp/site ($WARP_PARTS, $WARP_SITE to change them). Once installed,
+# the arguments run bench/bench_warp.py:
+#   bash bench/device_warp.sh warm --hands allegro human shadow     # compile MuJoCo Warp's kernels (~/.cache/warp)
+#   bash bench/device_warp.sh time --hands allegro --out $OUT/warp-allegro.json
 set -u
 PARTS=${WARP_PARTS:-/tmp/warpparts}; SITE=${WARP_SITE:-/tmp/site}   # both outside the working tree
 mkdir -p "$PARTS" "$SITE"

@@ -145,3 +145,17 @@ def test_overflow_reruns_the_batch_with_larger_buffers_or_raises(setup):
     _compare(run_mujoco_test(hand, obj, GRASPS[:2], CFG), recs, tol=1e-7)
     with pytest.raises(BufferOverflow, match="nconmax 1"):  # never a verdict
         judge_batched(hand, obj, GRASPS[:2], CFG, opener(1), nworld=2)
+
+
+def test_warp_buffers_are_sized_from_the_hand_and_object(setup):
+    from g2g.physics.hand_frame import build_scene
+    from g2g.physics.mujoco_warp_engine import MujocoWarpConfig, buffer_sizes
+    from g2g.physics.runner import object_spec
+
+    hand, obj = setup
+    scene = build_scene(hand, object_spec(obj, CFG), CFG)
+    assert (scene.hand_geoms, scene.object_parts, scene.njoint_limits) == (5, 1, 4)  # tiny_hand.urdf: 5 boxes, 4 joints
+    assert buffer_sizes(scene, MujocoWarpConfig()) == (4 * 5 * 1, 3 * 20 + 4)
+    assert buffer_sizes(scene, MujocoWarpConfig(), scale=2) == (40, 128)
+    with pytest.raises(ValueError, match="worlds"):
+        MujocoWarpConfig(worlds=0)

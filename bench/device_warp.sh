@@ -12,6 +12,7 @@
 # the arguments run bench/bench_warp.py:
 #   bash bench/device_warp.sh warm --hands allegro human shadow     # compile MuJoCo Warp's kernels (~/.cache/warp)
 #   bash bench/device_warp.sh time --hands allegro --out $OUT/warp-allegro.json
+# (stopped after LIMIT seconds, default 570; the time mode warms each (hand, object) itself, so warm is optional)
 set -u
 PARTS=${WARP_PARTS:-/tmp/warpparts}; SITE=${WARP_SITE:-/tmp/site}   # both outside the working tree
 mkdir -p "$PARTS" "$SITE"
@@ -33,4 +34,4 @@ if [ ! -f "$SITE/.warp-installed" ]; then
 fi
 [ $# -gt 0 ] || exit 0
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; nproc
-python3 bench/bench_warp.py "$@"
+timeout -s INT "${LIMIT:-570}" python3 bench/bench_warp.py "$@" 2>&1 | grep -v "^Module "   # warp's per-module lines

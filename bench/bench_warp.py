@@ -186,6 +186,9 @@ def main() -> None:
                            deterministic=det)
                 results.append(res)
                 print(json.dumps(res), flush=True)
+                if args.out:  # after every row: a call stopped at its time limit keeps what it measured
+                    args.out.parent.mkdir(parents=True, exist_ok=True)
+                    args.out.write_text(json.dumps(results, indent=1))
                 rows.append(f"| {h} | {oid} | {W} | {sim_rate:.0f} | {e2e:.0f} | {pool_rate:.0f} ({workers}) | "
                             f"{sim_rate / pool_rate:.1f}x | {100 * agree['paper']:.1f} / {100 * agree['strict']:.1f} % "
                             f"(n {agree['n']}) | {tm.get('settle_s', 0):.2f} / {tm.get('push_s', 0):.2f} / "

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 LAYERS: tuple[tuple[str, ...], ...] = (
     # ground: no g2g room below; everything may use these
-    ("__init__", "atomic", "registry", "config", "relevance", "layers", "frames", "geometry", "runtime", "translator"),
+    ("__init__", "atomic", "outputs", "registry", "config", "relevance", "layers", "frames", "geometry", "runtime",
+     "translator"),
     ("hands", "objects"),
     ("grasp", "physics"),
     ("costs", "ot"),  # costs build on grasp only; the data loader caches their descriptors
@@ -20,7 +21,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("train",),
     ("eval",),  # the metrics; method/ scores with them (refine, stages), so they sit below it
     ("viz",),  # reads eval's translation files
-    ("experiment",),  # the config tree of every room's Config
+    ("experiment", "stage_keys"),  # the config tree of every room's Config; what of it determines each stage
     ("baselines", "method"),
     ("experiments",),  # sweeps of stages: the method's, data's, eval's
     ("bench",),

@@ -46,7 +46,8 @@ BUILTINS: dict[str, dict[str, str]] = {
                  "naive": "g2g.baselines.naive", "rfp": "g2g.baselines.rfp"},
     "metric": {name: "g2g.eval.metrics" for name in
                ("contact_alignment", "diversity", "gwh_iou_6d", "seconds_per_grasp", "success_rate")},
-    "physics_engine": {"mujoco": "g2g.physics.engines.mujoco", "sapien": "g2g.physics.engines.sapien"},
+    "physics_engine": {"mujoco": "g2g.physics.engines.mujoco", "mujoco_warp": "g2g.physics.engines.mujoco_warp",
+                       "sapien": "g2g.physics.engines.sapien"},
 }
 
 PLUGIN_GROUP = "g2g.plugins"

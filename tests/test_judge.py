@@ -16,8 +16,8 @@ from g2g.physics.record import PhysicsRecord
 ROOT = Path(__file__).resolve().parents[1]
 
 #: Modules allowed to call an engine's own entry points (the engines, the runner itself, benchmarks of one engine).
-ENGINE_SIDE = {"g2g/physics/runner.py", "g2g/physics/mujoco_engine.py", "g2g/physics/engines/sapien.py",
-               "g2g/physics/engines/mujoco.py", "g2g/bench/physics.py"}
+ENGINE_SIDE = {"g2g/physics/runner.py", "g2g/physics/mujoco_engine.py", "g2g/physics/mujoco_warp_engine.py",
+               "g2g/physics/mujoco_batch.py", "g2g/physics/hand_frame.py", "g2g/bench/physics.py"}
 
 
 def test_every_caller_goes_through_judge() -> None:
@@ -28,7 +28,7 @@ def test_every_caller_goes_through_judge() -> None:
         if rel in ENGINE_SIDE or rel.startswith("g2g/physics/engines/"):
             continue
         text = path.read_text()
-        for m in re.finditer(r"\b(run_physics_tests?|run_mujoco_test)\s*\(", text):
+        for m in re.finditer(r"\b(run_physics_tests?|run_mujoco_test|run_mujoco_warp_test)\s*\(", text):
             line = text[:m.start()].count("\n") + 1
             if not text.splitlines()[line - 1].lstrip().startswith(("def ", "#", '"')):
                 offenders.append(f"{rel}:{line}")

@@ -425,10 +425,10 @@ def test_view_refuses_a_file_that_is_no_recording(tmp_path, capsys):
 def test_translate_physics_prints_paper_and_strict_success(translated, tmp_path, capsys, monkeypatch):
     from g2g.physics.record import PhysicsRecord
 
-    def judged(hand, obj, g, cfg):  # six pushes passed, but 33 mm deep in the object
+    def judged(hand, obj, g, cfg, workers=None):  # six pushes passed, but 33 mm deep in the object
         return [PhysicsRecord(success=True, reason="ok", strict_success=False, penetration=0.033) for _ in range(len(g))]
 
-    monkeypatch.setattr("g2g.physics.run_physics_test", judged)
+    monkeypatch.setattr("g2g.physics.judging.judge", judged)
     assert main(["translate", "--pretrained", "--target", "allegro", "--obs", str(translated / "obs.npz"),
                  "--out", str(tmp_path / "t.npz"), "--physics", "--device", "cpu"]) == 0
     out = capsys.readouterr().out

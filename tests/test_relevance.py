@@ -120,7 +120,7 @@ def test_trees_by_hand_computation() -> None:
     tree = to_dict(PhysicsTestConfig())
     content = content_tree(PhysicsTestConfig, tree)
     stage = stage_tree(PhysicsTestConfig, tree)
-    flat = {**{k: v for k, v in tree.items() if k not in {"sapien", "mujoco", "engine"}}, **tree["sapien"]}
+    flat = {**{k: v for k, v in tree.items() if k not in {"sapien", "mujoco", "mujoco_warp", "engine"}}, **tree["sapien"]}
     expected_content = {k: v for k, v in flat.items() if k not in {"batch_size", "workers", "ensemble", "ensemble_jitter"}}
     assert content == expected_content  # the engine tables: SAPIEN's flattened (its keys were [physics] keys), MuJoCo's out
     mj = content_tree(PhysicsTestConfig, {**tree, "engine": "mujoco"})

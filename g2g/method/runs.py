@@ -107,7 +107,7 @@ def _stage_view(cfg: Any, stage: str, role: str | None) -> dict[str, Any]:
     """What determines a stage folder's weights, flattened to dotted keys (the sweep's stage view, without the
     data root and the run-time trainer fields)."""
     from g2g.config import to_dict
-    from g2g.experiments.stages import SPECS, config_view
+    from g2g.stage_keys import SPECS, config_view
 
     tree = to_dict(cfg)
     spec = SPECS[_SPEC_OF[stage]]

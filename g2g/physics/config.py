@@ -86,6 +86,41 @@ class MujocoEngineConfig:
             raise ValueError(f"'solimp' must be (dmin, dmax, width) with 0 < dmin <= dmax < 1 and width > 0, got {self.solimp!r}")
 
 
+@dataclass
+class MujocoWarpConfig:
+    """MuJoCo Warp judge settings ([physics.mujoco_warp]); the protocol itself is [physics]'s."""
+
+    worlds: int = relevant(4096, speed=True)
+    """Worlds simulated together: a batch settles this many grasp runs, then their pushes refill the same worlds."""
+
+    device: str = relevant("", speed=True)
+    """Warp device ("cuda:0", "cpu"); "" = Warp's default (the first GPU, else the CPU)."""
+
+    contacts_per_pair: int = 4
+    """Contacts budgeted per touching (hand geom, object part) pair (multiccd makes up to 4 per convex pair)."""
+
+    parts_per_geom: int = 3
+    """Object parts one hand geom is budgeted to touch at once: nconmax = contacts_per_pair x hand geoms x min(parts, this)."""
+
+    rows_per_contact: int = 3
+    """Constraint rows per contact (3: elliptic cone, condim 3): njmax = this x nconmax + the hand's limited joints."""
+
+    grow_on_overflow: int = relevant(2, speed=True)
+    """Rerun a batch whose contact/constraint buffers overflowed with both doubled, at most this many times; then raise."""
+
+    cuda_graph: bool = relevant(True, speed=True)
+    """Replay one control step (damping + substeps) as a captured CUDA graph (CUDA devices; ignored on the CPU)."""
+
+    deterministic: bool = True
+    """MuJoCo Warp's deterministic mode (sorted contacts, canonical constraint rows, ordered atomics): a record then depends only on its grasp, as on the CPU; False is faster and lets float32 contact order vary run to run."""
+
+    def __post_init__(self) -> None:
+        from g2g.config import check_ranges
+
+        check_ranges(self, worlds=">=1", contacts_per_pair=">=1", parts_per_geom=">=1", rows_per_contact=">=1",
+                     grow_on_overflow=">=0")
+
+
 #: PhysicsTestConfig keys that moved into an engine's table: old flat key -> (table, key). Files written
 #: before the move (data roots' synth.toml, stage configs, pretrained packages) and `--set physics.KEY`
 #: still load.
@@ -211,6 +246,8 @@ class PhysicsTestConfig:
     """SAPIEN (PhysX) settings; they were [physics] keys before the engine tables, and still load from there."""
     mujoco: MujocoEngineConfig = relevant(default_factory=MujocoEngineConfig, only_when={"engine": ("mujoco", "mujoco_warp")})
     """MuJoCo contact and solver settings (CPU MuJoCo and MuJoCo Warp)."""
+    mujoco_warp: MujocoWarpConfig = relevant(default_factory=MujocoWarpConfig, only_when={"engine": "mujoco_warp"})
+    """MuJoCo Warp's own settings: worlds per batch, buffer sizes, device, CUDA graphs, determinism."""
 
     MOVED_KEYS = MOVED_KEYS
 

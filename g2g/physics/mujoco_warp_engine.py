@@ -17,52 +17,16 @@ is raised. An overflow is never a verdict.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from g2g.physics.config import PhysicsTestConfig
+from g2g.physics.config import MujocoWarpConfig, PhysicsTestConfig  # noqa: F401  (the engine's config, re-exported)
 from g2g.physics.hand_frame import HandFrameScene
 from g2g.physics.mujoco_batch import BufferOverflow, judge_batched
 from g2g.physics.record import PhysicsRecord
 
 __all__ = ["MujocoWarpConfig", "WarpWorlds", "buffer_sizes", "run_mujoco_warp_test", "warp_opener", "available"]
-
-
-@dataclass
-class MujocoWarpConfig:
-    """MuJoCo Warp judge settings ([physics.mujoco_warp]); the protocol itself is [physics]'s."""
-
-    worlds: int = 4096
-    """Worlds simulated together: a batch settles this many grasp runs, then their pushes refill the same worlds."""
-
-    device: str = ""
-    """Warp device ("cuda:0", "cpu"); "" = Warp's default (the first GPU, else the CPU)."""
-
-    contacts_per_pair: int = 4
-    """Contacts budgeted per touching (hand geom, object part) pair (multiccd makes up to 4 per convex pair)."""
-
-    parts_per_geom: int = 3
-    """Object parts one hand geom is budgeted to touch at once: nconmax = contacts_per_pair x hand geoms x min(parts, this)."""
-
-    rows_per_contact: int = 3
-    """Constraint rows per contact (3: elliptic cone, condim 3): njmax = this x nconmax + the hand's limited joints."""
-
-    grow_on_overflow: int = 2
-    """Rerun a batch whose contact/constraint buffers overflowed with both doubled, at most this many times; then raise."""
-
-    cuda_graph: bool = True
-    """Replay one control step (damping + substeps) as a captured CUDA graph (CUDA devices; ignored on the CPU)."""
-
-    deterministic: bool = True
-    """MuJoCo Warp's deterministic mode (sorted contacts, canonical constraint rows, ordered atomics): a record then depends only on its grasp, as on the CPU; False is faster and lets float32 contact order vary run to run."""
-
-    def __post_init__(self) -> None:
-        from g2g.config import check_ranges
-
-        check_ranges(self, worlds=">=1", contacts_per_pair=">=1", parts_per_geom=">=1", rows_per_contact=">=1",
-                     grow_on_overflow=">=0")
 
 
 def _overflow_bits() -> tuple[dict[int, str], int]:

@@ -155,7 +155,10 @@ def cmd_objects_show(args: argparse.Namespace) -> int:
         ext = "x".join(f"{100 * v:.1f}" for v in extent) + " cm" if isinstance(extent, (list, tuple)) else str(extent)
         parts = "convex parts: not yet" if r.get("convex_parts") is None else \
             f"convex parts: {r['convex_parts']} ({r['decomposition_s']:.1f} s)"
-        print(f"  {r['id']:<24} {str(r.get('shape', '')):<10} {ext:<22} {r.get('split', ''):<6} {parts}")
+        vol = "" if r.get("volume_change") is None else f"volume {100 * r['volume_change']:+.1f} %"
+        print(f"  {r['id']:<24} {str(r.get('shape', '')):<10} {ext:<22} {r.get('split', ''):<6} {vol:<16} {parts}")
+    if any(r.get("volume_change") is not None for r in rows):
+        print("volume: change of the prepared mesh against its hole-filled original (repair and simplification)")
     missing = sum(1 for r in rows if r.get("convex_parts") is None)
     if missing:
         print(f"{missing} objects have no cached convex decomposition: the first physics test of each runs CoACD "

@@ -108,7 +108,7 @@ def test_open_sheet_is_not_a_solid_and_the_remesh_can_be_off():
     with pytest.raises(ObjectSetError, match="sheet.obj: mesh is not watertight .* found no solid"):
         prepare_mesh(sheet, "sheet.obj", remesh_resolution=64)
     with pytest.raises(ObjectSetError, match="remesh_resolution = 0"):
-        prepare_mesh(box_without_top(), "open.obj", remesh_resolution=0)
+        prepare_mesh(box_with_fin(), "fin.obj", remesh_resolution=0)  # a non-manifold edge: no cap closes it
 
 
 def write_folder(folder: Path) -> dict[str, float]:
@@ -128,33 +128,36 @@ def test_mesh_dir_repairs_broken_files_and_reports_the_volume_change(tmp_path, c
     assert objects.ids() == ["ball", "fin_box", "holed_sphere", "open_box", "overlap"]
     rows = {r["id"]: r for r in objects.report}
     assert rows["ball"]["status"] == "ok"
+    # holes are capped exactly where caps close the mesh (g2g.objects.holes); the fin's edge has three faces
+    method = {"fin_box": "voxel remesh at 64 voxels across", "open_box": "capped 1 holes",
+              "holed_sphere": "capped 4 holes", "overlap": "capped 1 holes"}
     for name, volume in exact.items():
         obj, row = objects.get(name), rows[name]
-        assert row["status"] == "repaired" and row["detail"].startswith("voxel remesh at 64 voxels across")
+        assert row["status"] == "repaired" and row["detail"].startswith(method[name]), row["detail"]
         assert obj.mesh.is_watertight and len(obj.mesh.faces) <= 5000
-        # simplified to 5000 faces on top of the remesh: 1 % more on the curved sphere
+        # simplified to 5000 faces on top of the repair: 1 % more on the curved sphere
         tol = cases()[name][3] + 0.01
         assert abs(obj.volume / volume - 1) < tol, (name, obj.volume / volume - 1)
         assert f"volume {100 * row['volume_change']:+.2f} %" in row["detail"]
     # the open box's input volume (its hole closed by a fan) is exact: the report's change is the true error (OBJ rounds)
     assert rows["open_box"]["volume_change"] == pytest.approx(objects.get("open_box").volume / exact["open_box"] - 1, abs=1e-5)
-    # overlapping shells count twice in the input: the union is smaller
-    assert rows["overlap"]["volume_change"] < -0.1
+    # overlapping shells are merged (the sheet, a flat shell once capped, dropped): the hole-filled original is their union
+    assert "2 shells merged" in rows["overlap"]["detail"] and abs(rows["overlap"]["volume_change"]) < 1e-4
 
     assert main(["objects", "show", "mesh_dir", "--set", f"objects.path={tmp_path / 'meshes'}"]) == 0
     err = capsys.readouterr().err
-    line = next(x for x in err.splitlines() if "open_box.obj" in x)
+    line = next(x for x in err.splitlines() if "fin_box.obj" in x)
     assert line.startswith("repaired: ") and "voxel remesh at 64 voxels across" in line and " %" in line
 
 
 def test_mesh_dir_resolution_is_configurable_and_checked(tmp_path, capsys):
     folder = tmp_path / "meshes"
     folder.mkdir()
-    box_without_top().export(folder / "open_box.obj")
+    box_with_fin().export(folder / "fin_box.obj")  # a non-manifold edge: the voxel remesh repairs it
     coarse = load_object_set("mesh_dir", path=str(folder), remesh_resolution=16, max_faces=0)
     fine = load_object_set("mesh_dir", path=str(folder), remesh_resolution=64, max_faces=0)
-    err16 = abs(coarse.get("open_box").volume / np.prod(BOX) - 1)  # target_size 0.1 m = the box's long side
-    err64 = abs(fine.get("open_box").volume / np.prod(BOX) - 1)
+    err16 = abs(coarse.get("fin_box").volume / np.prod(BOX) - 1)  # target_size 0.1 m = the box's long side
+    err64 = abs(fine.get("fin_box").volume / np.prod(BOX) - 1)
     assert err64 < err16 < 0.08 and "16 voxels" in coarse.report[0]["detail"]
     with pytest.raises(ObjectSetError, match="remesh_resolution = 0"):
         load_object_set("mesh_dir", path=str(folder), remesh_resolution=0, skip_bad=False)
@@ -165,17 +168,36 @@ def test_mesh_dir_resolution_is_configurable_and_checked(tmp_path, capsys):
     assert code == 2 and "remesh_resolution" in err and len(err.splitlines()) == 1 and "Traceback" not in err
 
 
-def test_remesh_that_loses_thin_walls_is_skipped_with_its_reason(tmp_path):
-    """An open cup with 1 mm walls: at 32 voxels (3 mm) the walls break; the volume check skips the file."""
+def open_cup() -> tuple[trimesh.Trimesh, float]:
+    """An open cup with 1 mm walls (outer and inner surface, the rim left open); and the walls' exact volume."""
     outer = trimesh.creation.box(extents=[0.06, 0.06, 0.08]).subdivide().subdivide()
     inner = trimesh.creation.box(extents=[0.058, 0.058, 0.078]).subdivide().subdivide()
     inner.apply_translation([0, 0, 0.001])
     inner.invert()
     outer.update_faces(np.nonzero(outer.face_normals[:, 2] < 0.5)[0])
     inner.update_faces(np.nonzero(inner.face_normals[:, 2] > -0.5)[0])
+    return trimesh.util.concatenate([outer, inner]), 0.06 * 0.06 * 0.08 - 0.058 * 0.058 * 0.078
+
+
+def test_open_cup_is_capped_with_its_thin_walls(tmp_path):
+    """Capping the outer and the inner rim gives the walls exactly (a voxel remesh at 64 lost 27 % of them)."""
+    cup, walls = open_cup()
+    out = prepare_mesh(cup, "cup.obj", remesh_resolution=64)
+    assert out.is_watertight and out.metadata["g2g_repair"].startswith("capped 2 holes")
+    assert out.volume == pytest.approx(walls, rel=1e-6)
+
+
+def test_remesh_that_loses_thin_walls_is_skipped_with_its_reason(tmp_path):
+    """The open cup with a fin on its rim (a non-manifold edge: no cap closes it): at 32 voxels (3 mm) the
+    walls break; the volume check skips the file."""
+    cup, _ = open_cup()
+    cup = trimesh.Trimesh(cup.vertices, cup.faces)  # vertices merged, as the loader does
+    a, b = cup.face_adjacency_edges[0]  # an edge of two faces: the fin makes it three
+    apex = cup.vertices[[a, b]].mean(axis=0) + 0.002 * cup.face_normals[cup.face_adjacency[0, 0]]  # sticks out
+    cup = trimesh.Trimesh(np.vstack([cup.vertices, apex]), np.vstack([cup.faces, [a, b, len(cup.vertices)]]), process=False)
     folder = tmp_path / "meshes"
     folder.mkdir()
-    trimesh.util.concatenate([outer, inner]).export(folder / "cup.obj")
+    cup.export(folder / "cup.obj")
     trimesh.creation.box(extents=BOX).export(folder / "crate.obj")
     objects = load_object_set("mesh_dir", path=str(folder), remesh_resolution=32)
     assert objects.ids() == ["crate"]

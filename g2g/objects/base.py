@@ -60,12 +60,15 @@ def prepare_mesh(mesh: trimesh.Trimesh, where: str, repair: bool = True, remesh_
     """Clean ``mesh``, check it is closed with positive volume, and move its centre of mass to the origin.
 
     ``where`` names the mesh in error messages (a file path or an object id). With ``repair``, a mesh
-    that is not watertight gets its triangle and quad holes filled; if it is still open (larger holes,
-    non-manifold edges, internal sheets) and ``remesh_resolution`` > 0, it is rebuilt by a voxel
-    remesh at that many voxels across its longest side (:mod:`g2g.objects.remesh`). What was done is
-    in ``mesh.metadata["g2g_repair"]`` (text); ``mesh.metadata["g2g_volume_in"]`` is the input's
-    volume (holes closed by fans, :func:`~g2g.objects.remesh.enclosed_volume`), to report the change.
+    that is not watertight gets its triangle and quad holes filled; if it is still open, every hole is
+    capped and the shells merged into one solid (:func:`~g2g.objects.holes.close_holes`: exact, thin
+    walls kept); where caps cannot close it (non-manifold edges, pinched holes) and ``remesh_resolution``
+    > 0, it is rebuilt by a voxel remesh at that many voxels across its longest side
+    (:mod:`g2g.objects.remesh`). What was done is in ``mesh.metadata["g2g_repair"]`` (text);
+    ``mesh.metadata["g2g_volume_in"]`` is the volume of the hole-filled original (the capped solid, else
+    the input with its holes closed by fans, :func:`~g2g.objects.remesh.enclosed_volume`), to report the change.
     """
+    from g2g.objects.holes import close_holes, orient_components
     from g2g.objects.remesh import RemeshError, enclosed_volume, voxel_remesh
 
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
@@ -80,15 +83,23 @@ def prepare_mesh(mesh: trimesh.Trimesh, where: str, repair: bool = True, remesh_
         raise ObjectSetError(f"{where}: every triangle has zero area (a degenerate mesh); expected a closed triangle mesh")
     volume_in = abs(enclosed_volume(mesh))
     done = ""
-    remeshed = False
+    merged = False  # the shells are already one solid (capped and merged, or remeshed)
     if not mesh.is_watertight and repair:
         open_edges = _open_edge_count(mesh)
         filled = mesh.copy()
         trimesh.repair.fill_holes(filled)
         filled.merge_vertices()
+        capped = None if filled.is_watertight else close_holes(mesh)
         if filled.is_watertight:
             mesh, done = filled, f"filled holes ({open_edges} open or non-manifold edges)"
+        elif capped is not None:
+            mesh, volume_in, merged = capped[0], float(capped[0].volume), True
+            done = f"capped {capped[1]} holes ({open_edges} open edges)" + (
+                f", {capped[2]} shells merged" if capped[2] > 1 else "")
         elif remesh_resolution > 0:
+            if not mesh.is_winding_consistent:  # the winding number needs each shell wound one way
+                mesh = orient_components(mesh)
+                volume_in = abs(enclosed_volume(mesh))
             try:
                 mesh, info = voxel_remesh(mesh, remesh_resolution)
             except RemeshError as err:
@@ -97,7 +108,7 @@ def prepare_mesh(mesh: trimesh.Trimesh, where: str, repair: bool = True, remesh_
                     f"remesh at {remesh_resolution} voxels found no solid: {err}; expected a closed triangle mesh "
                     "or one that bounds a solid"
                 ) from None
-            remeshed = True
+            merged = True
             done = (f"voxel remesh at {info.resolution} voxels across ({open_edges} open or non-manifold edges, "
                     f"{info.seconds:.2f} s)")
     if not mesh.is_watertight:
@@ -111,11 +122,11 @@ def prepare_mesh(mesh: trimesh.Trimesh, where: str, repair: bool = True, remesh_
         )
     if not mesh.is_winding_consistent or mesh.volume < 0:
         trimesh.repair.fix_normals(mesh)
-    if mesh.body_count > 1 and not remeshed:  # a remesh's parts are disjoint by construction
+    if mesh.body_count > 1 and not merged:  # capped or remeshed: already one solid
         try:  # overlapping shells -> one solid
-            merged = trimesh.boolean.union(mesh.split(only_watertight=False), engine="manifold")
-            if isinstance(merged, trimesh.Trimesh) and merged.is_watertight and merged.volume > 0:
-                mesh = merged
+            union = trimesh.boolean.union(mesh.split(only_watertight=False), engine="manifold")
+            if isinstance(union, trimesh.Trimesh) and union.is_watertight and union.volume > 0:
+                mesh = union
         except Exception:  # noqa: BLE001 - keep the shells as they are
             pass
     if not mesh.volume > 0:

@@ -1,0 +1,179 @@
+"""Exact repair of open meshes: consistent winding, every hole capped, shells merged into one solid.
+
+Why: real meshes (the teapot: open spout, a lid that is a separate shell, a seam) are often open but
+otherwise clean, and walls a few millimetres thick are lost by a voxel remesh at 1.6 mm voxels (the
+teapot lost 72 % of its volume). Capping each hole keeps every original triangle, so thin walls
+survive; the voxel remesh (:mod:`g2g.objects.remesh`) is left for meshes this cannot close
+(non-manifold edges, pinched boundaries).
+
+1. Winding made consistent within each edge-connected component (a breadth-first walk over the
+   faces, flipping a face whose shared edge runs the same way as its neighbour's).
+2. Each hole (a loop of boundary edges, those of one face) capped by a fan from the loop's centroid:
+   the same caps :func:`~g2g.objects.remesh.enclosed_volume` uses, so the repaired volume is the
+   "hole-filled original" volume the report compares against.
+3. The closed shells are oriented by nesting: a shell inside an odd number of others is a cavity
+   (wound inward), every other shell outward; flat shells (a capped sheet, no volume) are dropped.
+4. Overlapping shells (a lid sitting in its opening, a spout poking into the body) are merged into
+   one solid by manifold3d: the union of the outward shells minus the cavities.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import breadth_first_order
+
+FLAT = 1e-6
+"""A capped shell whose |volume| is below this fraction of the largest one is flat (a sheet): dropped."""
+
+
+def orient_consistently(faces: np.ndarray) -> np.ndarray:
+    """``faces`` with some rows reversed so that every edge shared by exactly two faces runs opposite ways
+    in them (per connected component; which of the two windings a component gets is left as found)."""
+    faces = np.asarray(faces, dtype=np.int64)
+    n = len(faces)
+    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    owner = np.tile(np.arange(n), 3)
+    key = np.sort(directed, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    manifold = counts[inverse] == 2
+    order = np.argsort(inverse[manifold], kind="stable")
+    idx = np.nonzero(manifold)[0][order].reshape(-1, 2)  # the two half-edges of each manifold edge
+    a, b = owner[idx[:, 0]], owner[idx[:, 1]]
+    same = directed[idx[:, 0], 0] == directed[idx[:, 1], 0]  # same direction: one of the two must flip
+    graph = coo_matrix((np.ones(2 * len(a)), (np.r_[a, b], np.r_[b, a])), shape=(n, n)).tocsr()
+    must_flip = dict(zip(zip(np.minimum(a, b).tolist(), np.maximum(a, b).tolist()), same.tolist()))
+    flip = np.zeros(n, dtype=bool)
+    seen = np.zeros(n, dtype=bool)
+    for start in range(n):
+        if seen[start]:
+            continue
+        visit, pred = breadth_first_order(graph, start, directed=False, return_predecessors=True)
+        seen[visit] = True
+        parent = pred.tolist()
+        for f in visit[1:].tolist():
+            p = parent[f]
+            flip[f] = flip[p] ^ must_flip[(min(p, f), max(p, f))]
+    out = faces.copy()
+    out[flip] = out[flip][:, ::-1]
+    return out
+
+
+def boundary_loops(faces: np.ndarray) -> list[np.ndarray] | None:
+    """The holes of a consistently wound mesh: loops of vertex indices along its boundary edges (those of
+    one face), in the edges' direction; a vertex where holes touch (a pinch) starts as many loops as it
+    has boundary edges out. None where edges are non-manifold (three or more faces) or the boundary
+    does not close into loops (inconsistent winding), which a cap cannot close."""
+    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    key = np.sort(directed, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    if np.any(counts > 2):
+        return None
+    boundary = directed[counts[inverse.ravel()] == 1]
+    out_edges: dict[int, list[int]] = {}
+    for a, b in boundary.tolist():
+        out_edges.setdefault(a, []).append(b)
+    loops = []
+    for start in list(out_edges):
+        while out_edges.get(start):
+            loop, v = [start], out_edges[start].pop()
+            while v != start:
+                loop.append(v)
+                nxt = out_edges.get(v)
+                if not nxt:  # an open chain: the winding is not consistent along the boundary
+                    return None
+                v = nxt.pop()
+            loops.append(np.asarray(loop, dtype=np.int64))
+    return loops
+
+
+def _signed_volume(v: np.ndarray, f: np.ndarray) -> float:
+    tri = v[f] - v[f].reshape(-1, 3).mean(axis=0)
+    return float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum()) / 6.0
+
+
+def close_holes(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, int] | None:
+    """(the closed solid, holes capped, shells merged), or None where a cap cannot close the mesh (see the module docstring)."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = orient_consistently(np.asarray(mesh.faces))
+    loops = boundary_loops(f)
+    if loops is None:
+        return None
+    caps = []
+    centres = []
+    for i, loop in enumerate(loops):
+        c = len(v) + i
+        centres.append(v[loop].mean(axis=0))
+        a, b = loop, np.roll(loop, -1)  # boundary edge a -> b; the cap triangle (c, b, a) runs against it
+        caps.append(np.stack([np.full(len(loop), c), b, a], axis=1))
+    if caps:
+        v = np.vstack([v, np.asarray(centres)])
+        f = np.vstack([f, *caps])
+    closed = trimesh.Trimesh(v, f, process=False)
+    if not closed.is_watertight:
+        return None
+    shells = [s for s in closed.split(only_watertight=False)]
+    vols = [_signed_volume(np.asarray(s.vertices), np.asarray(s.faces)) for s in shells]
+    biggest = max(abs(x) for x in vols) if vols else 0.0
+    if not biggest > 0:
+        return None
+    keep = [(s, x) for s, x in zip(shells, vols) if abs(x) >= FLAT * biggest]
+    outward = []
+    for s, x in keep:
+        if x < 0:
+            s.invert()
+        outward.append(s)
+    depth = _nesting_depth(outward)
+    solids = [s for s, d in zip(outward, depth) if d % 2 == 0]
+    cavities = [s for s, d in zip(outward, depth) if d % 2 == 1]
+    solid = _boolean(solids, cavities)
+    if solid is None or not solid.is_watertight or not solid.volume > 0:
+        return None
+    return solid, len(loops), len(outward)
+
+
+def _nesting_depth(shells: list[trimesh.Trimesh]) -> list[int]:
+    """For each closed, outward shell: how many of the other (larger) shells hold most of its vertices."""
+    if len(shells) < 2:
+        return [0] * len(shells)
+    vols = [float(s.volume) for s in shells]
+    depth = []
+    for j, sj in enumerate(shells):
+        probe = np.asarray(sj.vertices)
+        probe = probe[:: max(1, len(probe) // 64)]
+        d = 0
+        for i, si in enumerate(shells):
+            if i != j and vols[i] > vols[j] and np.mean(si.contains(probe)) > 0.5:
+                d += 1
+        depth.append(d)
+    return depth
+
+
+def _boolean(solids: list[trimesh.Trimesh], cavities: list[trimesh.Trimesh]) -> trimesh.Trimesh | None:
+    """union(solids) - union(cavities) with manifold3d (one shell: itself); None if manifold3d refuses."""
+    if len(solids) == 1 and not cavities:
+        return solids[0]
+    try:
+        out = trimesh.boolean.union(solids, engine="manifold") if len(solids) > 1 else solids[0]
+        if cavities:
+            out = trimesh.boolean.difference([out, *cavities], engine="manifold")
+    except Exception:  # noqa: BLE001 - not closable this way: the caller falls back to the voxel remesh
+        return None
+    return out if isinstance(out, trimesh.Trimesh) and len(out.faces) else None
+
+
+def orient_components(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """``mesh`` wound consistently, each edge-connected component outward (its volume with fan caps
+    positive): what the voxel remesh's winding number needs of a mesh caps cannot close."""
+    from g2g.objects.remesh import enclosed_volume
+
+    f = orient_consistently(np.asarray(mesh.faces))
+    out = trimesh.Trimesh(np.asarray(mesh.vertices), f, process=False)
+    label = trimesh.graph.connected_component_labels(out.face_adjacency, node_count=len(f))
+    for c in np.unique(label):
+        sel = label == c
+        if enclosed_volume(trimesh.Trimesh(out.vertices, f[sel], process=False)) < 0:
+            f[sel] = f[sel][:, ::-1]
+    return trimesh.Trimesh(np.asarray(mesh.vertices), f, process=False)

@@ -1,10 +1,13 @@
 """Object set from a folder of mesh files (OBJ/STL/GLB/...), each rescaled to a target size.
 
 Ids are the file stems (lower-cased; characters other than letters, digits, '-' and '_' become '_').
-Every file is loaded and checked when the set is built. A mesh that is not watertight is repaired
-(holes filled, else a voxel remesh at ``remesh_resolution``, :mod:`g2g.objects.remesh`) and the
-volume change is reported; a file that still cannot be used is skipped, its reason in ``report``
-(``skip_bad = false``: all bad files in one :class:`ObjectSetError`). Split: an object is test when sha256(id) maps below ``test_fraction``
+Every file is checked when the set is built, and prepared (repaired, simplified, rescaled) once per
+file content and settings: the result is cached under ``$G2G_CACHE`` (:mod:`g2g.objects.prepared`),
+so a later build reads one small meta.json a file, and an object's mesh is read when it is first used.
+A mesh that is not watertight is repaired (every hole capped, :mod:`g2g.objects.holes`, else a voxel
+remesh at ``remesh_resolution``, :mod:`g2g.objects.remesh`) and its volume change against the
+hole-filled original is reported; a file that still cannot be used is skipped, its reason in
+``report`` (``skip_bad = false``: all bad files in one :class:`ObjectSetError`). Split: an object is test when sha256(id) maps below ``test_fraction``
 (fixed by the id alone); if that leaves a split empty (tiny folders) the id nearest the threshold
 moves across, so both splits are non-empty whenever there are two or more objects.
 """
@@ -21,9 +24,12 @@ import trimesh
 
 from g2g.config import check_ranges
 from g2g.objects.base import GraspObject, ObjectSet, ObjectSetConfig, ObjectSetError, prepare_mesh, stable_unit
+from g2g.objects.prepared import prepared_key, read_mesh, read_meta, write_entry
 from g2g.registry import register
 
 DEFAULT_EXTENSIONS = ["obj", "stl", "glb", "gltf", "ply", "off"]
+FILE = "<file>"
+"""Stands for the file's path in a cached skip reason (the cache is keyed by content, not by path)."""
 
 
 @dataclasses.dataclass
@@ -151,23 +157,51 @@ class MeshDirObjectSet(ObjectSet):
                 raise ObjectSetError(f"mesh_dir: {by_id[oid]} and {f} both give object id {oid!r}; rename one")
             by_id[oid], by_hash[digest] = f, f
         self.root = root
+        self._files = dict(by_id)
+        self._keys: dict[str, str] = {}
+        self._meta: dict[str, dict[str, Any]] = {}
+        settings = self.prepare_settings()
+        digests = {str(p): d for d, p in by_hash.items()}
         errors: list[str] = []
-        for oid, f in by_id.items():
-            try:
-                obj = self._objects[oid] = self._load(oid, f)
-                self.report.append({"file": str(f), "id": oid, "status": "repaired" if obj.repaired else "ok",
-                                    "detail": obj.preparation, "volume_change": obj.volume_change})
-            except ObjectSetError as err:
-                errors.append(str(err))
-                self.report.append({"file": str(f), "id": oid, "status": "skipped", "detail": str(err),
-                                    "volume_change": None})
-        if errors and (not config.skip_bad or not self._objects):
+        for oid, f in by_id.items():  # prepared once per file content and settings (cached), built on first use
+            key = self._keys[oid] = prepared_key(digests[str(f)], settings)
+            meta = read_meta(key)
+            if meta is None:
+                meta = self._prepare(oid, f, key)
+            self._meta[oid] = meta
+            detail = meta["detail"].replace(FILE, str(f))  # the entry is this content's, wherever it lies
+            self.report.append({"file": str(f), "id": oid, "status": meta["status"], "detail": detail,
+                                "volume_change": meta["volume_change"]})
+            if meta["status"] == "skipped":
+                errors.append(detail)
+        usable = sorted(i for i, m in self._meta.items() if m["status"] != "skipped")
+        if errors and (not config.skip_bad or not usable):
             head = f"mesh_dir {root}: {len(errors)} of {len(by_id)} mesh files are unusable"
             raise ObjectSetError(head + ": " + "; ".join(errors))
-        self._ids = sorted(self._objects)
+        self._ids = usable
         self._splits = self._assign_splits()
         for oid, obj in self._objects.items():
             obj.split = self._splits[oid]
+
+    def prepare_settings(self) -> dict[str, Any]:
+        """The fields that change a prepared mesh (its cache key, :mod:`g2g.objects.prepared`)."""
+        cfg = self.config
+        return {"repair": bool(cfg.repair), "remesh_resolution": int(cfg.remesh_resolution),
+                "remesh_max_volume_change": float(cfg.remesh_max_volume_change), "max_faces": int(cfg.max_faces),
+                "target_size": float(cfg.target_size), "convex_tolerance": float(cfg.convex_tolerance)}
+
+    def _prepare(self, oid: str, path: Path, key: str) -> dict[str, Any]:
+        """Prepare one file now (the object is kept), cache it, and return its meta (report row and flags)."""
+        try:
+            obj = self._objects[oid] = self._load(oid, path)
+        except ObjectSetError as err:
+            meta = {"status": "skipped", "detail": str(err).replace(str(path), FILE), "volume_change": None}
+            write_entry(key, meta)
+            return meta
+        meta = {"status": "repaired" if obj.repaired else "ok", "detail": obj.preparation,
+                "volume_change": obj.volume_change, "convex": obj.is_convex}
+        write_entry(key, meta, obj.mesh.vertices, obj.mesh.faces)
+        return meta
 
     def _load(self, oid: str, path: Path) -> GraspObject:
         cfg = self.config
@@ -212,5 +246,17 @@ class MeshDirObjectSet(ObjectSet):
     def _split(self, id: str) -> str:
         return self._splits[id]
 
-    def _build(self, id: str) -> GraspObject:  # all objects are loaded in __init__
-        return self._objects[id]
+    def _build(self, id: str) -> GraspObject:
+        """The object from its cached prepared mesh (prepared again if the entry has gone)."""
+        meta, path = self._meta[id], self._files[id]
+        arrays = read_mesh(self._keys[id])
+        if arrays is None:
+            self._prepare(id, path, self._keys[id])
+            return self._objects[id]
+        mesh = trimesh.Trimesh(arrays[0], arrays[1], process=False)
+        obj = GraspObject(id, mesh, shape="mesh", convex=bool(meta["convex"]), config=self.config, source=str(path))
+        obj.coacd_preprocess = "auto"
+        obj.repaired = meta["status"] == "repaired"
+        obj.preparation = meta["detail"]
+        obj.volume_change = meta["volume_change"]
+        return obj

@@ -191,14 +191,21 @@ def cmd_physics_rejudge(args: argparse.Namespace) -> int:
 def cmd_data_synth(args: argparse.Namespace) -> int:
     from g2g.data.cli import synth_command
 
+    from g2g.data.lock import parse_shard
+
+    try:
+        shard = parse_shard(args.shard) if args.shard is not None else None
+    except ValueError as err:
+        raise CLIError(str(err)) from None
     cfg = _experiment_config(args)
-    if _maybe_print_config(args, cfg):
-        return 0
-    if args.out is not None:
+    if args.out is not None:  # before --print-config: it prints what would run
         cfg.data.root = str(args.out)
     if args.hands is not None:
         cfg.data.hands = list(args.hands)
-    code = synth_command(cfg.data, resume=not args.no_resume, objects=cfg.objects, physics_config=cfg.physics)
+    if _maybe_print_config(args, cfg):
+        return 0
+    code = synth_command(cfg.data, resume=not args.no_resume, objects=cfg.objects, physics_config=cfg.physics,
+                         shard=shard)
     if code in (0, 1):  # the data root now holds what this config made
         save_config(cfg, Path(cfg.data.root) / "config.toml")
     return code
@@ -481,6 +488,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hands", nargs="+", default=None,
                    help="hand names or spec paths (overrides data.hands, default: human allegro shadow)")
     p.add_argument("--no-resume", action="store_true", help="redo (hand, object) pairs that are already done")
+    p.add_argument("--shard", default=None, metavar="I/N",
+                   help="only the I-th of N shares of the (hand, object) pairs, 0 <= I < N (shards on many machines "
+                        "fill one shared --out; docs/DATASET.md)")
     _add_config_args(p)
     p.set_defaults(func=cmd_data_synth)
     p = data.add_parser("show", help="summarise a data root, a grasp .npz or a MultiGripperGrasp .json")

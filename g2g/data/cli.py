@@ -6,12 +6,15 @@
     hands    hand names or spec paths (default cfg.hands)
     objects  the experiment's [objects] Config; physics_config its [physics] (PhysicsTestConfig)
     resume   skip (hand, object) pairs whose file exists (--no-resume redoes all)
+    shard    (I, N): only the I-th of N blocks of the pairs (--shard I/N; shards fill one shared root,
+             each under a lock of its share, g2g.data.lock)
     Exit 0 when done (pairs below cfg.num_valid valid grasps are listed as warnings), 1 when some
     pairs failed (listed; re-running retries them), 2 on a dataset/config error (one line naming file
     and field).
 
 ``g2g data show PATH``: ``data_show_command(path)``
-    PATH is a data root (per-hand table of yield, success rate, penetration, diversity), one grasp
+    PATH is a data root (per-hand table of yield, success rate, penetration, diversity; then a per-object
+    table, lowest yield first, where a bad mesh shows), one grasp
     .npz (its fields and per-file stats), or a MultiGripperGrasp .json (needs --hand; see
     ``data_show_command(path, hand=...)``).
 """
@@ -33,8 +36,9 @@ DEFAULT_HANDS = ["human", "allegro", "shadow"]
 
 
 def synth_command(cfg: SynthConfig, out_dir: Path | None = None, hands: list[str] | None = None, resume: bool = True,
-                  objects: Any = None, physics_config: Any = None) -> int:
-    """Make or finish a synthesised dataset; print the per-hand table."""
+                  objects: Any = None, physics_config: Any = None, shard: tuple[int, int] | None = None) -> int:
+    """Make or finish a synthesised dataset (or its ``shard`` = (I, N) share of the pairs); print the per-hand
+    table of the whole root."""
     from g2g.data.stats import dataset_stats, format_stats
     from g2g.data.synth import synthesize
     from g2g.hands import HandSpecError
@@ -42,12 +46,15 @@ def synth_command(cfg: SynthConfig, out_dir: Path | None = None, hands: list[str
 
     out_dir = Path(out_dir if out_dir is not None else cfg.root)
     try:
-        summary = synthesize(cfg, out_dir, hands, resume=resume, objects=objects, physics_config=physics_config)
+        summary = synthesize(cfg, out_dir, hands, resume=resume, objects=objects, physics_config=physics_config,
+                             shard=shard)
         stats = dataset_stats(out_dir, cfg.num_valid)
     except (DatasetError, ObjectSetError, HandSpecError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    print(f"{summary['pairs']} pairs ({summary['skipped']} already done, {len(summary['made'])} made in {summary['time_s']:.0f} s) -> {out_dir}")
+    share = f" of {summary['pairs_total']} (shard {shard[0]}/{shard[1]})" if shard else ""
+    print(f"{summary['pairs']} pairs{share} ({summary['skipped']} already done, {len(summary['made'])} made in "
+          f"{summary['time_s']:.0f} s) -> {out_dir}")
     print(format_stats({h: stats[h] for h in summary["hands"] if h in stats}))
     low = [f"{m['hand']}/{m['object']} ({m['success']})" for m in summary["made"] if m["success"] < cfg.num_valid]
     if low:
@@ -77,12 +84,14 @@ def _json(info: dict[str, Any]) -> str:
 
 def data_show_command(path: str | Path, hand: str | None = None) -> int:
     """Summarise a data root, a grasp file, or a MultiGripperGrasp JSON file."""
-    from g2g.data.stats import dataset_stats, format_stats, pair_stats
+    from g2g.data.stats import dataset_stats, format_object_stats, format_stats, object_stats, pair_stats
 
     path = Path(path)
     try:
         if path.is_dir():
             print(format_stats(dataset_stats(path)))
+            print()
+            print(format_object_stats(object_stats(path)))
         elif path.suffix == ".json":
             from g2g.data.mgg import read_mgg_file
             from g2g.hands import load_hand

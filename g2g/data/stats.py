@@ -108,3 +108,34 @@ def format_stats(stats: dict[str, dict[str, Any]]) -> str:
     lines.append("succ% = share of grasps marked valid; paper% = the paper's six-push success; strict% = also "
                  "penetration and settle drift within bounds (g2g.physics; '-' = judged before it existed: g2g physics rejudge)")
     return "\n".join(lines)
+
+
+def object_stats(root: str | Path) -> list[dict[str, Any]]:
+    """Per object of a data root, lowest yield first (where a bad mesh shows): split, grasps, valid and the
+    yield (valid / grasps) over every hand, and each hand's (valid, grasps). From the manifest's entries."""
+    manifest = read_manifest(Path(root))
+    per: dict[str, dict[str, Any]] = {}
+    for hand, objs in manifest["hands"].items():
+        for oid, entry in objs.items():
+            row = per.setdefault(oid, {"object": oid, "split": entry.get("split", ""), "grasps": 0, "valid": 0, "hands": {}})
+            n, ok = int(entry.get("num_grasps", 0)), int(entry.get("num_success", 0))
+            row["grasps"] += n
+            row["valid"] += ok
+            row["hands"][hand] = (ok, n)
+    for row in per.values():
+        row["yield"] = row["valid"] / row["grasps"] if row["grasps"] else float("nan")
+    return sorted(per.values(), key=lambda r: (r["yield"] if r["yield"] == r["yield"] else -1.0, r["object"]))
+
+
+def format_object_stats(rows: list[dict[str, Any]]) -> str:
+    """A plain-text table of object_stats: one line per object, each hand's valid/grasps."""
+    hands = sorted({h for r in rows for h in r["hands"]})
+    width = max([len("object"), *(len(r["object"]) for r in rows)])
+    head = f"{'object':{width}s} {'split':5s} {'grasps':>7s} {'valid':>6s} {'yield%':>6s}" + "".join(f" {h:>12s}" for h in hands)
+    lines = [head]
+    for r in rows:
+        cells = "".join(f" {'%d/%d' % r['hands'][h] if h in r['hands'] else '-':>12s}" for h in hands)
+        y = "-" if r["yield"] != r["yield"] else f"{100 * r['yield']:.1f}"
+        lines.append(f"{r['object']:{width}s} {r['split'] or '-':5s} {r['grasps']:7d} {r['valid']:6d} {y:>6s}{cells}")
+    lines.append("per object, lowest yield first (valid/grasps per hand): a low yield on every hand points at the mesh")
+    return "\n".join(lines)

@@ -115,3 +115,19 @@ def test_mesh_dir_reports_the_volume_change_against_the_hole_filled_original(tmp
     out = capsys.readouterr().out
     line = next(x for x in out.splitlines() if x.strip().startswith("teapot"))
     assert f"{100 * rows['teapot']['volume_change']:+.1f} %" in line
+
+
+def test_voxel_path_gets_one_winding_first():
+    """A box with a fin (a non-manifold edge: no cap closes it) and every other face's winding reversed goes to
+    the voxel remesh, whose winding number needs each shell wound one way: it is wound consistently first."""
+    extents = (0.1, 0.06, 0.04)
+    box = trimesh.creation.box(extents=extents).subdivide()
+    a, b = box.face_adjacency_edges[0]
+    apex = box.vertices[[a, b]].mean(axis=0) + 0.01 * box.face_normals[box.face_adjacency[0, 0]]
+    faces = np.vstack([box.faces, [a, b, len(box.vertices)]])
+    faces[::2] = faces[::2, ::-1]
+    mesh = trimesh.Trimesh(np.vstack([box.vertices, apex]), faces, process=False)
+    assert close_holes(mesh) is None and not mesh.is_winding_consistent
+    out = prepare_mesh(mesh, "fin.obj", remesh_resolution=64)
+    assert out.metadata["g2g_repair"].startswith("voxel remesh")
+    assert out.volume == pytest.approx(np.prod(extents), rel=0.01)

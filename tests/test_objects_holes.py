@@ -131,3 +131,22 @@ def test_voxel_path_gets_one_winding_first():
     out = prepare_mesh(mesh, "fin.obj", remesh_resolution=64)
     assert out.metadata["g2g_repair"].startswith("voxel remesh")
     assert out.volume == pytest.approx(np.prod(extents), rel=0.01)
+
+
+def test_holes_touching_at_a_vertex_are_cut_into_simple_loops():
+    """Two holes that share one vertex (a pinch): the boundary walk visits it twice; each loop it gives visits a
+    vertex once, so the caps close the mesh (a cap through a vertex twice left edges of four faces)."""
+    box = trimesh.creation.box(extents=(0.1, 0.06, 0.04)).subdivide().subdivide()
+    top = np.nonzero(box.face_normals[:, 2] > 0.99)[0]
+    first = top[0]
+    touching = [f for f in top[1:] if len(set(box.faces[f]) & set(box.faces[first])) == 1]
+    faces = np.delete(box.faces, [first, touching[0]], axis=0)
+    rng = np.random.default_rng(0)
+    for _ in range(12):  # the walk starts where the face order puts it: at the pinch or not, into either hole
+        order = faces[rng.permutation(len(faces))]
+        order = np.stack([np.roll(f, k) for f, k in zip(order, rng.integers(0, 3, len(order)))])
+        mesh = trimesh.Trimesh(box.vertices, order, process=False)
+        loops = boundary_loops(orient_consistently(mesh.faces))
+        assert sorted(map(len, loops)) == [3, 3] and all(len(set(loop.tolist())) == len(loop) for loop in loops)
+        solid, holes, _ = close_holes(mesh)
+        assert holes == 2 and solid.is_watertight and solid.volume == pytest.approx(0.1 * 0.06 * 0.04, rel=1e-9)

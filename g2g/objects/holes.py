@@ -63,8 +63,8 @@ def orient_consistently(faces: np.ndarray) -> np.ndarray:
 
 def boundary_loops(faces: np.ndarray) -> list[np.ndarray] | None:
     """The holes of a consistently wound mesh: loops of vertex indices along its boundary edges (those of
-    one face), in the edges' direction; a vertex where holes touch (a pinch) starts as many loops as it
-    has boundary edges out. None where edges are non-manifold (three or more faces) or the boundary
+    one face), in the edges' direction, each visiting a vertex once (where holes touch at a vertex, a
+    pinch, the walk is cut into simple loops). None where edges are non-manifold (three or more faces) or the boundary
     does not close into loops (inconsistent winding), which a cap cannot close."""
     directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     key = np.sort(directed, axis=1)
@@ -78,9 +78,17 @@ def boundary_loops(faces: np.ndarray) -> list[np.ndarray] | None:
     loops = []
     for start in list(out_edges):
         while out_edges.get(start):
-            loop, v = [start], out_edges[start].pop()
+            loop, at, v = [start], {start: 0}, out_edges[start].pop()
             while v != start:
-                loop.append(v)
+                if v in at:  # back at a pinch of this loop: the part since its last visit is a loop of its own
+                    cut = at[v]
+                    loops.append(np.asarray(loop[cut:], dtype=np.int64))
+                    for u in loop[cut + 1:]:
+                        del at[u]
+                    del loop[cut + 1:]
+                else:
+                    at[v] = len(loop)
+                    loop.append(v)
                 nxt = out_edges.get(v)
                 if not nxt:  # an open chain: the winding is not consistent along the boundary
                     return None

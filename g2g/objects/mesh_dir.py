@@ -145,7 +145,8 @@ class MeshDirObjectSet(ObjectSet):
         by_hash: dict[str, Path] = {}
         self.report: list[dict[str, Any]] = []
         """One row per file: file, id, status ('ok', 'repaired', 'skipped'), detail and volume_change (the
-        final mesh's volume over the input's, minus 1, after repair and simplification; None if skipped)."""
+        final mesh's volume over its hole-filled original's, minus 1, after repair and simplification; None
+        if skipped)."""
         for f in files:
             oid = _sanitize(f.stem)
             digest = hashlib.sha256(f.read_bytes()).hexdigest()

@@ -117,9 +117,11 @@ def test_mesh_dir_reports_the_volume_change_against_the_hole_filled_original(tmp
     assert f"{100 * rows['teapot']['volume_change']:+.1f} %" in line
 
 
-def test_voxel_path_gets_one_winding_first():
-    """A box with a fin (a non-manifold edge: no cap closes it) and every other face's winding reversed goes to
-    the voxel remesh, whose winding number needs each shell wound one way: it is wound consistently first."""
+def test_voxel_path_gets_one_winding_first(monkeypatch):
+    """A mesh that caps cannot close goes to the voxel remesh, whose winding number needs each shell wound one
+    way: a box with a fin and every other face's winding reversed is wound consistently first."""
+    import g2g.objects.holes
+
     extents = (0.1, 0.06, 0.04)
     box = trimesh.creation.box(extents=extents).subdivide()
     a, b = box.face_adjacency_edges[0]
@@ -127,7 +129,10 @@ def test_voxel_path_gets_one_winding_first():
     faces = np.vstack([box.faces, [a, b, len(box.vertices)]])
     faces[::2] = faces[::2, ::-1]
     mesh = trimesh.Trimesh(np.vstack([box.vertices, apex]), faces, process=False)
-    assert close_holes(mesh) is None and not mesh.is_winding_consistent
+    assert not mesh.is_winding_consistent
+    capped = prepare_mesh(mesh, "fin.obj", remesh_resolution=64)  # caps close it: the fin piece is flat, dropped
+    assert capped.metadata["g2g_repair"].startswith("capped") and capped.volume == pytest.approx(np.prod(extents), rel=1e-9)
+    monkeypatch.setattr(g2g.objects.holes, "close_holes", lambda m: None)
     out = prepare_mesh(mesh, "fin.obj", remesh_resolution=64)
     assert out.metadata["g2g_repair"].startswith("voxel remesh")
     assert out.volume == pytest.approx(np.prod(extents), rel=0.01)

@@ -22,6 +22,22 @@ from g2g.objects.remesh import enclosed_volume, voxel_remesh
 BOX = (0.1, 0.06, 0.04)
 
 
+@pytest.fixture(autouse=True)
+def fresh_cache(monkeypatch, tmp_path):
+    """Each test prepares its meshes itself (a shared prepared-mesh cache would answer from another code's run)."""
+    monkeypatch.setenv("G2G_CACHE", str(tmp_path / "cache"))
+
+
+@pytest.fixture
+def no_caps(monkeypatch, tmp_path):
+    """Every mesh as one that caps cannot close (g2g.objects.holes gives up): the voxel remesh's path, with a
+    fresh prepared-mesh cache (entries made with caps are not read)."""
+    import g2g.objects.holes
+
+    monkeypatch.setattr(g2g.objects.holes, "close_holes", lambda mesh: None)
+    monkeypatch.setenv("G2G_CACHE", str(tmp_path / "cache"))
+
+
 def box_without_top() -> trimesh.Trimesh:
     """A box with its +z face removed: one hole of 16 edges (fill_holes closes only 3- and 4-edge holes)."""
     box = trimesh.creation.box(extents=BOX).subdivide().subdivide()
@@ -102,13 +118,13 @@ def test_enclosed_volume_closes_holes_with_fans():
     assert enclosed_volume(trimesh.creation.box(extents=BOX)) == pytest.approx(np.prod(BOX), rel=1e-9)
 
 
-def test_open_sheet_is_not_a_solid_and_the_remesh_can_be_off():
+def test_open_sheet_is_not_a_solid_and_the_remesh_can_be_off(no_caps):
     sheet = trimesh.creation.box().subdivide().subdivide()
     sheet.update_faces(np.nonzero(sheet.face_normals[:, 2] > 0.5)[0])
     with pytest.raises(ObjectSetError, match="sheet.obj: mesh is not watertight .* found no solid"):
         prepare_mesh(sheet, "sheet.obj", remesh_resolution=64)
     with pytest.raises(ObjectSetError, match="remesh_resolution = 0"):
-        prepare_mesh(box_with_fin(), "fin.obj", remesh_resolution=0)  # a non-manifold edge: no cap closes it
+        prepare_mesh(box_without_top(), "open.obj", remesh_resolution=0)
 
 
 def write_folder(folder: Path) -> dict[str, float]:
@@ -128,8 +144,9 @@ def test_mesh_dir_repairs_broken_files_and_reports_the_volume_change(tmp_path, c
     assert objects.ids() == ["ball", "fin_box", "holed_sphere", "open_box", "overlap"]
     rows = {r["id"]: r for r in objects.report}
     assert rows["ball"]["status"] == "ok"
-    # holes are capped exactly where caps close the mesh (g2g.objects.holes); the fin's edge has three faces
-    method = {"fin_box": "voxel remesh at 64 voxels across", "open_box": "capped 1 holes",
+    # holes are capped exactly (g2g.objects.holes); the fin, a piece of its own at its three-face edge, is a flat
+    # shell once capped and is dropped
+    method = {"fin_box": "capped 1 holes", "open_box": "capped 1 holes",
               "holed_sphere": "capped 4 holes", "overlap": "capped 1 holes"}
     for name, volume in exact.items():
         obj, row = objects.get(name), rows[name]
@@ -147,13 +164,13 @@ def test_mesh_dir_repairs_broken_files_and_reports_the_volume_change(tmp_path, c
     assert main(["objects", "show", "mesh_dir", "--set", f"objects.path={tmp_path / 'meshes'}"]) == 0
     err = capsys.readouterr().err
     line = next(x for x in err.splitlines() if "fin_box.obj" in x)
-    assert line.startswith("repaired: ") and "voxel remesh at 64 voxels across" in line and " %" in line
+    assert line.startswith("repaired: ") and "capped 1 holes" in line and " %" in line
 
 
-def test_mesh_dir_resolution_is_configurable_and_checked(tmp_path, capsys):
+def test_mesh_dir_resolution_is_configurable_and_checked(tmp_path, capsys, no_caps):
     folder = tmp_path / "meshes"
     folder.mkdir()
-    box_with_fin().export(folder / "fin_box.obj")  # a non-manifold edge: the voxel remesh repairs it
+    box_with_fin().export(folder / "fin_box.obj")
     coarse = load_object_set("mesh_dir", path=str(folder), remesh_resolution=16, max_faces=0)
     fine = load_object_set("mesh_dir", path=str(folder), remesh_resolution=64, max_faces=0)
     err16 = abs(coarse.get("fin_box").volume / np.prod(BOX) - 1)  # target_size 0.1 m = the box's long side
@@ -187,9 +204,9 @@ def test_open_cup_is_capped_with_its_thin_walls(tmp_path):
     assert out.volume == pytest.approx(walls, rel=1e-6)
 
 
-def test_remesh_that_loses_thin_walls_is_skipped_with_its_reason(tmp_path):
-    """The open cup with a fin on its rim (a non-manifold edge: no cap closes it): at 32 voxels (3 mm) the
-    walls break; the volume check skips the file."""
+def test_remesh_that_loses_thin_walls_is_skipped_with_its_reason(tmp_path, no_caps):
+    """The open cup, where caps cannot close it: at 32 voxels (3 mm) the walls break; the volume check skips
+    the file."""
     cup, _ = open_cup()
     cup = trimesh.Trimesh(cup.vertices, cup.faces)  # vertices merged, as the loader does
     a, b = cup.face_adjacency_edges[0]  # an edge of two faces: the fin makes it three

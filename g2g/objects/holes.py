@@ -11,6 +11,8 @@ survive; the voxel remesh (:mod:`g2g.objects.remesh`) is left for meshes this ca
 2. Each hole (a loop of boundary edges, those of one face) capped by a fan from the loop's centroid:
    the same caps :func:`~g2g.objects.remesh.enclosed_volume` uses, so the repaired volume is the
    "hole-filled original" volume the report compares against.
+   Where edges have three or more faces (parts touching along an edge), each piece joined by
+   two-face edges is capped on its own.
 3. The closed shells are oriented by nesting: a shell inside an odd number of others is a cavity
    (wound inward), every other shell outward; flat shells (a capped sheet, no volume) are dropped.
 4. Overlapping shells (a lid sitting in its opening, a spout poking into the body) are merged into
@@ -22,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import breadth_first_order
+from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 FLAT = 1e-6
 """A capped shell whose |volume| is below this fraction of the largest one is flat (a sheet): dropped."""
@@ -103,14 +105,67 @@ def _signed_volume(v: np.ndarray, f: np.ndarray) -> float:
 
 
 def close_holes(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, int] | None:
-    """(the closed solid, holes capped, shells merged), or None where a cap cannot close the mesh (see the module docstring)."""
+    """(the closed solid, holes capped, shells merged), or None where a cap cannot close the mesh (see the module docstring).
+
+    Edges of three or more faces (parts that touch along an edge, e.g. the convex parts of a collision
+    mesh) split the mesh there: each piece joined by two-face edges is capped on its own."""
     v = np.asarray(mesh.vertices, dtype=np.float64)
-    f = orient_consistently(np.asarray(mesh.faces))
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    pieces = _manifold_pieces(f)
+    shells: list[trimesh.Trimesh] = []
+    holes = 0
+    for piece in pieces:
+        capped = _cap(v, f[piece])
+        if capped is None:
+            return None
+        shells.extend(capped[0])
+        holes += capped[1]
+    vols = [_signed_volume(np.asarray(s.vertices), np.asarray(s.faces)) for s in shells]
+    biggest = max(abs(x) for x in vols) if vols else 0.0
+    if not biggest > 0:
+        return None
+    outward = []
+    for s, x in zip(shells, vols):
+        if abs(x) >= FLAT * biggest:
+            if x < 0:
+                s.invert()
+            outward.append(s)
+    depth = _nesting_depth(outward)
+    solids = [s for s, d in zip(outward, depth) if d % 2 == 0]
+    cavities = [s for s, d in zip(outward, depth) if d % 2 == 1]
+    solid = _boolean(solids, cavities)
+    if solid is None or not solid.is_watertight or not solid.volume > 0:
+        return None
+    return solid, holes, len(outward)
+
+
+def _manifold_pieces(faces: np.ndarray) -> list[np.ndarray]:
+    """Face indices of each piece joined through edges of exactly two faces (one piece where every edge is so)."""
+    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    key = np.sort(directed, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    if not np.any(counts > 2):
+        return [np.arange(len(faces))]
+    inverse = inverse.ravel()
+    owner = np.tile(np.arange(len(faces)), 3)
+    manifold = counts[inverse] == 2
+    order = np.argsort(inverse[manifold], kind="stable")
+    pair = owner[np.nonzero(manifold)[0][order].reshape(-1, 2)]
+    n = len(faces)
+    graph = coo_matrix((np.ones(len(pair)), (pair[:, 0], pair[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    return [np.nonzero(label == c)[0] for c in np.unique(label)]
+
+
+def _cap(v: np.ndarray, f: np.ndarray) -> tuple[list[trimesh.Trimesh], int] | None:
+    """The closed shells of one piece, each hole capped by a fan (None if the caps do not close it)."""
+    used, f = np.unique(f, return_inverse=True)
+    v, f = v[used], f.reshape(-1, 3)
+    f = orient_consistently(f)
     loops = boundary_loops(f)
     if loops is None:
         return None
-    caps = []
-    centres = []
+    caps, centres = [], []
     for i, loop in enumerate(loops):
         c = len(v) + i
         centres.append(v[loop].mean(axis=0))
@@ -122,24 +177,7 @@ def close_holes(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, int] | Non
     closed = trimesh.Trimesh(v, f, process=False)
     if not closed.is_watertight:
         return None
-    shells = [s for s in closed.split(only_watertight=False)]
-    vols = [_signed_volume(np.asarray(s.vertices), np.asarray(s.faces)) for s in shells]
-    biggest = max(abs(x) for x in vols) if vols else 0.0
-    if not biggest > 0:
-        return None
-    keep = [(s, x) for s, x in zip(shells, vols) if abs(x) >= FLAT * biggest]
-    outward = []
-    for s, x in keep:
-        if x < 0:
-            s.invert()
-        outward.append(s)
-    depth = _nesting_depth(outward)
-    solids = [s for s, d in zip(outward, depth) if d % 2 == 0]
-    cavities = [s for s, d in zip(outward, depth) if d % 2 == 1]
-    solid = _boolean(solids, cavities)
-    if solid is None or not solid.is_watertight or not solid.volume > 0:
-        return None
-    return solid, len(loops), len(outward)
+    return list(closed.split(only_watertight=False)), len(loops)
 
 
 def _nesting_depth(shells: list[trimesh.Trimesh]) -> list[int]:

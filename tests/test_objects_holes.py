@@ -155,3 +155,16 @@ def test_holes_touching_at_a_vertex_are_cut_into_simple_loops():
         assert sorted(map(len, loops)) == [3, 3] and all(len(set(loop.tolist())) == len(loop) for loop in loops)
         solid, holes, _ = close_holes(mesh)
         assert holes == 2 and solid.is_watertight and solid.volume == pytest.approx(0.1 * 0.06 * 0.04, rel=1e-9)
+
+
+def test_simplification_keeps_thin_walls():
+    """Simplifying toward max_faces stops before the volume changes by more than 1 %: a thin-walled pot pushed
+    toward 300 faces lost its walls when the tolerance grew unchecked."""
+    from g2g.objects.mesh_dir import fit_mesh
+
+    mesh, _ = teapot()
+    solid = prepare_mesh(mesh, "teapot.obj").subdivide().subdivide()
+    assert len(solid.faces) > 10000
+    out, scale, _ = fit_mesh(solid.copy(), 0.1, 300, 1e-3)
+    assert out.is_watertight and len(out.faces) < len(solid.faces)
+    assert abs(out.volume / (solid.volume * scale**3) - 1) <= 0.01

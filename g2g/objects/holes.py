@@ -181,19 +181,19 @@ def _cap(v: np.ndarray, f: np.ndarray) -> tuple[list[trimesh.Trimesh], int] | No
 
 
 def _nesting_depth(shells: list[trimesh.Trimesh]) -> list[int]:
-    """For each closed, outward shell: how many of the other (larger) shells hold most of its vertices."""
+    """For each closed, outward shell: how many of the other (larger) shells hold most of its vertices
+    (tested only where the larger shell's bounding box holds the smaller one's)."""
     if len(shells) < 2:
         return [0] * len(shells)
-    vols = [float(s.volume) for s in shells]
+    vols = np.array([float(s.volume) for s in shells])
+    lo = np.array([s.bounds[0] for s in shells])
+    hi = np.array([s.bounds[1] for s in shells])
     depth = []
     for j, sj in enumerate(shells):
         probe = np.asarray(sj.vertices)
         probe = probe[:: max(1, len(probe) // 64)]
-        d = 0
-        for i, si in enumerate(shells):
-            if i != j and vols[i] > vols[j] and np.mean(si.contains(probe)) > 0.5:
-                d += 1
-        depth.append(d)
+        around = (vols > vols[j]) & np.all(lo <= lo[j], axis=1) & np.all(hi >= hi[j], axis=1)
+        depth.append(sum(int(np.mean(shells[i].contains(probe)) > 0.5) for i in np.nonzero(around)[0]))
     return depth
 
 

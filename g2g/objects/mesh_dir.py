@@ -52,7 +52,8 @@ class MeshDirConfig(ObjectSetConfig):
     remesh_max_volume_change: float = 0.5
     """Skip a remeshed file whose volume changed by more than this fraction of the input's (holes closed by fans)."""
     max_faces: int = 5000
-    """Simplify meshes with more faces toward this many (manifold3d); 0 keeps them as they are."""
+    """Simplify meshes with more faces toward this many (manifold3d), as far as the volume stays within 1 %; 0 keeps
+    them as they are."""
     convex_tolerance: float = 1e-3
     """A mesh within this fraction of its hull's volume is treated as convex (one part, no CoACD)."""
     skip_bad: bool = True
@@ -78,8 +79,13 @@ def _load_file(path: Path) -> trimesh.Trimesh:
     return loaded
 
 
+SIMPLIFY_MAX_VOLUME_CHANGE = 0.01
+"""A simplification that changes the volume by more than this fraction is not taken (thin walls collapse)."""
+
+
 def _simplify(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
-    """Fewer faces by manifold3d's simplify, the tolerance grown until the count fits (best effort)."""
+    """Fewer faces by manifold3d's simplify, the tolerance grown until the count fits (best effort) or the
+    volume would change by more than SIMPLIFY_MAX_VOLUME_CHANGE (then the last result within it is kept)."""
     import manifold3d
 
     try:
@@ -89,14 +95,19 @@ def _simplify(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
     except Exception:  # noqa: BLE001 - not a manifold: keep the mesh
         return mesh
     best = mesh
+    volume = float(mesh.volume)
     tol = 2e-4 * float(np.max(mesh.extents))
     for _ in range(12):
         out = m.simplify(tol).to_mesh()
         cand = trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts), process=True)
-        if cand.is_watertight and cand.volume > 0 and len(cand.faces) >= 4:
-            best = cand
-            if len(cand.faces) <= max_faces:
-                break
+        if not (cand.is_watertight and cand.volume > 0 and len(cand.faces) >= 4):
+            tol *= 1.6
+            continue
+        if abs(float(cand.volume) / volume - 1) > SIMPLIFY_MAX_VOLUME_CHANGE:
+            break
+        best = cand
+        if len(cand.faces) <= max_faces:
+            break
         tol *= 1.6
     return best
 

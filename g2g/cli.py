@@ -146,8 +146,9 @@ def cmd_objects_show(args: argparse.Namespace) -> int:
         print(json.dumps(rows, indent=2))
         return 0
     for r in getattr(objects, "report", []):  # per-file report of sets read from files
-        if r["status"] != "ok":
-            print(f"{r['status']}: {r['file']}: {r['detail']}", file=sys.stderr)
+        if r["status"] != "ok":  # a skip reason names its file already
+            detail = r["detail"] if r["detail"].startswith(r["file"]) else f"{r['file']}: {r['detail']}"
+            print(f"{r['status']}: {detail}", file=sys.stderr)
     n_train = sum(1 for r in rows if r.get("split") == "train")
     print(f"object set {registry.name_of(cfg.objects, 'object_set')}: {len(rows)} objects ({n_train} train, {len(rows) - n_train} test)")
     for r in rows:

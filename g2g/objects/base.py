@@ -94,7 +94,7 @@ def prepare_mesh(mesh: trimesh.Trimesh, where: str, repair: bool = True, remesh_
             mesh, done = filled, f"filled holes ({open_edges} open or non-manifold edges)"
         elif capped is not None:
             mesh, volume_in, merged = capped[0], float(capped[0].volume), True
-            done = f"capped {capped[1]} holes ({open_edges} open edges)" + (
+            done = f"capped {capped[1]} holes ({open_edges} open or non-manifold edges)" + (
                 f", {capped[2]} shells merged" if capped[2] > 1 else "")
         elif remesh_resolution > 0:
             if not mesh.is_winding_consistent:  # the winding number needs each shell wound one way

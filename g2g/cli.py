@@ -150,8 +150,9 @@ def cmd_objects_show(args: argparse.Namespace) -> int:
         print(json.dumps(rows, indent=2))
         return 0
     for r in getattr(objects, "report", []):  # per-file report of sets read from files
-        if r["status"] != "ok":
-            print(f"{r['status']}: {r['file']}: {r['detail']}", file=sys.stderr)
+        if r["status"] != "ok":  # a skip reason names its file already
+            detail = r["detail"] if r["detail"].startswith(r["file"]) else f"{r['file']}: {r['detail']}"
+            print(f"{r['status']}: {detail}", file=sys.stderr)
     n_train = sum(1 for r in rows if r.get("split") == "train")
     print(f"object set {registry.name_of(cfg.objects, 'object_set')}: {len(rows)} objects ({n_train} train, {len(rows) - n_train} test)")
     for r in rows:
@@ -159,7 +160,10 @@ def cmd_objects_show(args: argparse.Namespace) -> int:
         ext = "x".join(f"{100 * v:.1f}" for v in extent) + " cm" if isinstance(extent, (list, tuple)) else str(extent)
         parts = "convex parts: not yet" if r.get("convex_parts") is None else \
             f"convex parts: {r['convex_parts']} ({r['decomposition_s']:.1f} s)"
-        print(f"  {r['id']:<24} {str(r.get('shape', '')):<10} {ext:<22} {r.get('split', ''):<6} {parts}")
+        vol = "" if r.get("volume_change") is None else f"volume {100 * r['volume_change']:+.1f} %"
+        print(f"  {r['id']:<24} {str(r.get('shape', '')):<10} {ext:<22} {r.get('split', ''):<6} {vol:<16} {parts}")
+    if any(r.get("volume_change") is not None for r in rows):
+        print("volume: change of the prepared mesh against its hole-filled original (repair and simplification)")
     missing = sum(1 for r in rows if r.get("convex_parts") is None)
     if missing:
         print(f"{missing} objects have no cached convex decomposition: the first physics test of each runs CoACD "
@@ -195,14 +199,21 @@ def cmd_physics_rejudge(args: argparse.Namespace) -> int:
 def cmd_data_synth(args: argparse.Namespace) -> int:
     from g2g.data.cli import synth_command
 
+    from g2g.data.lock import parse_shard
+
+    try:
+        shard = parse_shard(args.shard) if args.shard is not None else None
+    except ValueError as err:
+        raise CLIError(str(err)) from None
     cfg = _experiment_config(args)
-    if _maybe_print_config(args, cfg):
-        return 0
-    if args.out is not None:
+    if args.out is not None:  # before --print-config: it prints what would run
         cfg.data.root = str(args.out)
     if args.hands is not None:
         cfg.data.hands = list(args.hands)
-    code = synth_command(cfg.data, resume=not args.no_resume, objects=cfg.objects, physics_config=cfg.physics)
+    if _maybe_print_config(args, cfg):
+        return 0
+    code = synth_command(cfg.data, resume=not args.no_resume, objects=cfg.objects, physics_config=cfg.physics,
+                         shard=shard)
     if code in (0, 1):  # the data root now holds what this config made
         save_config(cfg, Path(cfg.data.root) / "config.toml")
     return code
@@ -519,6 +530,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hands", nargs="+", default=None,
                    help="hand names or spec paths (overrides data.hands, default: human allegro shadow)")
     p.add_argument("--no-resume", action="store_true", help="redo (hand, object) pairs that are already done")
+    p.add_argument("--shard", default=None, metavar="I/N",
+                   help="only the I-th of N shares of the (hand, object) pairs, 0 <= I < N (shards on many machines "
+                        "fill one shared --out; docs/DATASET.md)")
     _add_config_args(p)
     p.set_defaults(func=cmd_data_synth)
     p = data.add_parser("show", help="summarise a data root, a grasp .npz or a MultiGripperGrasp .json")

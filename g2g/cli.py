@@ -186,7 +186,7 @@ def cmd_physics_test(args: argparse.Namespace) -> int:
 
 
 def cmd_physics_rejudge(args: argparse.Namespace) -> int:
-    from g2g.physics.rejudge import rejudge_command
+    from g2g.data.rejudge import rejudge_command
 
     cfg = _experiment_config(args)
     if _maybe_print_config(args, cfg):

@@ -29,21 +29,11 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 )
 
 #: Arrows that run up today: (importing module, imported module) -> why it is still there.
-KNOWN_UPWARD: dict[tuple[str, str], str] = {
-    ("g2g.physics.penetration", "g2g.data.sdfgrid"):
-        "the SDF grid belongs beside objects/sdf.py; physics/ and data/sdfgrid.py are being edited elsewhere",
-    ("g2g.physics.rejudge", "g2g.data.storage"):
-        "rejudge rewrites stored datasets; synthesis should become a layer above physics (physics/ is being edited)",
-    ("g2g.method.stages", "g2g.experiments.stages"):
-        "the method's stages register into experiments' STAGES table; needs that table moved down (method/ is being edited)",
-}
+KNOWN_UPWARD: dict[tuple[str, str], str] = {}
 
 #: Modules named by a string in another room (imported by name, so a reader cannot follow the arrow). The
 #: registry's table of built-ins is the sanctioned place (NAMES_MODULES); these are the rest -> why they are still there.
-KNOWN_HIDDEN: dict[tuple[str, str], str] = {
-    ("g2g.experiments.stages", "g2g.method.stages"):
-        "loaded by name to break the cycle above; becomes a visible registration once STAGES moves down",
-}
+KNOWN_HIDDEN: dict[tuple[str, str], str] = {}
 
 #: Modules whose strings name other modules by design (the registry's discovery table, this file's lists):
 #: their strings are not imports.

@@ -1,4 +1,4 @@
-"""What determines a stage: the config paths of each stage kind and the stage's view and hash of a config.
+"""What determines a stage (the config paths of each stage kind, a config's view and hash) and the stage table.
 
 Knowledge of the config tree (g2g.experiment), below g2g.method (whose train commands refuse a changed config
 on a trained stage folder with the same view) and g2g.experiments (whose sweeps key the stage store on it).
@@ -10,9 +10,17 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import Any, Callable
 
-__all__ = ["StageSpec", "SPECS", "check_specs", "config_view", "get_path", "stage_hash"]
+__all__ = ["StageSpec", "SPECS", "STAGES", "StageFn", "check_specs", "config_view", "get_path", "stage_hash"]
+
+StageFn = Callable[[Any, Path, dict[str, dict[str, Any]]], dict[str, Any]]
+
+#: Stage kind -> function: ``fn(cfg: ExperimentConfig, stage_dir, inputs) -> dict`` (g2g.experiments.stages says
+#: the contract). The method's stages (g2g.method.stages) and the built-in data / eval / oracle stages
+#: (g2g.experiments.builtin) fill it when imported; g2g.experiments.stages.load_stage_modules imports both.
+STAGES: dict[str, StageFn] = {}
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,7 @@ def test_primitive_sdf_of_the_posed_hand():
 
 
 def test_energy_terms_and_init_face_the_object():
-    from g2g.data.sdfgrid import FastSDFObject
+    from g2g.objects.sdfgrid import FastSDFObject
     from g2g.data.synth import initial_grasps
     from g2g.geometry import rot6d_to_matrix
     from g2g.hands import load_hand

@@ -96,7 +96,7 @@ def test_no_silent_defaults() -> None:
     from g2g.hands import load_hand
     from g2g.objects import load_object_set
     from g2g.physics import judge, run_physics_test
-    from g2g.physics.rejudge import rejudge_dataset
+    from g2g.data.rejudge import rejudge_dataset
 
     hand, obj = load_hand("allegro"), load_object_set("procedural").get("box_000")
     g = np.zeros((1, hand.param_dim), np.float32)

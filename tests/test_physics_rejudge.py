@@ -8,7 +8,7 @@ import numpy as np
 from g2g.data.stats import dataset_stats, format_stats
 from g2g.data.storage import GraspRecordSet, load_grasps, save_grasps, write_manifest
 from g2g.physics import PhysicsTestConfig
-from g2g.physics.rejudge import rejudge_dataset
+from g2g.data.rejudge import rejudge_dataset
 from test_physics_cases import RATTLE
 
 

@@ -254,7 +254,7 @@ def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", obje
     replacement test ``f(hand, obj, g) -> records`` (tests). ``config_text``: the TOML stored in the
     file (default: the synth config alone).
     """
-    from g2g.data.sdfgrid import FastSDFObject
+    from g2g.objects.sdfgrid import FastSDFObject
 
     device = resolve_device(cfg.device)
     t0 = time.perf_counter()
@@ -437,7 +437,7 @@ def _make_pair(out_dir: str, h: str, o: str, physics: Callable[..., list[Any]] |
 
     ``h`` is a registered hand name or a spec path; files are named by the hand's own name.
     """
-    from g2g.data.sdfgrid import FastSDFObject
+    from g2g.objects.sdfgrid import FastSDFObject
     from g2g.hands import load_hand
     from g2g.objects import load_object_set, object_set_table
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from g2g.experiments.stages import STAGES
+from g2g.stage_keys import STAGES
 
 
 def _hand_name(hand: Any) -> str:

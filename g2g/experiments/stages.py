@@ -22,41 +22,30 @@ called again after a crash or kill (no ``done.json``): it should resume from its
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from g2g.config import to_dict
-from g2g.stage_keys import SPECS, StageSpec, check_specs, config_view, get_path, stage_hash  # noqa: F401  (re-exported)
+from g2g.stage_keys import (SPECS, STAGES, StageFn, StageSpec, check_specs, config_view, get_path,  # noqa: F401
+                            stage_hash)  # (re-exported: the stage table and what determines a stage live below g2g.method)
 
 __all__ = ["StageSpec", "StageNode", "SPECS", "STAGES", "STAGE_MODULES", "load_stage_modules", "StageFn", "run_graph", "config_view", "stage_hash",
            "get_path", "method_of"]
 
-StageFn = Callable[[Any, Path, dict[str, dict[str, Any]]], dict[str, Any]]
 
-
-
-
-#: Stage kind -> function. Real ones: data (g2g.data synthesis), eval and oracle (g2g.eval.evaluate).
-#: The method stages (vae, vae_eval, object_encoder, fit_*, translate) are filled in by the method.
-STAGES: dict[str, StageFn] = {}
-
-#: Modules imported before a sweep runs, so their ``STAGES[kind] = fn`` lines take effect: the built-in
-#: stages (data, eval, oracle) and the method's (g2g.method.stages).
-STAGE_MODULES: list[str] = ["g2g.experiments.builtin", "g2g.method.stages"]
+#: Modules of plugins imported before a sweep runs, so their ``STAGES[kind] = fn`` lines take effect (append yours);
+#: the built-in stages are imported by :func:`load_stage_modules` itself.
+STAGE_MODULES: list[str] = []
 
 
 def load_stage_modules() -> None:
-    """Import every module of STAGE_MODULES (each registers its stage functions)."""
+    """Fill STAGES: the built-in data / eval / oracle stages, the method's stages, then every STAGE_MODULES entry."""
     import importlib
 
+    import g2g.experiments.builtin  # noqa: F401  (registers data, eval, oracle)
+    import g2g.method.stages  # noqa: F401  (registers vae, vae_eval, object_encoder, fit_*, translate)
+
     for name in STAGE_MODULES:
-        try:
-            importlib.import_module(name)
-        except ModuleNotFoundError as err:
-            if err.name != name:
-                raise
-
-
+        importlib.import_module(name)
 
 
 @dataclass

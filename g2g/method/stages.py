@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from g2g.atomic import atomic_write_text
-from g2g.experiments.stages import STAGES
+from g2g.stage_keys import STAGES
 
 
 def _with_data_root(cfg: Any, inputs: dict[str, dict[str, Any]], role: str) -> Any:

@@ -175,7 +175,7 @@ def _coarse_sdf(obj: Any, resolution: int) -> Any:
         return None
     cache = obj.__dict__.setdefault("_penetration_grids", {}) if hasattr(obj, "__dict__") else {}
     if resolution not in cache:
-        from g2g.data.sdfgrid import GridSDF
+        from g2g.objects.sdfgrid import GridSDF
 
         cache[resolution] = GridSDF(obj, resolution, margin=0.01)
     return cache[resolution]

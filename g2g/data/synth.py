@@ -489,8 +489,6 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[
     optimiser chunk, each physics batch, each round's result) shows in the bar's postfix, from worker
     processes too (through a queue), and goes to ``on_progress(hand, object, message)`` if given.
     """
-    from tqdm import tqdm
-
     from g2g.hands import load_hand
     from g2g.objects import load_object_set, object_set_table
     from g2g.physics.config import PhysicsTestConfig
@@ -514,106 +512,118 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[
     for h in hand_args:  # unknown hands and bad spec files fail here, before any work
         names[h] = load_hand(h).name
     out_dir.mkdir(parents=True, exist_ok=True)
-    from g2g.data.lock import root_lock, shard_of, synth_lock
-
-    def run() -> dict[str, Any]:  # under the shard's lock (g2g.data.lock)
-        _check_root_config(out_dir, cfg, objects, pcfg, resume)
-        pairs = [(h, o) for o in ids for h in hand_args]  # objects outer: one SDF grid per object
-        if shard is not None:  # a contiguous block: every machine runs the same config, so the same list
-            pairs = shard_of(pairs, *shard)
-        todo = [(h, o) for h, o in pairs if not (resume and is_complete(out_dir, names[h], o))]
-        specs = {names[h]: str(Path(h).resolve()) for h in hand_args if names[h] != h}
-        with root_lock(out_dir, "manifest.lock"):  # shards of one root write it in turn
-            write_manifest(out_dir, {"object_set": set_name, "objects": object_set_table(objects),
-                                     "synth_digest": dataset_digest(cfg, objects, pcfg),
-                                     **({"hand_specs": specs} if specs else {})})
-        done_now: list[dict[str, Any]] = []
-        bar = tqdm(total=len(pairs), initial=len(pairs) - len(todo), desc="synth", unit="pair", disable=not show_progress)
-        t0 = time.perf_counter()
-        jobs = cfg.jobs if cfg.jobs > 0 else _cpu_count()
-        jobs = min(jobs, max(1, len(todo)))
-
-        errors: list[dict[str, Any]] = []
-
-        def finished(summary: dict[str, Any]) -> None:
-            summary["hand"] = names.get(summary["hand"], summary["hand"])
-            if "error" in summary:
-                errors.append(summary)
-                bar.write(f"error: {summary['hand']}/{summary['object']} failed ({summary['error']}); re-run to retry it")
-                return
-            with root_lock(out_dir, "manifest.lock"):
-                write_manifest(out_dir, update=load_grasps(summary["path"]))
-            done_now.append(summary)
-            bar.set_postfix_str(f"{summary['hand']}/{summary['object']} {summary['success']}/{summary['num']} pass")
-            bar.update(1)
-
-        tables = dataset_tables(cfg, objects, pcfg)
-
-        def show(h: str, o: str, msg: str) -> None:  # one pair's progress message, in this process
-            if on_progress is not None:
-                on_progress(names.get(h, h), o, msg)
-
-        try:
-            if jobs <= 1 or physics is not None:
-                # torch's default counts the host's cores, not this process's: on a loaded or limited machine
-                # that oversubscribes; one process gets the CPUs it may run on
-                torch.set_num_threads(cfg.threads if cfg.threads > 0 else _cpu_count())
-                _worker_setup(dumps_tables(tables))
-
-                def progress(msg: str, h: str, o: str) -> None:
-                    bar.set_postfix_str(f"{names[h]}/{o} {msg}")
-                    show(h, o, msg)
-
-                for h, o in todo:
-                    bar.set_postfix_str(f"{names[h]}/{o}")
-                    finished(_make_pair(str(out_dir), h, o, physics=physics,
-                                        progress=lambda msg, h=h, o=o: progress(msg, h, o)))
-            else:
-                import multiprocessing as mp
-                from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-                tables["physics"]["workers"] = 1
-                ctx = mp.get_context("spawn")
-                messages = ctx.SimpleQueue()
-                live: dict[tuple[str, str], str] = {}  # running pair -> its latest message
-                shown = [""]
-
-                def drain() -> None:
-                    while not messages.empty():
-                        h, o, msg = messages.get()
-                        show(h, o, msg)
-                        if (h, o) in live:  # a late message of a finished pair is not shown in the bar
-                            live[(h, o)] = msg
-                    text = "; ".join(f"{names[h]}/{o} {m}" for (h, o), m in live.items())
-                    if text and text != shown[0]:  # redraw only on news (a log file gets no line per poll)
-                        bar.set_postfix_str(text)
-                        shown[0] = text
-
-                with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_worker_init,
-                                         initargs=(dumps_tables(tables), messages, os.getpid())) as pool:
-                    queue = list(todo)
-                    running: dict[Any, tuple[str, str]] = {}
-                    while queue or running:
-                        while queue and len(running) < jobs:
-                            h, o = queue.pop(0)
-                            running[pool.submit(_make_pair_safe, str(out_dir), h, o)] = (h, o)
-                            live[(h, o)] = "started"
-                        done, _ = wait(running, timeout=PROGRESS_POLL_S, return_when=FIRST_COMPLETED)
-                        drain()  # a pair's messages are in the pipe before its result: all of them are read here
-                        for fut in done:
-                            live.pop(running.pop(fut), None)
-                            finished(fut.result())
-                drain()
-        finally:
-            bar.close()
-            with root_lock(out_dir, "manifest.lock"):  # rebuilt from every file on disk, other shards' too
-                write_manifest(out_dir)
-        return {"pairs": len(pairs), "skipped": len(pairs) - len(todo), "made": done_now, "errors": errors,
-                "time_s": time.perf_counter() - t0, "hands": [names[h] for h in hand_args], "shard": shard,
-                "pairs_total": len(ids) * len(hand_args)}
+    from g2g.data.lock import synth_lock
 
     with synth_lock(out_dir, shard):
-        return run()
+        return _synthesize_pairs(cfg, out_dir, hand_args, names, ids, objects, pcfg, resume, show_progress, physics,
+                                 on_progress, shard)
+
+
+def _synthesize_pairs(cfg: SynthConfig, out_dir: Path, hand_args: list[str], names: dict[str, str], ids: list[str],
+                      objects: Any, pcfg: Any, resume: bool, show_progress: bool,
+                      physics: Callable[..., list[Any]] | None, on_progress: Callable[[str, str, str], None] | None,
+                      shard: tuple[int, int] | None) -> dict[str, Any]:
+    """The body of :func:`synthesize` once its inputs are checked, under the lock of its share of ``out_dir``."""
+    from tqdm import tqdm
+
+    from g2g.data.lock import root_lock, shard_of
+    from g2g.objects import object_set_table
+
+    set_name = object_set_table(objects)["name"]
+    _check_root_config(out_dir, cfg, objects, pcfg, resume)
+    pairs = [(h, o) for o in ids for h in hand_args]  # objects outer: one SDF grid per object
+    if shard is not None:  # a contiguous block: every machine runs the same config, so the same list
+        pairs = shard_of(pairs, *shard)
+    todo = [(h, o) for h, o in pairs if not (resume and is_complete(out_dir, names[h], o))]
+    specs = {names[h]: str(Path(h).resolve()) for h in hand_args if names[h] != h}
+    with root_lock(out_dir, "manifest.lock"):  # shards of one root write it in turn
+        write_manifest(out_dir, {"object_set": set_name, "objects": object_set_table(objects),
+                                 "synth_digest": dataset_digest(cfg, objects, pcfg),
+                                 **({"hand_specs": specs} if specs else {})})
+    done_now: list[dict[str, Any]] = []
+    bar = tqdm(total=len(pairs), initial=len(pairs) - len(todo), desc="synth", unit="pair", disable=not show_progress)
+    t0 = time.perf_counter()
+    jobs = cfg.jobs if cfg.jobs > 0 else _cpu_count()
+    jobs = min(jobs, max(1, len(todo)))
+
+    errors: list[dict[str, Any]] = []
+
+    def finished(summary: dict[str, Any]) -> None:
+        summary["hand"] = names.get(summary["hand"], summary["hand"])
+        if "error" in summary:
+            errors.append(summary)
+            bar.write(f"error: {summary['hand']}/{summary['object']} failed ({summary['error']}); re-run to retry it")
+            return
+        with root_lock(out_dir, "manifest.lock"):
+            write_manifest(out_dir, update=load_grasps(summary["path"]))
+        done_now.append(summary)
+        bar.set_postfix_str(f"{summary['hand']}/{summary['object']} {summary['success']}/{summary['num']} pass")
+        bar.update(1)
+
+    tables = dataset_tables(cfg, objects, pcfg)
+
+    def show(h: str, o: str, msg: str) -> None:  # one pair's progress message, in this process
+        if on_progress is not None:
+            on_progress(names.get(h, h), o, msg)
+
+    try:
+        if jobs <= 1 or physics is not None:
+            # torch's default counts the host's cores, not this process's: on a loaded or limited machine
+            # that oversubscribes; one process gets the CPUs it may run on
+            torch.set_num_threads(cfg.threads if cfg.threads > 0 else _cpu_count())
+            _worker_setup(dumps_tables(tables))
+
+            def progress(msg: str, h: str, o: str) -> None:
+                bar.set_postfix_str(f"{names[h]}/{o} {msg}")
+                show(h, o, msg)
+
+            for h, o in todo:
+                bar.set_postfix_str(f"{names[h]}/{o}")
+                finished(_make_pair(str(out_dir), h, o, physics=physics,
+                                    progress=lambda msg, h=h, o=o: progress(msg, h, o)))
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+            tables["physics"]["workers"] = 1
+            ctx = mp.get_context("spawn")
+            messages = ctx.SimpleQueue()
+            live: dict[tuple[str, str], str] = {}  # running pair -> its latest message
+            shown = [""]
+
+            def drain() -> None:
+                while not messages.empty():
+                    h, o, msg = messages.get()
+                    show(h, o, msg)
+                    if (h, o) in live:  # a late message of a finished pair is not shown in the bar
+                        live[(h, o)] = msg
+                text = "; ".join(f"{names[h]}/{o} {m}" for (h, o), m in live.items())
+                if text and text != shown[0]:  # redraw only on news (a log file gets no line per poll)
+                    bar.set_postfix_str(text)
+                    shown[0] = text
+
+            with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_worker_init,
+                                     initargs=(dumps_tables(tables), messages, os.getpid())) as pool:
+                queue = list(todo)
+                running: dict[Any, tuple[str, str]] = {}
+                while queue or running:
+                    while queue and len(running) < jobs:
+                        h, o = queue.pop(0)
+                        running[pool.submit(_make_pair_safe, str(out_dir), h, o)] = (h, o)
+                        live[(h, o)] = "started"
+                    done, _ = wait(running, timeout=PROGRESS_POLL_S, return_when=FIRST_COMPLETED)
+                    drain()  # a pair's messages are in the pipe before its result: all of them are read here
+                    for fut in done:
+                        live.pop(running.pop(fut), None)
+                        finished(fut.result())
+            drain()
+    finally:
+        bar.close()
+        with root_lock(out_dir, "manifest.lock"):  # rebuilt from every file on disk, other shards' too
+            write_manifest(out_dir)
+    return {"pairs": len(pairs), "skipped": len(pairs) - len(todo), "made": done_now, "errors": errors,
+            "time_s": time.perf_counter() - t0, "hands": [names[h] for h in hand_args], "shard": shard,
+            "pairs_total": len(ids) * len(hand_args)}
 
 
 def dumps_tables(tables: dict[str, Any]) -> str:

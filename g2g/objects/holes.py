@@ -4,19 +4,20 @@ Why: real meshes (the teapot: open spout, a lid that is a separate shell, a seam
 otherwise clean, and walls a few millimetres thick are lost by a voxel remesh at 1.6 mm voxels (the
 teapot lost 72 % of its volume). Capping each hole keeps every original triangle, so thin walls
 survive; the voxel remesh (:mod:`g2g.objects.remesh`) is left for meshes this cannot close
-(non-manifold edges, pinched boundaries).
+(a piece that is not orientable, or whose caps leave open edges).
 
-1. Winding made consistent within each edge-connected component (a breadth-first walk over the
-   faces, flipping a face whose shared edge runs the same way as its neighbour's).
-2. Each hole (a loop of boundary edges, those of one face) capped by a fan from the loop's centroid:
-   the same caps :func:`~g2g.objects.remesh.enclosed_volume` uses, so the repaired volume is the
-   "hole-filled original" volume the report compares against.
-   Where edges have three or more faces (parts touching along an edge), each piece joined by
-   two-face edges is capped on its own.
-3. The closed shells are oriented by nesting: a shell inside an odd number of others is a cavity
+1. The mesh is split at edges of three or more faces (parts touching along an edge, a fin) into
+   pieces joined by two-face edges; each piece is capped on its own.
+2. Winding made consistent within each piece (a breadth-first walk over the faces, flipping a face
+   whose shared edge runs the same way as its neighbour's).
+3. Each hole (a loop of boundary edges, those of one face; a walk through a vertex where holes touch
+   is cut into simple loops) capped by a fan from the loop's centroid: the same caps
+   :func:`~g2g.objects.remesh.enclosed_volume` uses for a hole.
+4. The closed shells are oriented by nesting: a shell inside an odd number of others is a cavity
    (wound inward), every other shell outward; flat shells (a capped sheet, no volume) are dropped.
-4. Overlapping shells (a lid sitting in its opening, a spout poking into the body) are merged into
-   one solid by manifold3d: the union of the outward shells minus the cavities.
+5. Overlapping shells (a lid sitting in its opening, a spout poking into the body) are merged into
+   one solid by manifold3d: the union of the outward shells minus the cavities. Its volume is the
+   "hole-filled original" volume the report compares the prepared mesh against.
 """
 
 from __future__ import annotations

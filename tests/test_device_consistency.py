@@ -47,7 +47,7 @@ def test_refinement_runs_on_the_grasps_device_with_a_cpu_hand(scene):
 
 def test_contact_energy_and_its_gradient_follow_the_device(scene):
     """The energy that the object-aware head and guidance use, on the simulated device, equals the CPU's."""
-    from g2g.data.synth import hand_on_device
+    from g2g.data.grasp_step import hand_on_device
     from g2g.method.object_energy import ContactEnergy
 
     hand, obj, cfg, g0 = scene

@@ -12,7 +12,6 @@ import dataclasses
 import math
 import os
 import time
-import weakref
 import zlib
 from pathlib import Path
 from typing import Any, Callable
@@ -22,6 +21,7 @@ import torch
 
 from g2g.data.config import SynthConfig
 from g2g.data.energy import TERMS, EnergyContext, grasp_energy, make_context
+from g2g.data.grasp_step import hand_on_device, rms_normalised_step  # noqa: F401  (re-exported)
 from g2g.data.storage import (
     DatasetError,
     GraspRecordSet,
@@ -32,7 +32,7 @@ from g2g.data.storage import (
     save_grasps,
     write_manifest,
 )
-from g2g.geometry import matrix_to_rot6d, rot6d_to_matrix
+from g2g.geometry import matrix_to_rot6d
 from g2g.physics.record import valid_verdicts
 
 
@@ -109,15 +109,6 @@ class OptimResult:
     energy: dict[str, torch.Tensor]
     """(B,) energy terms and 'total' at the returned grasps."""
     accept_rate: float
-
-
-def rms_normalised_step(g: torch.Tensor, grad: torch.Tensor, rms: torch.Tensor, step: float, scale: torch.Tensor,
-                        mu: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """One gradient step normalised by the batch's running RMS gradient (DexGraspNet's, with its weighting),
-    the rotation re-orthonormalised: (new grasps, new running mean square). ``scale`` weights each parameter."""
-    rms = mu * (grad**2).mean(0) + (1 - mu) * rms  # (sic) DexGraspNet's weighting
-    g_new = g - step * scale * grad / (torch.sqrt(rms) + 1e-6)
-    return torch.cat([g_new[:, :3], matrix_to_rot6d(rot6d_to_matrix(g_new[:, 3:9])), g_new[:, 9:]], -1), rms
 
 
 def optimise(hand: Any, obj: Any, g0: torch.Tensor, cfg: SynthConfig, gen: torch.Generator,
@@ -223,25 +214,6 @@ def physics_test(hand: Any, obj: Any, g: torch.Tensor, pcfg: Any) -> list[Any]:
 
 
 # ----------------------------------------------------------------------------- one (hand, object)
-
-_DEVICE_COPIES: "weakref.WeakKeyDictionary[Any, Any]" = weakref.WeakKeyDictionary()
-"""hand -> {device: its copy there} (kept here: nothing is set on a HandModel from outside)."""
-
-
-
-def hand_on_device(hand: Any, device: Any) -> Any:
-    """``hand`` where it already is on ``device``, else its copy there (made once per hand and device; HandModel.to
-    moves in place, so the caller's model is never moved)."""
-    import copy
-
-    device = torch.device(device)
-    if getattr(hand, "device", None) == device or not hasattr(hand, "to"):
-        return hand
-    copies = _DEVICE_COPIES.setdefault(hand, {})
-    if str(device) not in copies:
-        copies[str(device)] = copy.deepcopy(hand).to(device)
-    return copies[str(device)]
-
 
 def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", object_set: str = "",
                     physics: Callable[..., list[Any]] | None = None,

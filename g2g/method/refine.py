@@ -33,7 +33,7 @@ def refine_grasps(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth
     Everything runs on ``device``: the grasps, the energy context and the hand (its copy there, when the caller's
     hand is elsewhere: the translator's hand stays on the CPU while refinement runs on a GPU)."""
     from g2g.data.energy import grasp_energy, make_context
-    from g2g.data.synth import hand_on_device, rms_normalised_step
+    from g2g.data.grasp_step import hand_on_device, rms_normalised_step
 
     device = torch.device(device)
     g = g.detach().to(device=device, dtype=torch.float32)

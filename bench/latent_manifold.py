@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         g_tgt = torch.as_tensor(rs.g[rs.success])
         tobs = observe(tr.target_hand, objects.get(oid), g_tgt, ocfg, seed=ecfg.seed + 1)
         with torch.no_grad():
-            z_data = parts["tgt_std"](encode_mean(parts["tgt_vae"], tobs.hand_points.float()))
+            z_data = parts.tgt_std(encode_mean(parts.tgt_vae, tobs.hand_points.float()))
         manifold_nn += nearest(z_data, z_data, exclude_self=True).tolist()
         d = nearest(z1, z_data).numpy()
         k = ecfg.samples_per_grasp

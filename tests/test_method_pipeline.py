@@ -187,7 +187,7 @@ def test_a_moved_stage_store_still_loads(trained, tmp_path):
     assert dirs == {"source": moved / "vae-human", "target": moved / "vae-allegro", "objects": moved / "objects"}
     here, there = load_latent_stage(out / "bridge"), load_latent_stage(moved / "bridge")
     for key in ("src_vae", "tgt_vae", "nets", "encoder"):
-        a, b = here[key].state_dict(), there[key].state_dict()
+        a, b = getattr(here, key).state_dict(), getattr(there, key).state_dict()
         assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), key
     (moved / "vae-human").rename(moved / "gone")  # neither recorded nor sibling: the recorded path is kept
     assert input_dirs(moved / "bridge")["source"] == Path("/nonexistent/machine/vae-human")

@@ -209,13 +209,13 @@ def test_all_three_options_train_and_translate_end_to_end(tmp_path):
     runs.train_objects(cfg)
     runs.train_latent_stage(cfg, "bridge")
     tr = load_translator(out / "bridge")
-    vae = tr.parts["tgt_vae"]
+    vae = tr.parts.tgt_vae
     assert vae.encodes_params and float(vae.object_head.net[-1].weight.abs().sum()) > 0
     # the bridge's target standardiser was fitted on parameter latents: their standardised mean is ~0
     from g2g.method.grasp_pool import HandGraspPool
 
     pool = HandGraspPool(root, tr.target_hand, load_object_set(cfg.objects), "train")
-    z = tr.parts["tgt_std"](encode_params_mean(vae, torch.as_tensor(pool.all_g())))
+    z = tr.parts.tgt_std(encode_params_mean(vae, torch.as_tensor(pool.all_g())))
     assert float(z.mean(0).abs().max()) < 1e-3
     objects = load_object_set(cfg.objects)
     oid = objects.test_ids()[0]

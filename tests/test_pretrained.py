@@ -81,7 +81,7 @@ def test_export_keeps_only_inference_weights(trained, package):
                             f"{entry['target_vae']}.toml", f"{entry['encoder']}.pt"])
     bridge = torch.load(folder / "bridge-human-allegro.pt", weights_only=True)
     assert set(bridge) == {"format", "kind", "nets", "src_std", "tgt_std", "meta"}  # no optimiser, EMA or copies
-    nets = load_latent_stage(out / "bridge")["nets"].state_dict()
+    nets = load_latent_stage(out / "bridge").nets.state_dict()
     assert set(bridge["nets"]) == set(nets)
     for k, v in bridge["nets"].items():
         want = torch.float16 if v.numel() >= pt.FP16_MIN_NUMEL and nets[k].is_floating_point() else nets[k].dtype

@@ -27,13 +27,13 @@ def compare_on_test(bridge_dir: str | Path, per_object: int = 8, samples: int = 
 
     bridge = load_translator(bridge_dir, device, steps=steps)
     parts = bridge.parts
-    cfg = parts["cfg"]
+    cfg = parts.cfg
     objects = load_object_set(cfg.objects)
-    src_pool = HandGraspPool(cfg.data.root, parts["src_hand"], objects, "test")
-    tgt_train = HandGraspPool(cfg.data.root, parts["tgt_hand"], objects, "train")
+    src_pool = HandGraspPool(cfg.data.root, parts.src_hand, objects, "test")
+    tgt_train = HandGraspPool(cfg.data.root, parts.tgt_hand, objects, "train")
     mean_q = torch.as_tensor(tgt_train.all_g()[:, 9:].mean(0))
     methods = {"bridge": bridge, "random_latent": RandomLatentTranslator(parts),
-               "palm_copy_mean_joints": PalmCopyTranslator(parts["src_hand"], parts["tgt_hand"], mean_q)}
+               "palm_copy_mean_joints": PalmCopyTranslator(parts.src_hand, parts.tgt_hand, mean_q)}
     rng = np.random.default_rng(seed)
     grasps: dict[str, list[tuple[str, torch.Tensor]]] = {m: [] for m in methods}
     seconds = {m: 0.0 for m in methods}
@@ -41,7 +41,7 @@ def compare_on_test(bridge_dir: str | Path, per_object: int = 8, samples: int = 
         g_all = src_pool.g[oid]
         rows = rng.choice(len(g_all), size=min(per_object, len(g_all)), replace=False)
         g_src = torch.as_tensor(g_all[rows])
-        obs = observe(parts["src_hand"], objects.get(oid), g_src, cfg.loader.observation, seed=int(rng.integers(2**31)))
+        obs = observe(parts.src_hand, objects.get(oid), g_src, cfg.loader.observation, seed=int(rng.integers(2**31)))
         query = TranslationQuery(oid, objects.get(oid), obs, g_src)
         for name, tr in methods.items():
             gen = torch.Generator(device=device).manual_seed(seed)
@@ -53,7 +53,7 @@ def compare_on_test(bridge_dir: str | Path, per_object: int = 8, samples: int = 
         t0 = time.time()
         recs = []
         for oid, g in items:
-            recs.extend(judge(parts["tgt_hand"], objects.get(oid), parts["tgt_hand"].clamp(g.double()).float(),
+            recs.extend(judge(parts.tgt_hand, objects.get(oid), parts.tgt_hand.clamp(g.double()).float(),
                                          cfg.physics))
         n = len(recs)
         row = {"grasps": n, "success": float(np.mean([bool(r.success) for r in recs])),
@@ -62,7 +62,7 @@ def compare_on_test(bridge_dir: str | Path, per_object: int = 8, samples: int = 
             row["strict_success"] = float(np.mean([bool(getattr(r, "strict_success")) for r in recs]))
         out[name] = row
     out["_setup"] = {"test_objects": len(src_pool.object_ids), "per_object": per_object, "samples": samples,
-                     "source": parts["src_hand"].name, "target": parts["tgt_hand"].name,
+                     "source": parts.src_hand.name, "target": parts.tgt_hand.name,
                      "steps": bridge.sampler.cfg.steps}
     return out
 

@@ -27,12 +27,15 @@ import os
 import shutil
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 import torch
 
 from g2g.atomic import atomic_path, atomic_write_text
+
+if TYPE_CHECKING:
+    from g2g.method.runs import TrainedParts
 
 FORMAT = 1
 ENV = "G2G_PRETRAINED"
@@ -170,12 +173,12 @@ def _load(path: Path, kind: str) -> dict[str, Any]:
 
 
 def load_parts(source: str, target: str, folder: str | os.PathLike | None = None,
-               device: Any = "cpu") -> dict[str, Any]:
+               device: Any = "cpu") -> TrainedParts:
     """What :func:`g2g.method.translators.translator_from_parts` needs, from the package (float32, eval mode)."""
     from g2g.config import load_config
     from g2g.experiment import ExperimentConfig
     from g2g.method.coupling import LatentStandardiser
-    from g2g.method.runs import build_hand, make_bridge_nets, make_vae
+    from g2g.method.runs import TrainedParts, build_hand, make_bridge_nets, make_vae
     from g2g.models.object_encoder import ObjectEncoder
 
     root = package_dir(folder)
@@ -202,9 +205,9 @@ def load_parts(source: str, target: str, folder: str | os.PathLike | None = None
         std = LatentStandardiser(cfg.vae.latent_dim)
         std.load_state_dict(_unpack(bridge[r]))
         stds[r] = std.to(device)
-    return dict(stage="bridge", cfg=cfg, nets=nets.to(device).eval(), src_vae=vaes["source"][0], tgt_vae=vaes["target"][0],
-                src_hand=vaes["source"][1], tgt_hand=vaes["target"][1], src_std=stds["src_std"], tgt_std=stds["tgt_std"],
-                encoder=encoder.to(device).eval(), entry=entry)
+    return TrainedParts(stage="bridge", cfg=cfg, nets=nets.to(device).eval(), src_vae=vaes["source"][0],
+                        tgt_vae=vaes["target"][0], src_hand=vaes["source"][1], tgt_hand=vaes["target"][1],
+                        src_std=stds["src_std"], tgt_std=stds["tgt_std"], encoder=encoder.to(device).eval(), entry=entry)
 
 
 def load_pretrained(source: str, target: str, folder: str | os.PathLike | None = None, device: Any = "cpu",
@@ -360,18 +363,18 @@ def export_run(run: str | os.PathLike, folder: str | os.PathLike | None = None, 
 
     def write(half: bool) -> dict[str, Any]:
         entry: dict[str, Any] = {"source": src, "target": tgt, "bridge": bridge_stem, "fp16": half}
-        for role, vae, hand in (("source", parts["src_vae"], src), ("target", parts["tgt_vae"], tgt)):
+        for role, vae, hand in (("source", parts.src_vae, src), ("target", parts.tgt_vae, tgt)):
             state = _pack(vae.state_dict(), half)
             stem = f"vae-{hand}-{_digest(state)}"
             _save(root / (stem + ".pt"), {"format": FORMAT, "kind": "vae", "hand": hand, "role": vae_roles[role], "state": state})
             shutil.copyfile(vae_cfgs[role], root / (stem + ".toml"))
             entry[f"{role}_vae"] = stem
-        state = _pack(parts["encoder"].state_dict(), half)
+        state = _pack(parts.encoder.state_dict(), half)
         entry["encoder"] = f"objects-{_digest(state)}"
         _save(root / (entry["encoder"] + ".pt"), {"format": FORMAT, "kind": "objects", "state": state})
         _save(root / (bridge_stem + ".pt"), {
-            "format": FORMAT, "kind": "bridge", "nets": _pack(parts["nets"].state_dict(), half),
-            "src_std": _pack(parts["src_std"].state_dict(), False), "tgt_std": _pack(parts["tgt_std"].state_dict(), False),
+            "format": FORMAT, "kind": "bridge", "nets": _pack(parts.nets.state_dict(), half),
+            "src_std": _pack(parts.src_std.state_dict(), False), "tgt_std": _pack(parts.tgt_std.state_dict(), False),
             "meta": {"object_global_dim": int(meta["object_global_dim"]), "object_local_dim": int(meta["object_local_dim"])}})
         save_config(cfg, root / (bridge_stem + ".toml"))
         return entry
@@ -394,8 +397,8 @@ def export_run(run: str | os.PathLike, folder: str | os.PathLike | None = None, 
         "probe": f"probe-{src}-{tgt}.npz" if probe else None, "probe_size": probe,
         "max_abs_diff": diff, "tolerance": tolerance, "run": _portable(run), "note": note,
         "exported": time.strftime("%Y-%m-%d %H:%M:%S"), "train_steps": summary.get("trainer", {}).get("step"),
-        "params": {"bridge": _numel(parts["nets"]), "source_vae": _numel(parts["src_vae"]),
-                   "target_vae": _numel(parts["tgt_vae"]), "encoder": _numel(parts["encoder"])},
+        "params": {"bridge": _numel(parts.nets), "source_vae": _numel(parts.src_vae),
+                   "target_vae": _numel(parts.tgt_vae), "encoder": _numel(parts.encoder)},
     })
     index["pairs"][key] = entry
     _write_index(root, index)

@@ -8,27 +8,30 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
 from g2g.translator import TranslationQuery, TranslationResult, Translator
 
+if TYPE_CHECKING:
+    from g2g.method.runs import TrainedParts
+
 
 class RandomLatentTranslator(Translator):
     """Dec_target(z), z ~ N(0, I) standardised: the target hand's prior, ignoring the source."""
 
-    def __init__(self, parts: dict[str, Any]) -> None:
-        super().__init__(parts["cfg"], parts["src_hand"], parts["tgt_hand"])
+    def __init__(self, parts: TrainedParts) -> None:
+        super().__init__(parts.cfg, parts.src_hand, parts.tgt_hand)
         self.parts = parts
 
     @torch.no_grad()
     def translate(self, query: TranslationQuery, num_samples: int = 1, generator: torch.Generator | None = None,
                   trajectory: bool = False) -> TranslationResult:
         def run() -> torch.Tensor:
-            std = self.parts["tgt_std"]
+            std = self.parts.tgt_std
             z = torch.randn(len(query) * num_samples, std.mean.shape[0], generator=generator, device=std.mean.device)
-            return self.parts["tgt_vae"].decode(std.inverse(z))
+            return self.parts.tgt_vae.decode(std.inverse(z))
 
         g, seconds = self.timed(run)
         return TranslationResult(g.reshape(len(query), num_samples, -1).cpu(), seconds)

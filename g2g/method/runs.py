@@ -18,16 +18,56 @@ import dataclasses
 import json
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
 from g2g.atomic import atomic_write_text
 from g2g.config import load_config, save_config
 
+if TYPE_CHECKING:
+    from g2g.bridge.diffusion import GaussianDiffusion
+    from g2g.data.loader import GraspDataset
+    from g2g.experiment import ExperimentConfig
+    from g2g.hands.model import HandModel
+    from g2g.method.coupling import LatentStandardiser
+    from g2g.models.object_encoder import ObjectEncoder
+    from g2g.models.vae import HandVAE
+    from g2g.ot import OTPlanner
+
 
 class RunError(ValueError):
     """A run folder that cannot be used (missing, unfinished, for other hands); the message names it."""
+
+
+@dataclasses.dataclass
+class TrainedParts:
+    """What a translator needs from a trained bridge or diffusion stage (a run folder or a pretrained package)."""
+
+    stage: str
+    """Which method trained the nets: ``"bridge"`` or ``"diffusion"``."""
+    cfg: ExperimentConfig
+    """The resolved config of the run that trained them."""
+    nets: torch.nn.Module
+    """The learned nets with EMA weights, in eval mode: BridgeNets (v_θ, s_θ) or the diffusion EpsNet."""
+    src_vae: HandVAE
+    """The frozen source-hand VAE (its encoder gives the source latents)."""
+    tgt_vae: HandVAE
+    """The frozen target-hand VAE (its decoder turns target latents into grasps)."""
+    src_hand: HandModel
+    """The source hand."""
+    tgt_hand: HandModel
+    """The target hand."""
+    src_std: LatentStandardiser
+    """Per-dimension standardiser of the source latents."""
+    tgt_std: LatentStandardiser
+    """Per-dimension standardiser of the target latents."""
+    encoder: ObjectEncoder
+    """The object encoder (pretrained, or trained jointly with the nets), in eval mode."""
+    entry: dict[str, Any] | None = None
+    """The pretrained package's index entry (its file stems) when loaded from a package, else None."""
+    diffusion: GaussianDiffusion | None = None
+    """The diffusion schedule, set by :func:`g2g.method.translators.translator_from_parts` for the diffusion stage."""
 
 
 # ----------------------------------------------------------------------------- small helpers
@@ -277,7 +317,39 @@ def _stage_inputs(cfg: Any, vae_dirs: dict[str, Path] | None, objects_dir: Path 
     return vae_dirs, objects_dir
 
 
-def _latent_module_parts(cfg: Any, vae_dirs: dict[str, Path], objects_dir: Path | None) -> dict[str, Any]:
+@dataclasses.dataclass
+class LatentStageInputs:
+    """What the bridge and the diffusion baseline both train from (built by :func:`_latent_module_parts`)."""
+
+    src_vae: HandVAE
+    """The frozen source-hand VAE."""
+    tgt_vae: HandVAE
+    """The frozen target-hand VAE."""
+    src_std: LatentStandardiser
+    """Source-latent standardiser, fitted on the training grasps (identity without ``standardise_latents``)."""
+    tgt_std: LatentStandardiser
+    """Target-latent standardiser, fitted on the training grasps (identity without ``standardise_latents``)."""
+    encoder: ObjectEncoder
+    """The object encoder (pretrained, or fresh for joint training)."""
+    dataset: GraspDataset
+    """The training (source, target) grasp pairs."""
+    val_dataset: GraspDataset | None
+    """The test-split pairs for validation, or None where the split cannot be loaded."""
+    planner: OTPlanner
+    """The minibatch OT planner that couples source and target grasps."""
+    cost_label: str
+    """The registered name of the OT cost (``[bridge.cost]``)."""
+    latent_cost: bool
+    """Whether the cost is Euclidean on latents (then the loader computes no grasp descriptors)."""
+    object_global_dim: int
+    """Width of the encoder's global object feature."""
+    object_local_dim: int
+    """Width of one local object token (centre + local feature)."""
+    hands: tuple[HandModel, HandModel]
+    """(source hand, target hand)."""
+
+
+def _latent_module_parts(cfg: Any, vae_dirs: dict[str, Path], objects_dir: Path | None) -> LatentStageInputs:
     """What the bridge and the diffusion baseline both train from (frozen VAEs, encoder, datasets, planner)."""
     from g2g.costs.euclidean import EuclideanCost
     from g2g.data.loader import GraspDataset
@@ -323,10 +395,11 @@ def _latent_module_parts(cfg: Any, vae_dirs: dict[str, Path], objects_dir: Path 
         stds.append(std)
     with torch.no_grad():
         probe = encoder(torch.as_tensor(objects.get(data.object_ids[0]).surface_samples(cfg.loader.object_points)[0])[None].float())
-    return dict(src_vae=src_vae, tgt_vae=tgt_vae, src_std=stds[0], tgt_std=stds[1], encoder=encoder, dataset=data,
-                val_dataset=val, planner=planner, cost_label=label, latent_cost=latent_cost,
-                object_global_dim=int(probe.global_.shape[-1]),
-                object_local_dim=int(probe.centres.shape[-1] + probe.local.shape[-1]), hands=(src_hand, tgt_hand))
+    return LatentStageInputs(src_vae=src_vae, tgt_vae=tgt_vae, src_std=stds[0], tgt_std=stds[1], encoder=encoder,
+                             dataset=data, val_dataset=val, planner=planner, cost_label=label, latent_cost=latent_cost,
+                             object_global_dim=int(probe.global_.shape[-1]),
+                             object_local_dim=int(probe.centres.shape[-1] + probe.local.shape[-1]),
+                             hands=(src_hand, tgt_hand))
 
 
 def make_bridge_nets(cfg: Any, object_global_dim: int, object_local_dim: int) -> torch.nn.Module:
@@ -363,25 +436,25 @@ def train_latent_stage(cfg: Any, stage: str, run_dir: str | Path | None = None,
     atomic_write_text(run_dir / "stage.json", json.dumps({
         "stage": stage, "vae_dirs": {k: str(Path(v).resolve()) for k, v in vae_dirs.items()},
         "objects_dir": str(Path(objects_dir).resolve()) if objects_dir else None,
-        "object_global_dim": parts["object_global_dim"], "object_local_dim": parts["object_local_dim"]}) + "\n")
-    common = dict(src_vae=parts["src_vae"], tgt_vae=parts["tgt_vae"], src_std=parts["src_std"], tgt_std=parts["tgt_std"],
-                  encoder=parts["encoder"], dataset=parts["dataset"], val_dataset=parts["val_dataset"],
-                  planner=parts["planner"], cost_label=parts["cost_label"], latent_cost=parts["latent_cost"],
+        "object_global_dim": parts.object_global_dim, "object_local_dim": parts.object_local_dim}) + "\n")
+    common = dict(src_vae=parts.src_vae, tgt_vae=parts.tgt_vae, src_std=parts.src_std, tgt_std=parts.tgt_std,
+                  encoder=parts.encoder, dataset=parts.dataset, val_dataset=parts.val_dataset,
+                  planner=parts.planner, cost_label=parts.cost_label, latent_cost=parts.latent_cost,
                   sigma=cfg.bridge.sigma, objects_per_step=cfg.train.objects_per_step, seed=cfg.seed,
                   train_encoder=cfg.object_encoder.pretrain == "joint", obs_cfg=cfg.loader.observation)
     with seeded_init(mix_seed(1, train_cfg.seed)):
         if stage == "bridge":
-            module = BridgeModule(nets=make_bridge_nets(cfg, parts["object_global_dim"], parts["object_local_dim"]),
+            module = BridgeModule(nets=make_bridge_nets(cfg, parts.object_global_dim, parts.object_local_dim),
                                   **common)
         else:
             from g2g.bridge.diffusion import GaussianDiffusion
 
-            module = DiffusionModule(eps_net=make_eps_net(cfg, parts["object_global_dim"], parts["object_local_dim"]),
+            module = DiffusionModule(eps_net=make_eps_net(cfg, parts.object_global_dim, parts.object_local_dim),
                                      diffusion=GaussianDiffusion(cfg.diffusion), **common)
     start = time.time()
     result = _trainer(train_cfg, run_dir).fit(module)
-    summary = {"stage": stage, "train_objects": len(parts["dataset"]), "seconds": time.time() - start,
-               "trainer": result, "ot": parts["planner"].stats.as_dict()}
+    summary = {"stage": stage, "train_objects": len(parts.dataset), "seconds": time.time() - start,
+               "trainer": result, "ot": parts.planner.stats.as_dict()}
     write_summary(run_dir, summary)
     return summary
 
@@ -406,7 +479,7 @@ def input_dirs(run_dir: str | Path) -> dict[str, Path | None]:
             "objects": portable(meta.get("objects_dir"))}
 
 
-def load_latent_stage(run_dir: str | Path, device: Any = "cpu") -> dict[str, Any]:
+def load_latent_stage(run_dir: str | Path, device: Any = "cpu") -> TrainedParts:
     """Everything inference needs from a bridge or diffusion folder: nets (EMA), VAEs, standardisers, encoder, config."""
     from g2g.method.coupling import LatentStandardiser
     from g2g.train.trainer import load_weights
@@ -428,6 +501,6 @@ def load_latent_stage(run_dir: str | Path, device: Any = "cpu") -> dict[str, Any
         std.load_state_dict({k.removeprefix(r + "."): v for k, v in state.items() if k.startswith(r + ".")})
     if cfg.object_encoder.pretrain == "joint":
         encoder.load_state_dict({k.removeprefix("encoder."): v for k, v in state.items() if k.startswith("encoder.")})
-    return dict(stage=stage, cfg=cfg, nets=nets.to(device).eval(), src_vae=src_vae, tgt_vae=tgt_vae,
-                src_hand=src_hand, tgt_hand=tgt_hand, src_std=stds["src_std"].to(device),
-                tgt_std=stds["tgt_std"].to(device), encoder=encoder.to(device).eval())
+    return TrainedParts(stage=stage, cfg=cfg, nets=nets.to(device).eval(), src_vae=src_vae, tgt_vae=tgt_vae,
+                        src_hand=src_hand, tgt_hand=tgt_hand, src_std=stds["src_std"].to(device),
+                        tgt_std=stds["tgt_std"].to(device), encoder=encoder.to(device).eval())

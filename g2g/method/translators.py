@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
 from g2g.method.coupling import encode_mean, object_condition
 from g2g.translator import TranslationQuery, TranslationResult, Translator
+
+if TYPE_CHECKING:
+    from g2g.method.runs import TrainedParts
 
 
 class _LatentTranslator(Translator):
@@ -16,8 +19,8 @@ class _LatentTranslator(Translator):
 
     learns = True
 
-    def __init__(self, parts: dict[str, Any], sampler: Any = None, device: Any = "cpu") -> None:
-        super().__init__(parts["cfg"], parts["src_hand"], parts["tgt_hand"])
+    def __init__(self, parts: TrainedParts, sampler: Any = None, device: Any = "cpu") -> None:
+        super().__init__(parts.cfg, parts.src_hand, parts.tgt_hand)
         self.parts = parts
         self.device = torch.device(device)
         self.sampler = sampler
@@ -38,14 +41,14 @@ class _LatentTranslator(Translator):
         anchors = obs.anchors.float().to(self.device).repeat_interleave(k, 0)
         objp = obs.object_points.float().to(self.device)
         if objp.shape[0] == 1 or _same(objp):  # one cloud for every grasp (the surface kind): encode it once
-            cond = object_condition(self.parts["encoder"], objp[:1], anchors)
+            cond = object_condition(self.parts.encoder, objp[:1], anchors)
         else:  # one cloud per observed grasp (depth views): repeat per sample
-            cond = object_condition(self.parts["encoder"], objp.repeat_interleave(k, 0), anchors)
+            cond = object_condition(self.parts.encoder, objp.repeat_interleave(k, 0), anchors)
         return pts, cond
 
     def _decode(self, z: torch.Tensor, obj: Any = None) -> torch.Tensor:
         """Target grasps of standardised latents; on ``obj`` with the VAE's object-aware head, when it has one."""
-        return self.parts["tgt_vae"].decode(self.parts["tgt_std"].inverse(z), obj)
+        return self.parts.tgt_vae.decode(self.parts.tgt_std.inverse(z), obj)
 
     def configure_guidance(self, guidance_cfg: Any, synth_cfg: Any) -> None:
         """Switch physics-guided sampling on (``guidance_cfg.steps > 0``) with the [data] energy weights."""
@@ -61,7 +64,7 @@ class _LatentTranslator(Translator):
 
         gcfg, synth = self.guidance
         if self._energy is None:
-            self._energy = ContactEnergy(self.parts["tgt_vae"].hand, synth, synth.w_pen, synth.w_dis, gcfg.num_contacts)
+            self._energy = ContactEnergy(self.parts.tgt_vae.hand, synth, synth.w_pen, synth.w_dis, gcfg.num_contacts)
         return {"guide": energy_gradient(lambda z: self._decode(z, obj), self._energy, obj),
                 "guide_steps": gcfg.steps, "guide_scale": gcfg.scale}
 
@@ -80,8 +83,8 @@ class BridgeTranslator(_LatentTranslator):
 
         def run() -> tuple[torch.Tensor, torch.Tensor | None]:
             pts, cond = self._condition(query, num_samples)
-            z0 = self.parts["src_std"](encode_mean(self.parts["src_vae"], pts)).repeat_interleave(num_samples, 0)
-            v_fn, s_fn = self.parts["nets"].drift_fns(cond)
+            z0 = self.parts.src_std(encode_mean(self.parts.src_vae, pts)).repeat_interleave(num_samples, 0)
+            v_fn, s_fn = self.parts.nets.drift_fns(cond)
             z1, traj = self.sampler.sample(v_fn, s_fn, z0, self.cfg.bridge.sigma, generator=generator, trajectory=trajectory,
                                            **self._guide(query.obj))
             g = self._decode(z1, query.obj)
@@ -104,12 +107,12 @@ class DiffusionTranslator(_LatentTranslator):
     def translate(self, query: TranslationQuery, num_samples: int = 1, generator: torch.Generator | None = None,
                   trajectory: bool = False) -> TranslationResult:
         self._check(query)
-        diffusion = self.parts["diffusion"]
+        diffusion = self.parts.diffusion
 
         def run() -> tuple[torch.Tensor, torch.Tensor | None]:
             _, cond = self._condition(query, num_samples)
             n = len(query) * num_samples
-            nets = self.parts["nets"]
+            nets = self.parts.nets
             z1, traj = diffusion.sample(lambda t, x: nets(t, x, cond), (n, self.cfg.vae.latent_dim), generator,
                                         trajectory=trajectory, device=self.device)
             g = self._decode(z1, query.obj)
@@ -130,15 +133,15 @@ def load_translator(run_dir: str | Path, device: Any = "cpu", steps: int | None 
     return translator_from_parts(load_latent_stage(run_dir, device), device, steps=steps, sampler_cfg=sampler_cfg)
 
 
-def translator_from_parts(parts: dict[str, Any], device: Any = "cpu", steps: int | None = None,
+def translator_from_parts(parts: TrainedParts, device: Any = "cpu", steps: int | None = None,
                           sampler_cfg: Any = None) -> Translator:
     """A translator from loaded parts (:func:`g2g.method.runs.load_latent_stage` or a pretrained package)."""
     import dataclasses
 
     from g2g import registry
 
-    cfg = parts["cfg"]
-    if parts["stage"] == "bridge":
+    cfg = parts.cfg
+    if parts.stage == "bridge":
         scfg = sampler_cfg or cfg.bridge.sampler
         if steps is not None:
             scfg = dataclasses.replace(scfg, steps=int(steps))
@@ -146,5 +149,5 @@ def translator_from_parts(parts: dict[str, Any], device: Any = "cpu", steps: int
     from g2g.bridge.diffusion import GaussianDiffusion
 
     dcfg = cfg.diffusion if steps is None else dataclasses.replace(cfg.diffusion, steps=int(steps))
-    parts["diffusion"] = GaussianDiffusion(dcfg)
+    parts.diffusion = GaussianDiffusion(dcfg)
     return DiffusionTranslator(parts, None, device)

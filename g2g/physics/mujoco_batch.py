@@ -21,8 +21,9 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
-from g2g.physics.config import DIRECTIONS, PhysicsTestConfig
+from g2g.physics.config import PhysicsTestConfig
 from g2g.physics.hand_frame import HandFrameScene, build_scene, relative_angle
+from g2g.physics.mujoco_engine import finish_reason, push_outcome
 from g2g.physics.record import PhysicsRecord
 
 __all__ = ["Worlds", "CpuWorlds", "BufferOverflow", "run_batch", "judge_batched", "simulate_prepared"]
@@ -170,16 +171,9 @@ def run_batch(worlds: Worlds, scene: HandFrameScene, qpos: np.ndarray, ctrl: np.
             r["reason"] = "flung"
             continue
         for k in range(6):
-            d = float(disp[i, k])
-            r["displacement"][k] = d
-            if not d <= cfg.threshold:
-                r["reason"] = f"moved_{DIRECTIONS[k]}" if math.isfinite(d) else "unstable_nan"
-                if cfg.early_stop:
-                    break
-        if not r["reason"]:
-            r["reason"] = "ok"
-        elif r["reason"].startswith("moved_") and r["num_contacts"] == 0:
-            r["reason"] = "no_contact"
+            if push_outcome(r, k, float(disp[i, k]), cfg):
+                break
+        finish_reason(r)
     return runs
 
 

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from g2g.frames import rpy_to_matrix
-from g2g.physics.config import PhysicsTestConfig
+from g2g.physics.config import DIRECTIONS, PhysicsTestConfig
 from g2g.physics.record import PhysicsRecord
 
 __all__ = ["run_mujoco_test", "hand_mjcf", "scene_xml"]
@@ -219,7 +219,6 @@ def _run_one(model_xml: str, joint_names: list[str], grasp_joints: list[str], q_
     state = np.zeros(mujoco.mj_stateSize(m, spec))
     mujoco.mj_getState(m, d, state, spec)
     dirs = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
-    from g2g.physics.config import DIRECTIONS
 
     for k, dv in enumerate(dirs):
         mujoco.mj_setState(m, d, state, spec)
@@ -229,17 +228,28 @@ def _run_one(model_xml: str, joint_names: list[str], grasp_joints: list[str], q_
             step(dv * mass * cfg.push_accel)
             if cfg.early_stop and s % 10 == 0 and not np.linalg.norm(d.qpos[pa:pa + 3] - start) <= cfg.threshold:
                 break
-        disp = float(np.linalg.norm(d.qpos[pa:pa + 3] - start))
-        r["displacement"][k] = disp
-        if not disp <= cfg.threshold:
-            r["reason"] = f"moved_{DIRECTIONS[k]}" if math.isfinite(disp) else "unstable_nan"
-            if cfg.early_stop:
-                break
+        if push_outcome(r, k, float(np.linalg.norm(d.qpos[pa:pa + 3] - start)), cfg):
+            break
+    finish_reason(r)
+    return r
+
+
+def push_outcome(r: dict, k: int, disp: float, cfg: PhysicsTestConfig) -> bool:
+    """Record push ``k``'s displacement in the run ``r``; a push past the threshold fails the run. Returns whether
+    the remaining pushes are skipped (early stop). Shared by the per-grasp and the batched MuJoCo protocols."""
+    r["displacement"][k] = disp
+    if not disp <= cfg.threshold:
+        r["reason"] = f"moved_{DIRECTIONS[k]}" if math.isfinite(disp) else "unstable_nan"
+        return cfg.early_stop
+    return False
+
+
+def finish_reason(r: dict) -> None:
+    """A run with no failure is 'ok'; a push failure with no hand-object contact after settling is 'no_contact'."""
     if not r["reason"]:
         r["reason"] = "ok"
     elif r["reason"].startswith("moved_") and r["num_contacts"] == 0:
         r["reason"] = "no_contact"
-    return r
 
 
 def run_mujoco_test(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig | None = None) -> list[PhysicsRecord]:

@@ -10,9 +10,12 @@ as far as these stages read it: data -> {"root": data root}; translate -> {"tran
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from g2g.stage_keys import STAGES
+
+if TYPE_CHECKING:
+    from g2g.experiment import ExperimentConfig
 
 
 def _hand_name(hand: Any) -> str:
@@ -21,7 +24,7 @@ def _hand_name(hand: Any) -> str:
     return str(getattr(hand, "name", hand))
 
 
-def data_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def data_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Synthesise (or finish: synthesis resumes per pair) this hand's grasps in cfg.data.root."""
     from g2g.data.synth import synthesize
 
@@ -33,13 +36,13 @@ def data_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> 
     return {"root": str(root), "hand": hand, "pairs": summary.get("pairs")}
 
 
-def _eval_cfg(cfg: Any) -> Any:
+def _eval_cfg(cfg: ExperimentConfig) -> Any:
     from g2g.eval.config import EvalConfig
 
     return getattr(cfg, "eval", None) or EvalConfig()
 
 
-def eval_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def eval_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Score the translate stage's translations; metrics.json + records.jsonl in the stage folder."""
     from g2g.eval.evaluate import evaluate, read_translations, write_outputs
     from g2g.objects import load_object_set
@@ -50,7 +53,7 @@ def eval_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> 
     return write_outputs(result, stage_dir, records=ecfg.records)
 
 
-def oracle_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def oracle_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Score the target hand's own dataset grasps on the evaluation objects, the same way."""
     from g2g.eval.evaluate import evaluate, evaluation_objects, oracle_translations, write_outputs
     from g2g.objects import load_object_set

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
-from typing import Any, Iterable
+from typing import TYPE_CHECKING, Any, Iterable
 
 import torch
 
 from g2g.bridge.sf2m import sf2m_loss, sf2m_targets
 from g2g.method.coupling import LatentBank, LatentStandardiser, couple_from_bank, draw_objects, draw_picks, step_rng
 from g2g.train.module import TrainModule
+
+if TYPE_CHECKING:
+    from g2g.data.config import ObservationConfig
 
 
 class BridgeNets(torch.nn.Module):
@@ -66,7 +69,7 @@ class BridgeModule(TrainModule):
     def __init__(self, nets: BridgeNets, src_vae: torch.nn.Module, tgt_vae: torch.nn.Module,
                  src_std: LatentStandardiser, tgt_std: LatentStandardiser, encoder: torch.nn.Module,
                  dataset: Any, val_dataset: Any, planner: Any, cost_label: str, latent_cost: bool, sigma: float,
-                 objects_per_step: int, seed: int = 0, train_encoder: bool = False, obs_cfg: Any = None) -> None:
+                 objects_per_step: int, seed: int = 0, train_encoder: bool = False, obs_cfg: ObservationConfig | None = None) -> None:
         super().__init__()
         self.nets = nets
         self.src_vae, self.tgt_vae, self.encoder = src_vae, tgt_vae, encoder

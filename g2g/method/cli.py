@@ -22,12 +22,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
 from g2g.atomic import atomic_path
+
+if TYPE_CHECKING:
+    from g2g.experiment import ExperimentConfig
 
 STAGES = ("vae", "objects", "bridge", "diffusion")
 MAX_GRASPS = 1_000_000
@@ -38,7 +41,7 @@ class TranslateError(ValueError):
     """Bad input to ``g2g translate``; one line naming the file, key or argument."""
 
 
-def train_command(cfg: Any, stage: str, role: str = "both") -> int:
+def train_command(cfg: ExperimentConfig, stage: str, role: str = "both") -> int:
     """Train one stage (resuming a finished or interrupted one); print its summary."""
     from g2g.method import runs
 
@@ -71,7 +74,7 @@ def find_stage_dir(run: str | Path) -> Path:
     raise TranslateError(f"--run {run}: no trained bridge or diffusion model there (expected {run}/bridge/stage.json)")
 
 
-def read_observation(path: str | Path, cfg: Any, source_hand: str) -> dict[str, Any]:
+def read_observation(path: str | Path, cfg: ExperimentConfig, source_hand: str) -> dict[str, Any]:
     """Load and check an observation file against the run's expectations."""
     path = Path(path)
     if not path.exists():
@@ -248,7 +251,7 @@ def _observed_hand(obs_path: str | Path) -> str:
         raise TranslateError(f"--obs {path}: not a readable .npz observation file ({type(err).__name__})") from None
 
 
-def _observed_object(obs: dict[str, Any], cfg: Any, obs_path: str | Path, needed: bool) -> tuple[Any, Any]:
+def _observed_object(obs: dict[str, Any], cfg: ExperimentConfig, obs_path: str | Path, needed: bool) -> tuple[Any, Any]:
     """(object set, GraspObject) of the observation's object_id: the file's object_set, else the model's set."""
     if not obs["object_id"]:
         return None, None
@@ -281,7 +284,7 @@ def _write_rerun(rrd: Path, out: Path, obs: dict[str, Any], result: Any, transla
     print(f"rerun recording -> {rrd} (open it with `rerun {rrd}` or `g2g view {rrd}`)")
 
 
-def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: str | None = None, cfg: Any = None,
+def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: str | None = None, cfg: ExperimentConfig | None = None,
                     pretrained_target: str | None = None, pretrained_dir: str | Path | None = None) -> int:
     """Write an observation file of some stored grasps (``g2g data observe``).
 

@@ -9,12 +9,15 @@ with samples from the contact-cost OT, conditioned on the source contacts).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
 from g2g.costs import index_descriptor
+
+if TYPE_CHECKING:
+    from g2g.data.config import ObservationConfig
 
 __all__ = ["LatentStandardiser", "LatentPairs", "LatentBank", "BankPick", "encode_mean", "encode_params_mean", "target_latent", "object_condition",
            "couple_from_bank", "draw_objects", "draw_picks", "step_rng"]
@@ -113,7 +116,7 @@ class LatentBank:
     dataset (the rows its descriptors are indexed by).
     """
 
-    def __init__(self, dataset: Any, encoders: dict[str, tuple[torch.nn.Module, LatentStandardiser]], obs_cfg: Any,
+    def __init__(self, dataset: Any, encoders: dict[str, tuple[torch.nn.Module, LatentStandardiser]], obs_cfg: ObservationConfig,
                  seed: int = 0) -> None:
         """The target hand's latents come from its grasps' parameters when its VAE encodes them (latent_from =
         'params'); the source hand's always from the observation, as at test time."""

@@ -9,15 +9,18 @@ candidates nearest the surface, chosen afresh for each call and held fixed withi
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
+
+if TYPE_CHECKING:
+    from g2g.data.config import SynthConfig
 
 
 class ContactEnergy:
     """w_pen E_pen + w_dis E_dis of grasps of ``hand``; one energy context per (object, device), made once."""
 
-    def __init__(self, hand: Any, synth_cfg: Any, w_pen: float, w_dis: float, num_contacts: int) -> None:
+    def __init__(self, hand: Any, synth_cfg: SynthConfig, w_pen: float, w_dis: float, num_contacts: int) -> None:
         self.hand, self.synth_cfg = hand, synth_cfg
         self.w_pen, self.w_dis, self.num_contacts = float(w_pen), float(w_dis), int(num_contacts)
         self._ctx: dict[tuple[str, str], Any] = {}

@@ -12,10 +12,14 @@ one. Each grasp keeps its lowest-energy iterate, so refinement never raises a gr
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from g2g.experiment import RefineConfig  # noqa: F401  (the config lives in the config tree)
+
+if TYPE_CHECKING:
+    from g2g.data.config import SynthConfig
+    from g2g.experiment import ExperimentConfig
 
 
 def nearest_contacts(hand: Any, obj: Any, g: torch.Tensor, k: int) -> torch.Tensor:
@@ -26,7 +30,7 @@ def nearest_contacts(hand: Any, obj: Any, g: torch.Tensor, k: int) -> torch.Tens
     return dist.topk(min(k, dist.shape[1]), dim=1, largest=False).indices
 
 
-def refine_grasps(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth_cfg: Any,
+def refine_grasps(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth_cfg: SynthConfig,
                   device: Any = "cpu") -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """(refined grasps (B, 9+dof) on the CPU, {'before', 'after'}: (B,) total energies).
 
@@ -62,7 +66,7 @@ def refine_grasps(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth
     return best_g.cpu(), {"before": first_e.cpu(), "after": best_e.cpu()}
 
 
-def refine_timed(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth_cfg: Any,
+def refine_timed(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth_cfg: SynthConfig,
                  device: Any = "cpu") -> tuple[torch.Tensor, float]:
     """(grasps of any leading shape (..., P) refined, as one batch, in that shape; the wall-clock seconds)."""
     import time
@@ -72,7 +76,7 @@ def refine_timed(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth_
     return flat.reshape(g.shape), time.perf_counter() - start
 
 
-def refine_translation(result: Any, hand: Any, obj: Any, cfg: RefineConfig, synth_cfg: Any,
+def refine_translation(result: Any, hand: Any, obj: Any, cfg: RefineConfig, synth_cfg: SynthConfig,
                        device: Any = "cpu") -> Any:
     """A :class:`g2g.translator.TranslationResult` with its (B, K, P) grasps refined; the refinement's
     wall-clock time is added to its seconds (what a user waits for is translation and refinement)."""
@@ -86,7 +90,7 @@ class RefineError(ValueError):
     """Bad input to `g2g refine` (the message names the file, key or argument)."""
 
 
-def refine_command(cfg: Any, source: Any, out: Any, steps: int | None = None, device: str = "cpu") -> int:
+def refine_command(cfg: ExperimentConfig, source: Any, out: Any, steps: int | None = None, device: str = "cpu") -> int:
     """`g2g refine`: refine stored translations (a run folder's translations/ or a translations folder) into
     OUT/translations/, one file per object, atomically and resumably, and write OUT/config.toml so that
     `g2g eval --run OUT` judges them as the run was judged. Any translator's output, including the baselines'

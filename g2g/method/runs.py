@@ -80,7 +80,7 @@ def build_hand(hand_cfg: Any, device: Any = "cpu") -> Any:
     return load_hand(getattr(hand_cfg, "spec_path", "") or hand_cfg.name, device=device, config=hand_cfg)
 
 
-def stage_dir(cfg: Any, stage: str, hand: str | None = None) -> Path:
+def stage_dir(cfg: ExperimentConfig, stage: str, hand: str | None = None) -> Path:
     """Default folder of a stage under ``cfg.output_dir``."""
     return Path(cfg.output_dir) / (f"vae-{hand}" if stage == "vae" else stage)
 
@@ -129,7 +129,7 @@ def _trainer(train_cfg: Any, run_dir: Path) -> Any:
     return Trainer(train_cfg, run_dir)
 
 
-def _objects(cfg: Any) -> Any:
+def _objects(cfg: ExperimentConfig) -> Any:
     from g2g.objects import load_object_set
 
     return load_object_set(cfg.objects)
@@ -143,7 +143,7 @@ _RUNTIME_KEYS = ("steps", "device", "precision", "compile", "log_every", "val_ev
 _SPEC_OF = {"vae": "vae", "objects": "object_encoder", "bridge": "fit_bridge", "diffusion": "fit_diffusion"}
 
 
-def _stage_view(cfg: Any, stage: str, role: str | None) -> dict[str, Any]:
+def _stage_view(cfg: ExperimentConfig, stage: str, role: str | None) -> dict[str, Any]:
     """What determines a stage folder's weights, flattened to dotted keys (the sweep's stage view, without the
     data root and the run-time trainer fields)."""
     from g2g.config import to_dict
@@ -168,7 +168,7 @@ def _stage_view(cfg: Any, stage: str, role: str | None) -> dict[str, Any]:
     return {k: v for k, v in flat.items() if k not in skip}
 
 
-def claim_stage_dir(cfg: Any, stage: str, run_dir: Path, role: str | None = None) -> None:
+def claim_stage_dir(cfg: ExperimentConfig, stage: str, run_dir: Path, role: str | None = None) -> None:
     """Write ``cfg`` as the folder's config.toml, unless the folder already holds weights trained with a config
     that differs where it matters: then RunError ("made with a different config: ...") and nothing is touched."""
     from g2g.config import ConfigError
@@ -195,13 +195,13 @@ def claim_stage_dir(cfg: Any, stage: str, run_dir: Path, role: str | None = None
 # ----------------------------------------------------------------------------- VAE
 
 
-def make_vae(cfg: Any, hand: Any) -> torch.nn.Module:
+def make_vae(cfg: ExperimentConfig, hand: Any) -> torch.nn.Module:
     from g2g.models.vae import HandVAE
 
     return HandVAE(cfg.vae, hand)
 
 
-def train_vae(cfg: Any, role: str, run_dir: str | Path | None = None) -> dict[str, Any]:
+def train_vae(cfg: ExperimentConfig, role: str, run_dir: str | Path | None = None) -> dict[str, Any]:
     """Train the VAE of ``cfg.source_hand`` (role 'source') or ``cfg.target_hand`` ('target'); resumable."""
     from g2g.method.grasp_pool import HandGraspPool
     from g2g.method.vae_stage import VAEModule
@@ -268,7 +268,7 @@ def load_vae(run_dir: str | Path, device: Any = "cpu") -> tuple[torch.nn.Module,
 # ----------------------------------------------------------------------------- object encoder
 
 
-def train_objects(cfg: Any, run_dir: str | Path | None = None) -> dict[str, Any]:
+def train_objects(cfg: ExperimentConfig, run_dir: str | Path | None = None) -> dict[str, Any]:
     """Pretrain the object encoder by autoencoding the training objects; resumable."""
     from g2g.method.objects_stage import ObjectAEModule, ObjectCloudPool
     from g2g.models.object_encoder import ObjectAutoencoder
@@ -290,7 +290,7 @@ def train_objects(cfg: Any, run_dir: str | Path | None = None) -> dict[str, Any]
     return summary
 
 
-def load_object_encoder(run_dir: str | Path | None, cfg: Any, device: Any = "cpu") -> torch.nn.Module:
+def load_object_encoder(run_dir: str | Path | None, cfg: ExperimentConfig, device: Any = "cpu") -> torch.nn.Module:
     """The pretrained encoder from an objects folder (EMA weights), or a fresh one when ``run_dir`` is None."""
     from g2g.models.object_encoder import ObjectAutoencoder
 
@@ -307,7 +307,7 @@ def load_object_encoder(run_dir: str | Path | None, cfg: Any, device: Any = "cpu
 # ----------------------------------------------------------------------------- bridge / diffusion
 
 
-def _stage_inputs(cfg: Any, vae_dirs: dict[str, Path] | None, objects_dir: Path | None) -> tuple[dict[str, Path], Path | None]:
+def _stage_inputs(cfg: ExperimentConfig, vae_dirs: dict[str, Path] | None, objects_dir: Path | None) -> tuple[dict[str, Path], Path | None]:
     src, tgt = cfg.source_hand.name, cfg.target_hand.name
     vae_dirs = dict(vae_dirs or {})
     vae_dirs.setdefault("source", stage_dir(cfg, "vae", Path(src).stem))
@@ -349,7 +349,7 @@ class LatentStageInputs:
     """(source hand, target hand)."""
 
 
-def _latent_module_parts(cfg: Any, vae_dirs: dict[str, Path], objects_dir: Path | None) -> LatentStageInputs:
+def _latent_module_parts(cfg: ExperimentConfig, vae_dirs: dict[str, Path], objects_dir: Path | None) -> LatentStageInputs:
     """What the bridge and the diffusion baseline both train from (frozen VAEs, encoder, datasets, planner)."""
     from g2g.costs.euclidean import EuclideanCost
     from g2g.data.loader import GraspDataset
@@ -402,21 +402,21 @@ def _latent_module_parts(cfg: Any, vae_dirs: dict[str, Path], objects_dir: Path 
                              hands=(src_hand, tgt_hand))
 
 
-def make_bridge_nets(cfg: Any, object_global_dim: int, object_local_dim: int) -> torch.nn.Module:
+def make_bridge_nets(cfg: ExperimentConfig, object_global_dim: int, object_local_dim: int) -> torch.nn.Module:
     from g2g.method.bridge_stage import BridgeNets
 
     return BridgeNets(cfg.bridge.backbone, cfg.vae.latent_dim, object_global_dim, object_local_dim,
                       cfg.loader.observation.num_anchors, cfg.bridge.shared_trunk)
 
 
-def make_eps_net(cfg: Any, object_global_dim: int, object_local_dim: int) -> torch.nn.Module:
+def make_eps_net(cfg: ExperimentConfig, object_global_dim: int, object_local_dim: int) -> torch.nn.Module:
     from g2g.method.diffusion_stage import EpsNet
 
     return EpsNet(cfg.diffusion.backbone, cfg.vae.latent_dim, object_global_dim, object_local_dim,
                   cfg.loader.observation.num_anchors)
 
 
-def train_latent_stage(cfg: Any, stage: str, run_dir: str | Path | None = None,
+def train_latent_stage(cfg: ExperimentConfig, stage: str, run_dir: str | Path | None = None,
                        vae_dirs: dict[str, Path] | None = None, objects_dir: Path | None = None) -> dict[str, Any]:
     """Train the bridge (``stage='bridge'``) or the diffusion baseline (``'diffusion'``); resumable."""
     from g2g.method.bridge_stage import BridgeModule

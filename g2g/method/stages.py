@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -15,13 +15,16 @@ import torch
 from g2g.atomic import atomic_write_text
 from g2g.stage_keys import STAGES
 
+if TYPE_CHECKING:
+    from g2g.experiment import ExperimentConfig
 
-def _with_data_root(cfg: Any, inputs: dict[str, dict[str, Any]], role: str) -> Any:
+
+def _with_data_root(cfg: ExperimentConfig, inputs: dict[str, dict[str, Any]], role: str) -> Any:
     root = inputs.get(role, {}).get("root")
     return dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, root=root)) if root else cfg
 
 
-def vae_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def vae_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     from g2g.method.runs import train_vae
 
     role = "source" if inputs["stage"]["role"] == "vae_source" else "target"
@@ -30,7 +33,7 @@ def vae_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> d
     return {"vae_dir": str(stage_dir), "hand": summary["hand"], "val": summary.get("val", {})}
 
 
-def vae_eval_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def vae_eval_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Table 6: held-out reconstruction error of the target hand's VAE (from its EMA weights)."""
     from g2g.method.runs import read_summary
 
@@ -44,7 +47,7 @@ def vae_eval_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]])
     return {"metrics": metrics}
 
 
-def object_encoder_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def object_encoder_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     from g2g.method.runs import train_objects
 
     if cfg.object_encoder.pretrain == "joint":
@@ -53,7 +56,7 @@ def object_encoder_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, 
     return {"objects_dir": str(stage_dir)}
 
 
-def _fit(kind: str, cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def _fit(kind: str, cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     from g2g.method.runs import train_latent_stage
 
     cfg = _with_data_root(cfg, inputs, "data_source")
@@ -63,20 +66,20 @@ def _fit(kind: str, cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]
     return {"model_dir": str(stage_dir)}
 
 
-def fit_bridge_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def fit_bridge_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return _fit("bridge", cfg, stage_dir, inputs)
 
 
-def fit_diffusion_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def fit_diffusion_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return _fit("diffusion", cfg, stage_dir, inputs)
 
 
-def fit_baseline_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def fit_baseline_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Baselines that learn (crossdex) fit here; the others have nothing to fit."""
     return {"baseline": cfg.baseline.name, "fit_dir": str(stage_dir)}
 
 
-def make_translator(cfg: Any, inputs: dict[str, dict[str, Any]]) -> Any:
+def make_translator(cfg: ExperimentConfig, inputs: dict[str, dict[str, Any]]) -> Any:
     """The run's translator: the trained bridge/diffusion of the fit stage, or the configured baseline."""
     from g2g import registry
     from g2g.method.runs import build_hand
@@ -99,7 +102,7 @@ def make_translator(cfg: Any, inputs: dict[str, dict[str, Any]]) -> Any:
     return tr
 
 
-def translate_stage(cfg: Any, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def translate_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Translate the evaluation split's selected source grasps; one translations file per object."""
     from g2g.data.observe import observe
     from g2g.eval.evaluate import ObjectTranslations, evaluation_objects, select_source_grasps, write_translations

@@ -11,6 +11,7 @@ from g2g.method.coupling import encode_mean, object_condition
 from g2g.translator import TranslationQuery, TranslationResult, Translator
 
 if TYPE_CHECKING:
+    from g2g.data.config import SynthConfig
     from g2g.method.runs import TrainedParts
 
 
@@ -50,7 +51,7 @@ class _LatentTranslator(Translator):
         """Target grasps of standardised latents; on ``obj`` with the VAE's object-aware head, when it has one."""
         return self.parts.tgt_vae.decode(self.parts.tgt_std.inverse(z), obj)
 
-    def configure_guidance(self, guidance_cfg: Any, synth_cfg: Any) -> None:
+    def configure_guidance(self, guidance_cfg: Any, synth_cfg: SynthConfig) -> None:
         """Switch physics-guided sampling on (``guidance_cfg.steps > 0``) with the [data] energy weights."""
         self.guidance = (guidance_cfg, synth_cfg) if guidance_cfg.steps > 0 else None
         self._energy = None

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Iterable
+from typing import TYPE_CHECKING, Any, Iterable
 
 import numpy as np
 import torch
@@ -10,6 +10,9 @@ import torch
 from g2g.data.config import ObservationConfig
 from g2g.method.grasp_pool import HandGraspPool, SurfaceDraw
 from g2g.train.module import TrainModule
+
+if TYPE_CHECKING:
+    from g2g.data.config import SynthConfig
 
 
 def grasp_errors(g_hat: torch.Tensor, g: torch.Tensor) -> dict[str, float]:
@@ -40,7 +43,7 @@ class VAEModule(TrainModule):
 
     def __init__(self, vae: torch.nn.Module, train_pool: HandGraspPool, val_pool: HandGraspPool | None,
                  obs_cfg: ObservationConfig, batch_size: int, seed: int = 0, val_size: int = 256,
-                 rotate: bool = False, synth_cfg: Any = None) -> None:
+                 rotate: bool = False, synth_cfg: SynthConfig | None = None) -> None:
         super().__init__()
         self.vae = vae
         self.train_pool, self.val_pool = train_pool, val_pool

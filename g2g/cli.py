@@ -113,6 +113,7 @@ def cmd_hands_init(args: argparse.Namespace) -> int:
 
     from g2g.hands.init import parse_closing, parse_palm_frame
 
+    check_output(args.out, "--out")  # a folder given for the spec file, or one that cannot be written
     draft = write_draft(args.urdf, args.out, name=args.name, force=args.force,
                         closing=parse_closing(args.closing), palm_frame=parse_palm_frame(args.palm_frame))
     print(format_link_frames(draft))
@@ -212,6 +213,7 @@ def cmd_data_synth(args: argparse.Namespace) -> int:
         cfg.data.hands = list(args.hands)
     if _maybe_print_config(args, cfg):
         return 0
+    check_output(cfg.data.root, "--out" if args.out is not None else "data.root", folder=True)  # before any pair
     code = synth_command(cfg.data, resume=not args.no_resume, objects=cfg.objects, physics_config=cfg.physics,
                          shard=shard)
     if code in (0, 1):  # the data root now holds what this config made

@@ -534,3 +534,22 @@ def test_spec_path_of_another_hand_than_the_name_is_an_error(tmp_path, capsys):
     conf.write_text(f'[target_hand]\nname = "allegro"\nspec_path = "{spec}"\n')
     err = one_line_error(capsys, main(["config", "-c", str(conf)]), "'shadow'")
     assert "'allegro'" in err
+
+
+def test_data_synth_and_hands_init_check_their_output_first(tmp_path, capsys, monkeypatch):
+    """`data synth --out FILE` and `hands init --out FOLDER` stop in one line before any work (issue 33, item 4)."""
+    import g2g.data.cli as data_cli
+    import g2g.hands.init as hands_init
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the work ran before the output path was checked")
+
+    monkeypatch.setattr(data_cli, "synth_command", no_work)
+    monkeypatch.setattr(hands_init, "write_draft", no_work)
+    existing_file, existing_dir = tmp_path / "exists.txt", tmp_path / "exists"
+    existing_file.write_text("keep me")
+    existing_dir.mkdir()
+    one_line_error(capsys, main(["data", "synth", "--out", str(existing_file)]), "is a file; expected a folder")
+    urdf = Path(__file__).resolve().parent / "fixtures" / "hands" / "mimic_hand.urdf"
+    one_line_error(capsys, main(["hands", "init", str(urdf), "--out", str(existing_dir)]), "is a folder")
+    assert existing_file.read_text() == "keep me" and not any(existing_dir.iterdir())

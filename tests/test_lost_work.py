@@ -553,3 +553,12 @@ def test_data_synth_and_hands_init_check_their_output_first(tmp_path, capsys, mo
     urdf = Path(__file__).resolve().parent / "fixtures" / "hands" / "mimic_hand.urdf"
     one_line_error(capsys, main(["hands", "init", str(urdf), "--out", str(existing_dir)]), "is a folder")
     assert existing_file.read_text() == "keep me" and not any(existing_dir.iterdir())
+
+
+def test_bench_checks_its_output_first(tmp_path, capsys, monkeypatch):
+    def no_work(*args, **kwargs):
+        raise AssertionError("the benchmark ran before the output path was checked")
+
+    monkeypatch.setattr("g2g.bench.run_benchmark", no_work)
+    (tmp_path / "d").mkdir()
+    one_line_error(capsys, main(["bench", "iou6", "--out", str(tmp_path / "d")]), "is a folder")

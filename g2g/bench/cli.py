@@ -72,6 +72,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
         del rest[i:i + 2]
     if rest[:1] == ["--"]:
         rest = rest[1:]
+    if out is not None:  # before the benchmark runs (minutes): a result that cannot be written is lost
+        from g2g.outputs import OutputPathError, check_output
+
+        try:
+            check_output(out, "--out")
+        except OutputPathError as err:
+            print(f"g2g bench: error: {err}", file=sys.stderr)
+            return EXIT_USAGE
     try:
         result = run_benchmark(args.name, rest, quiet=json_out)
     except SystemExit as err:  # the benchmark's own argparse: usage errors exit 2, --help exits 0

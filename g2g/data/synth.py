@@ -14,7 +14,7 @@ import os
 import time
 import zlib
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 import torch
@@ -37,6 +37,9 @@ from g2g.physics.record import valid_verdicts
 
 
 from g2g.runtime import cpu_count as _cpu_count, resolve_device  # noqa: E402  (one place for both)
+
+if TYPE_CHECKING:
+    from g2g.physics.config import PhysicsTestConfig
 
 
 PHYSICS_CHUNK = 64
@@ -179,7 +182,7 @@ def default_objects() -> Any:
     return make_component_config("object_set", "procedural")
 
 
-def dataset_tables(cfg: SynthConfig, objects: Any, pcfg: Any) -> dict[str, Any]:
+def dataset_tables(cfg: SynthConfig, objects: Any, pcfg: PhysicsTestConfig) -> dict[str, Any]:
     """Everything that decides a dataset, as TOML tables: [data], [objects] (whole set config), [physics]."""
     from g2g.config import to_dict
     from g2g.objects import object_set_table
@@ -187,7 +190,7 @@ def dataset_tables(cfg: SynthConfig, objects: Any, pcfg: Any) -> dict[str, Any]:
     return {"data": to_dict(cfg), "objects": object_set_table(objects), "physics": to_dict(pcfg)}
 
 
-def digested_tables(cfg: SynthConfig, objects: Any, pcfg: Any) -> dict[str, Any]:
+def digested_tables(cfg: SynthConfig, objects: Any, pcfg: PhysicsTestConfig) -> dict[str, Any]:
     """The dataset tables without the fields that do not decide a root's content (g2g.relevance)."""
     from g2g.physics.config import PhysicsTestConfig
     from g2g.relevance import content_tree
@@ -197,7 +200,7 @@ def digested_tables(cfg: SynthConfig, objects: Any, pcfg: Any) -> dict[str, Any]
             "physics": content_tree(PhysicsTestConfig, tables["physics"])}
 
 
-def dataset_digest(cfg: SynthConfig, objects: Any, pcfg: Any) -> str:
+def dataset_digest(cfg: SynthConfig, objects: Any, pcfg: PhysicsTestConfig) -> str:
     """Short hash of what a data root holds: the synth fields that matter, the object set, the physics test."""
     import hashlib
     import json
@@ -206,7 +209,7 @@ def dataset_digest(cfg: SynthConfig, objects: Any, pcfg: Any) -> str:
     return hashlib.sha1(json.dumps(tables, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
 
-def physics_test(hand: Any, obj: Any, g: torch.Tensor, pcfg: Any) -> list[Any]:
+def physics_test(hand: Any, obj: Any, g: torch.Tensor, pcfg: PhysicsTestConfig) -> list[Any]:
     """Judge grasps g (N, 9+dof) with the dataset's physics config (g2g.physics.judging)."""
     from g2g.physics.judging import judge
 
@@ -334,7 +337,7 @@ def _read_root_tables(path: Path) -> tuple[SynthConfig, Any, Any]:
             from_dict(PhysicsTestConfig, raw.get("physics", {}), str(path), "physics"))
 
 
-def _check_root_config(out_dir: Path, cfg: SynthConfig, objects: Any, pcfg: Any, resume: bool) -> None:
+def _check_root_config(out_dir: Path, cfg: SynthConfig, objects: Any, pcfg: PhysicsTestConfig, resume: bool) -> None:
     """Refuse to mix datasets in one root: its synth.toml must decide the same data (then rewrite it)."""
     from g2g.config import ConfigError, dumps_toml
 
@@ -498,7 +501,7 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[
 
 
 def _synthesize_pairs(cfg: SynthConfig, out_dir: Path, hand_args: list[str], names: dict[str, str], ids: list[str],
-                      objects: Any, pcfg: Any, resume: bool, show_progress: bool,
+                      objects: Any, pcfg: PhysicsTestConfig, resume: bool, show_progress: bool,
                       physics: Callable[..., list[Any]] | None, on_progress: Callable[[str, str, str], None] | None,
                       shard: tuple[int, int] | None) -> dict[str, Any]:
     """The body of :func:`synthesize` once its inputs are checked, under the lock of its share of ``out_dir``."""

@@ -35,13 +35,16 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
 from g2g.atomic import atomic_write_text
 from g2g.eval.config import EvalConfig
 from g2g.eval.metrics import MetricResult, SuccessRate
+
+if TYPE_CHECKING:
+    from g2g.physics.config import PhysicsTestConfig
 
 __all__ = ["ObjectTranslations", "EvalResult", "evaluate", "read_translations", "write_translations",
            "select_source_grasps", "oracle_translations", "write_outputs", "evaluation_objects", "EvalError"]
@@ -277,7 +280,7 @@ def _strict_of(rec: Any) -> Any:
 class _Inputs:
     """The named inputs every metric may ask for, computed on first use (physics, analysis, joints, time)."""
 
-    def __init__(self, cfg: EvalConfig, physics_cfg: Any, src_hand: Any, tgt_hand: Any, objects: Any,
+    def __init__(self, cfg: EvalConfig, physics_cfg: PhysicsTestConfig, src_hand: Any, tgt_hand: Any, objects: Any,
                  items: list[ObjectTranslations], progress: Callable[[str], None]):
         self.cfg, self.physics_cfg, self.src_hand, self.tgt_hand = cfg, physics_cfg, src_hand, tgt_hand
         self.objects, self.items, self.progress = objects, items, progress
@@ -400,7 +403,7 @@ def _pair_kept(a: Any, b: Any, kind: str) -> bool:
     return len(a) > 0 and len(b) > 0
 
 
-def evaluate(cfg: EvalConfig, physics_cfg: Any, source_hand: Any, target_hand: Any, objects: Any,
+def evaluate(cfg: EvalConfig, physics_cfg: PhysicsTestConfig, source_hand: Any, target_hand: Any, objects: Any,
              items: list[ObjectTranslations], progress: Callable[[str], None] | None = None) -> EvalResult:
     """Score translations with every requested metric; per-grasp records for the viewer."""
     from g2g.hands import load_hand

@@ -35,6 +35,7 @@ import torch
 from g2g.atomic import atomic_path, atomic_write_text
 
 if TYPE_CHECKING:
+    from g2g.experiment import ExperimentConfig
     from g2g.method.runs import TrainedParts
 
 FORMAT = 1
@@ -274,7 +275,7 @@ def probe_observations(hand: Any, n: int = 4, seed: int = 0) -> torch.Tensor:
     return torch.as_tensor(np.concatenate([t, matrix_to_rot6d(R).numpy(), q], 1), dtype=torch.float32)
 
 
-def compare_translators(a: Any, b: Any, cfg: Any, seed: int = 0, samples: int = 2) -> float:
+def compare_translators(a: Any, b: Any, cfg: ExperimentConfig, seed: int = 0, samples: int = 2) -> float:
     """max |g_a - g_b| over probe grasps of the source hand on two procedural objects, both sampled with ``seed``."""
     from g2g.data.observe import observe
     from g2g.objects import load_object_set
@@ -292,7 +293,7 @@ def compare_translators(a: Any, b: Any, cfg: Any, seed: int = 0, samples: int = 
     return worst
 
 
-def _write_probe(path: Path, cfg: Any, data_root: Path, objects: int, grasps: int) -> dict[str, Any] | None:
+def _write_probe(path: Path, cfg: ExperimentConfig, data_root: Path, objects: int, grasps: int) -> dict[str, Any] | None:
     """Held-out source grasps for the package's physics check: the eval selection on the test split."""
     from g2g.data.storage import grasp_path
     from g2g.eval.evaluate import evaluation_objects, select_source_grasps

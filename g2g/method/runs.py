@@ -26,6 +26,8 @@ from g2g.atomic import atomic_write_text
 from g2g.config import load_config, save_config
 
 if TYPE_CHECKING:
+    from g2g.hands.model import HandConfig
+    from g2g.train.config import TrainerConfig
     from g2g.bridge.diffusion import GaussianDiffusion
     from g2g.data.loader import GraspDataset
     from g2g.experiment import ExperimentConfig
@@ -73,7 +75,7 @@ class TrainedParts:
 # ----------------------------------------------------------------------------- small helpers
 
 
-def build_hand(hand_cfg: Any, device: Any = "cpu") -> Any:
+def build_hand(hand_cfg: HandConfig, device: Any = "cpu") -> Any:
     """HandModel from a [source_hand]/[target_hand] config (a registered name or its spec_path)."""
     from g2g.hands import load_hand
 
@@ -123,7 +125,7 @@ def read_summary(run_dir: str | Path) -> dict[str, Any]:
         raise RunError(f"{path}: not readable JSON ({type(err).__name__}); rerun the same `g2g train` to rewrite it") from None
 
 
-def _trainer(train_cfg: Any, run_dir: Path) -> Any:
+def _trainer(train_cfg: TrainerConfig, run_dir: Path) -> Any:
     from g2g.train.trainer import Trainer
 
     return Trainer(train_cfg, run_dir)

@@ -7,13 +7,15 @@ Which fields of those paths matter is declared on each field (g2g.relevance).
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-__all__ = ["StageSpec", "SPECS", "STAGES", "StageFn", "check_specs", "config_view", "get_path", "stage_hash"]
+__all__ = ["StageSpec", "SPECS", "STAGES", "StageFn", "check_specs", "config_view", "get_path", "relevant_tree",
+           "stage_hash"]
 
 StageFn = Callable[[Any, Path, dict[str, dict[str, Any]]], dict[str, Any]]
 
@@ -95,22 +97,33 @@ def _drop(tree: dict[str, Any], dotted: str) -> None:
         node.pop(parts[-1], None)
 
 
-def config_view(cfg_tree: dict[str, Any], spec: StageSpec, hand: Any = None) -> dict[str, Any]:
-    """The part of a config tree that determines a stage (the ``hand`` path is this node's hand config).
-
-    Fields declared not to matter (g2g.relevance) are left out as if they did not exist, a whole included
-    section too; a spec's excluded sub-paths stay as null (what the stage does not read)."""
+def relevant_tree(cfg_tree: dict[str, Any]) -> dict[str, Any]:
+    """The config tree without the fields declared not to matter to any stage (g2g.relevance): computed once per
+    run and shared by its stages' views."""
     from g2g.experiment import ExperimentConfig
     from g2g.relevance import stage_tree
 
-    tree = stage_tree(ExperimentConfig, cfg_tree)
+    return stage_tree(ExperimentConfig, cfg_tree)
+
+
+def config_view(cfg_tree: dict[str, Any], spec: StageSpec, hand: Any = None,
+                relevant: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The part of a config tree that determines a stage (the ``hand`` path is this node's hand config).
+
+    Fields declared not to matter (g2g.relevance) are left out as if they did not exist, a whole included
+    section too; a spec's excluded sub-paths stay as null (what the stage does not read). ``relevant``: the
+    tree's :func:`relevant_tree`, when the caller already has it."""
+    from g2g.relevance import stage_tree
+
+    tree = relevant if relevant is not None else relevant_tree(cfg_tree)
     hand_tree = stage_tree(_hand_config_class(hand), hand)
     view: dict[str, Any] = {}
     for path in spec.include:
         if path == "hand":
             view[path] = hand_tree
         elif get_path(tree, path) is not None or get_path(cfg_tree, path) is None:
-            view[path] = get_path(tree, path)  # present, or absent from the config itself: null
+            view[path] = copy.deepcopy(get_path(tree, path))  # present, or absent from the config: null (a copy:
+            # the exclusions below edit the view, and ``relevant`` is shared by a run's stages)
     for path in spec.exclude:
         _leave_out(view, path, keep_key=True)
     return view

@@ -26,7 +26,7 @@ from typing import Any
 
 from g2g.config import to_dict
 from g2g.stage_keys import (SPECS, STAGES, StageFn, StageSpec, check_specs, config_view, get_path,  # noqa: F401
-                            stage_hash)  # (re-exported: the stage table and what determines a stage live below g2g.method)
+                            relevant_tree, stage_hash)  # (re-exported: the stage table and what determines a stage live below g2g.method)
 
 __all__ = ["StageSpec", "StageNode", "SPECS", "STAGES", "STAGE_MODULES", "load_stage_modules", "StageFn", "run_graph", "config_view", "stage_hash",
            "get_path", "method_of"]
@@ -74,8 +74,9 @@ def method_of(cfg_tree: dict[str, Any]) -> str:
     return str(cfg_tree.get("method") or "bridge")
 
 
-def _node(kind: str, tree: dict[str, Any], inputs: dict[str, StageNode], label: str, hand: Any = None) -> StageNode:
-    view = config_view(tree, SPECS[kind], hand)
+def _node(kind: str, tree: dict[str, Any], inputs: dict[str, StageNode], label: str, hand: Any = None,
+          relevant: dict[str, Any] | None = None) -> StageNode:
+    view = config_view(tree, SPECS[kind], hand, relevant)
     return StageNode(kind, stage_hash(kind, view, {k: v.hash for k, v in inputs.items()}), inputs, view, label)
 
 
@@ -88,29 +89,31 @@ def run_graph(cfg: Any, target: str = "eval") -> list[StageNode]:
     or 'vae_eval' (the VAE ablation: data and VAE of the target hand only).
     """
     tree = cfg if isinstance(cfg, dict) else to_dict(cfg)
+    relevant = relevant_tree(tree)  # once for every node of the run
     src, tgt = tree.get("source_hand"), tree.get("target_hand")
-    d_tgt = _node("data", tree, {}, "data_target", tgt)
+    d_tgt = _node("data", tree, {}, "data_target", tgt, relevant=relevant)
     if target == "vae_eval":
-        v_tgt = _node("vae", tree, {"data": d_tgt}, "vae_target", tgt)
-        return _order([_node("vae_eval", tree, {"data": d_tgt, "vae": v_tgt}, "vae_eval", tgt)])
-    d_src = _node("data", tree, {}, "data_source", src)
+        v_tgt = _node("vae", tree, {"data": d_tgt}, "vae_target", tgt, relevant=relevant)
+        return _order([_node("vae_eval", tree, {"data": d_tgt, "vae": v_tgt}, "vae_eval", tgt, relevant=relevant)])
+    d_src = _node("data", tree, {}, "data_source", src, relevant=relevant)
     data = {"data_source": d_src, "data_target": d_tgt}
     method = method_of(tree)
     if method == "baseline":
-        fit = _node("fit_baseline", tree, dict(data), "fit")
+        fit = _node("fit_baseline", tree, dict(data), "fit", relevant=relevant)
     else:
-        v_src = _node("vae", tree, {"data": d_src}, "vae_source", src)
-        v_tgt = _node("vae", tree, {"data": d_tgt}, "vae_target", tgt)
-        enc = _node("object_encoder", tree, {}, "object_encoder")
+        v_src = _node("vae", tree, {"data": d_src}, "vae_source", src, relevant=relevant)
+        v_tgt = _node("vae", tree, {"data": d_tgt}, "vae_target", tgt, relevant=relevant)
+        enc = _node("object_encoder", tree, {}, "object_encoder", relevant=relevant)
         kind = "fit_diffusion" if method == "diffusion" else "fit_bridge"
-        fit = _node(kind, tree, {**data, "vae_source": v_src, "vae_target": v_tgt, "object_encoder": enc}, "fit")
+        fit = _node(kind, tree, {**data, "vae_source": v_src, "vae_target": v_tgt, "object_encoder": enc}, "fit",
+                    relevant=relevant)
     trans_inputs = {**data, "fit": fit, **{k: v for k, v in fit.inputs.items() if k.startswith(("vae", "object"))}}
-    trans = _node("translate", tree, trans_inputs, "translate")
+    trans = _node("translate", tree, trans_inputs, "translate", relevant=relevant)
     if target == "translate":
         return _order([trans])
-    terminals = [_node("eval", tree, {**data, "translations": trans}, "eval")]
+    terminals = [_node("eval", tree, {**data, "translations": trans}, "eval", relevant=relevant)]
     if bool(get_path(tree, "eval.oracle")):
-        terminals.append(_node("oracle", tree, dict(data), "oracle"))
+        terminals.append(_node("oracle", tree, dict(data), "oracle", relevant=relevant))
     return _order(terminals)
 
 

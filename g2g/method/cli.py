@@ -85,7 +85,9 @@ def read_observation(path: str | Path, cfg: ExperimentConfig, source_hand: str) 
         raise TranslateError(f"--obs {path}: not a readable .npz observation file ({type(err).__name__})") from None
     for key in ("hand_points", "object_points", "source_hand"):
         if key not in data:
-            raise TranslateError(f"--obs {path}: missing key {key!r} (keys: hand_points, object_points, source_hand, object_id)")
+            hint = " (a grasp file: make an observation of it with `g2g data observe`)" if "g" in data else ""
+            raise TranslateError(f"--obs {path}: missing key {key!r}; an observation holds hand_points, object_points, "
+                                 f"source_hand, object_id, this file {', '.join(sorted(data))}{hint}")
     for key in ("hand_points", "object_points"):
         if not np.issubdtype(data[key].dtype, np.number):
             raise TranslateError(f"--obs {path}: key {key!r} must be a numeric array, got {data[key].dtype}")

@@ -19,6 +19,7 @@ from typing import Any
 import torch
 
 from g2g.bench import benchmark
+from g2g.bridge.graphs import GraphedSampler
 
 
 def _sync() -> None:
@@ -123,7 +124,8 @@ def _compile_nets(nets: torch.nn.Module) -> None:
 
 @torch.no_grad()
 def bench_inference(batches: list[int], steps: int, device: torch.device, repeats: int = 3,
-                    backbone: str = "uvit", compile: bool = False, sizes: NetSizes = NetSizes()) -> dict:
+                    backbone: str = "uvit", compile: bool = False, sizes: NetSizes = NetSizes(),
+                    graphs: bool = False) -> dict:
     from g2g import registry
     from g2g.config import make_component_config
 
@@ -134,7 +136,7 @@ def bench_inference(batches: list[int], steps: int, device: torch.device, repeat
     scfg = make_component_config("sampler", "euler_maruyama")
     scfg.steps = steps
     sampler = registry.build("sampler", scfg)
-    out = {"backbone": backbone, "compiled": compile, "params_per_net": sum(p.numel() for p in nets.parameters()) // 2,
+    out = {"backbone": backbone, "compiled": compile, "cuda_graphs": graphs, "params_per_net": sum(p.numel() for p in nets.parameters()) // 2,
            "steps": steps, "rows": []}
     for B in batches:
         cond = condition(B, device, sizes)
@@ -143,9 +145,13 @@ def bench_inference(batches: list[int], steps: int, device: torch.device, repeat
         for mode in ("fp32", "bf16"):
             ctx = torch.autocast(device.type, dtype=torch.bfloat16) if mode == "bf16" else torch.autocast(device.type, enabled=False)
 
+            graphed = GraphedSampler(nets, sampler, 0.1) if graphs else None
+
             def run():
                 gen = torch.Generator(device=device).manual_seed(0)
                 with ctx:
+                    if graphed is not None:  # the first call captures, the timed ones replay
+                        return graphed.sample(cond, z0, gen).float()
                     v, s = nets.drift_fns(cond)
                     return sampler.sample(v, s, z0, 0.1, generator=gen)[0].float()
 
@@ -162,7 +168,8 @@ def bench_inference(batches: list[int], steps: int, device: torch.device, repeat
         out["rows"].append({"batch": B, **{f"{m}_ms_per_grasp": res[m]["ms_per_grasp"] for m in ("fp32", "bf16")},
                             "bf16_vs_fp32_max_abs": float(diff.max()), "bf16_vs_fp32_mean_abs": float(diff.mean()),
                             "z1_std": float(res["fp32"]["z1"].std())})
-        print({"backbone": backbone, "compiled": compile, "steps": steps, **out["rows"][-1]}, flush=True)
+        print({"backbone": backbone, "compiled": compile, "cuda_graphs": graphs, "steps": steps, **out["rows"][-1]},
+              flush=True)
     return out
 
 
@@ -244,6 +251,8 @@ def inference(argv: list[str] | None = None) -> dict:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--backbones", nargs="+", default=["uvit"], help="uvit (the paper's design), uvit_cached, uvit_shared")
     ap.add_argument("--compile", action="store_true", help="also time torch.compile'd nets")
+    ap.add_argument("--graphs", action="store_true",
+                    help="also time the whole sampler loop as one CUDA graph (g2g.bridge.graphs; CUDA only)")
     add_size_args(ap)
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = leave)")
     args = ap.parse_args(argv)
@@ -251,8 +260,11 @@ def inference(argv: list[str] | None = None) -> dict:
         torch.set_num_threads(args.threads)
     sizes = sizes_from_args(args, args.backbones)
     device = _device()
-    runs = [bench_inference(args.batches, s, device, args.repeats, b, c, sizes)
-            for b in args.backbones for c in ((False, True) if args.compile else (False,)) for s in args.steps]
+    if args.graphs and device.type != "cuda":
+        raise SystemExit("g2g bench inference: --graphs needs a CUDA GPU (this machine has none)")
+    runs = [bench_inference(args.batches, s, device, args.repeats, b, c, sizes, gr)
+            for b in args.backbones for c in ((False, True) if args.compile else (False,))
+            for gr in ((False, True) if args.graphs else (False,)) for s in args.steps]
     return {"device": str(device), "preset": args.preset, "runs": runs}
 
 

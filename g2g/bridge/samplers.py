@@ -26,7 +26,7 @@ from torch import Tensor
 from g2g.config import ComponentConfig
 from g2g.registry import register
 
-__all__ = ["SamplerConfig", "EulerMaruyamaConfig", "Sampler", "EulerMaruyama", "ODEEuler", "ODEHeun", "NetFn", "guided_step"]
+__all__ = ["SamplerConfig", "EulerMaruyamaConfig", "Sampler", "EulerMaruyama", "ODEEuler", "ODEHeun", "NetFn", "guided_step", "draw_noise"]
 
 NetFn = Callable[[Tensor, Tensor], Tensor]
 """A network as a function: (t (B,), z (B, Z)) -> (B, Z)."""
@@ -70,13 +70,15 @@ class Sampler:
     def sample(self, v_fn: NetFn, s_fn: Optional[NetFn], z0: Tensor, sigma: float,
                generator: torch.Generator | None = None, trajectory: bool = False,
                steps: int | None = None, guide: Callable[[Tensor], Tensor] | None = None, guide_steps: int = 0,
-               guide_scale: float = 0.0) -> tuple[Tensor, Tensor | None]:
+               guide_scale: float = 0.0, noise: Tensor | None = None) -> tuple[Tensor, Tensor | None]:
         """Integrate from z0 (B, Z) at t = 0 to t = 1; returns (z1, trajectory (steps+1, B, Z) or None).
 
         ``steps`` overrides ``cfg.steps`` for one call (e.g. ``g2g translate --steps``). ``sigma`` is the
         bridge's σ (the experiment's ``bridge.sigma``); the ODE samplers ignore it and ``s_fn``.
         ``guide`` (z -> an energy's gradient, beyond the paper: :mod:`g2g.method.guidance`): after each of the last
         ``guide_steps`` steps, z moves ``guide_scale * dt`` (RMS over dimensions) against it.
+        ``noise`` (steps, B, Z): the standard normal draws of the SDE samplers, given instead of drawn from
+        ``generator`` step by step (a CUDA graph of the loop, :mod:`g2g.bridge.graphs`, takes them as an input).
         """
         n = self.cfg.steps if steps is None else steps
         if not isinstance(n, int) or n < 1:
@@ -85,11 +87,15 @@ class Sampler:
             raise ValueError(f"{type(self).__name__}.sample needs s_fn (the score network); got None")
         if z0.dim() < 2:
             raise ValueError(f"{type(self).__name__}.sample: z0 must be (B, Z), got shape {tuple(z0.shape)}")
+        if noise is not None and tuple(noise.shape) != (n, *z0.shape):
+            raise ValueError(f"{type(self).__name__}.sample: noise must be (steps, B, Z) = {(n, *z0.shape)}, "
+                             f"got {tuple(noise.shape)}")
         ts = self.times(n)
         z = z0
         traj = [z0] if trajectory else None
         for k in range(n):
-            z = self.step(v_fn, s_fn, z, ts[k], ts[k + 1], sigma, generator, last=k == n - 1)
+            z = self.step(v_fn, s_fn, z, ts[k], ts[k + 1], sigma, generator, last=k == n - 1,
+                          noise=None if noise is None else noise[k])
             if guide is not None and k >= n - guide_steps:
                 z = guided_step(z, guide, guide_scale * (ts[k + 1] - ts[k]))
             if traj is not None:
@@ -97,9 +103,17 @@ class Sampler:
         return z, (torch.stack(traj) if traj is not None else None)
 
     def step(self, v_fn: NetFn, s_fn: Optional[NetFn], z: Tensor, t0: float, t1: float, sigma: float,
-             generator: torch.Generator | None, last: bool) -> Tensor:
+             generator: torch.Generator | None, last: bool, noise: Tensor | None = None) -> Tensor:
         """One step from t0 to t1."""
         raise NotImplementedError
+
+
+def draw_noise(steps: int, shape: tuple[int, ...], generator: torch.Generator | None, device: torch.device,
+               dtype: torch.dtype = torch.float32) -> Tensor:
+    """(steps, *shape) standard normal draws for ``Sampler.sample(noise=...)``: one call on the generator's device
+    (the same distribution as the step-by-step draws, not the same numbers)."""
+    dev = generator.device if generator is not None else device
+    return torch.randn((steps, *shape), generator=generator, device=dev, dtype=dtype).to(device)
 
 
 def guided_step(z: Tensor, grad_fn: Callable[[Tensor], Tensor], length: float) -> Tensor:
@@ -124,14 +138,15 @@ class EulerMaruyama(Sampler):
     needs_score = True
 
     def step(self, v_fn: NetFn, s_fn: Optional[NetFn], z: Tensor, t0: float, t1: float, sigma: float,
-             generator: torch.Generator | None, last: bool) -> Tensor:
+             generator: torch.Generator | None, last: bool, noise: Tensor | None = None) -> Tensor:
         dt = t1 - t0
         assert s_fn is not None
         z_next = z + (_call(v_fn, t0, z, "v_fn") + _call(s_fn, t0, z, "s_fn")) * dt
         if last and not getattr(self.cfg, "noise_last_step", True):
             return z_next
-        dev = generator.device if generator is not None else z.device
-        noise = torch.randn(z.shape, generator=generator, device=dev, dtype=z.dtype).to(z.device)
+        if noise is None:
+            dev = generator.device if generator is not None else z.device
+            noise = torch.randn(z.shape, generator=generator, device=dev, dtype=z.dtype).to(z.device)
         return z_next + sigma * math.sqrt(dt) * noise
 
 
@@ -140,7 +155,7 @@ class ODEEuler(Sampler):
     """Explicit Euler on the probability-flow ODE dz = v dt."""
 
     def step(self, v_fn: NetFn, s_fn: Optional[NetFn], z: Tensor, t0: float, t1: float, sigma: float,
-             generator: torch.Generator | None, last: bool) -> Tensor:
+             generator: torch.Generator | None, last: bool, noise: Tensor | None = None) -> Tensor:
         return z + _call(v_fn, t0, z, "v_fn") * (t1 - t0)
 
 
@@ -149,7 +164,7 @@ class ODEHeun(Sampler):
     """Heun (explicit trapezoid, 2 network calls a step) on the probability-flow ODE dz = v dt."""
 
     def step(self, v_fn: NetFn, s_fn: Optional[NetFn], z: Tensor, t0: float, t1: float, sigma: float,
-             generator: torch.Generator | None, last: bool) -> Tensor:
+             generator: torch.Generator | None, last: bool, noise: Tensor | None = None) -> Tensor:
         dt = t1 - t0
         d0 = _call(v_fn, t0, z, "v_fn")
         d1 = _call(v_fn, t1, z + d0 * dt, "v_fn")

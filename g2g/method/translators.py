@@ -28,6 +28,8 @@ class _LatentTranslator(Translator):
         self.guidance: Any = None
         """(GuidanceConfig, SynthConfig) for physics-guided sampling (issue 30; the bridge only), or None."""
         self._energy: Any = None
+        self._graphed: Any = None
+        """A :class:`g2g.bridge.graphs.GraphedSampler` once ``use_cuda_graphs()`` is called (the bridge only)."""
 
     def _check(self, query: TranslationQuery) -> None:
         obs = query.observation
@@ -77,6 +79,15 @@ def _same(x: torch.Tensor) -> bool:
 class BridgeTranslator(_LatentTranslator):
     """g2g: z0 = Enc_source(observation), integrate the learned SDE (or ODE) to z1, g = Dec_target(z1)."""
 
+    def use_cuda_graphs(self, on: bool = True) -> None:
+        """Sample unguided translations through CUDA graphs of the whole sampler loop (one capture per input
+        shape; :mod:`g2g.bridge.graphs`): for a process that translates many observations on a GPU."""
+        if on and self.device.type != "cuda":
+            raise ValueError(f"use_cuda_graphs: the translator is on {self.device}; CUDA graphs need a CUDA device")
+        from g2g.bridge.graphs import GraphedSampler  # the bridge room sits above the models the translator loads
+
+        self._graphed = GraphedSampler(self.parts.nets, self.sampler, self.cfg.bridge.sigma) if on else None
+
     @torch.no_grad()
     def translate(self, query: TranslationQuery, num_samples: int = 1, generator: torch.Generator | None = None,
                   trajectory: bool = False) -> TranslationResult:
@@ -85,9 +96,13 @@ class BridgeTranslator(_LatentTranslator):
         def run() -> tuple[torch.Tensor, torch.Tensor | None]:
             pts, cond = self._condition(query, num_samples)
             z0 = self.parts.src_std(encode_mean(self.parts.src_vae, pts)).repeat_interleave(num_samples, 0)
+            guide = self._guide(query.obj)
+            if self._graphed is not None and not guide and not trajectory:
+                z1 = self._graphed.sample(cond, z0, generator)
+                return self._decode(z1, query.obj), None
             v_fn, s_fn = self.parts.nets.drift_fns(cond)
             z1, traj = self.sampler.sample(v_fn, s_fn, z0, self.cfg.bridge.sigma, generator=generator, trajectory=trajectory,
-                                           **self._guide(query.obj))
+                                           **guide)
             g = self._decode(z1, query.obj)
             gt = None
             if trajectory and traj is not None:

@@ -24,6 +24,7 @@ import torch
 
 from g2g.atomic import atomic_write_text
 from g2g.config import load_config, save_config
+from g2g.train.config import resumable_keys
 
 if TYPE_CHECKING:
     from g2g.hands.model import HandConfig
@@ -139,9 +140,6 @@ def _objects(cfg: ExperimentConfig) -> Any:
 
 # ----------------------------------------------------------------------------- one config per stage folder
 
-#: Trainer fields that change how a training runs, not what it trains: a resume may change them (more steps too).
-_RUNTIME_KEYS = ("steps", "device", "precision", "compile", "log_every", "val_every", "ckpt_every",
-                 "keep_checkpoints", "progress")
 _SPEC_OF = {"vae": "vae", "objects": "object_encoder", "bridge": "fit_bridge", "diffusion": "fit_diffusion"}
 
 
@@ -166,7 +164,7 @@ def _stage_view(cfg: ExperimentConfig, stage: str, role: str | None) -> dict[str
 
     for key, value in view.items():
         walk(key, value)
-    skip = {"data.root", *SPECS["data"].exclude, *(f"{train_key}.{k}" for k in _RUNTIME_KEYS)}
+    skip = {"data.root", *SPECS["data"].exclude, *(f"{train_key}.{k}" for k in resumable_keys())}
     return {k: v for k, v in flat.items() if k not in skip}
 
 

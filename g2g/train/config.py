@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from typing import Literal
 
 from g2g.relevance import relevant
+
+RESUMABLE = {"resumable": True}
+"""Field metadata of trainer settings a resume may change: how a training runs, or how long, not what its weights
+so far are (``resumable_keys``; the guard of g2g.method.runs.claim_stage_dir)."""
 
 
 @dataclass
 class TrainerConfig:
     """How one training stage runs: steps, optimiser, schedule, EMA, precision, device, logging, checkpoints."""
 
-    steps: int = 1000
+    steps: int = field(default=1000, metadata=RESUMABLE)
     """Total optimiser steps of the run (a resumed run continues up to this count)."""
 
     lr: float = 3e-4
@@ -43,35 +47,35 @@ class TrainerConfig:
     ema_start: int = 10000
     """Step from which the EMA averages; before it the EMA is a copy of the weights (paper: 0.999 from 10k)."""
 
-    precision: Literal["auto", "fp32", "bf16"] = "auto"
+    precision: Literal["auto", "fp32", "bf16"] = field(default="auto", metadata=RESUMABLE)
     """Forward/backward precision: 'auto' = bf16 autocast on CUDA and fp32 on CPU; 'bf16' = autocast anywhere."""
 
-    compile: bool = relevant(False, speed=True)
+    compile: bool = relevant(False, speed=True, metadata=RESUMABLE)
     """torch.compile the networks the step calls (each module names them: the bridge's v and s, the VAE's encoder
     and MLPs, the object decoders), in place, before the first step; same weights and checkpoints. Worth it on a
     GPU, where a mid-size bridge step is host-bound: conf/gpu.toml's 0.098 -> 0.080 s on an H100
     (docs/PERFORMANCE.md); costs a compilation at the start of each run (seconds on the CPU, more on a GPU)."""
 
-    device: str = "auto"
+    device: str = field(default="auto", metadata=RESUMABLE)
     """Torch device: 'auto' (this rank's CUDA device if there is one, else CPU), 'cpu', 'cuda' or 'cuda:N'."""
 
-    log_every: int = 50
+    log_every: int = field(default=50, metadata=RESUMABLE)
     """Write one metrics.jsonl line (window means of loss and module metrics) every this many steps."""
 
-    val_every: int = 0
+    val_every: int = field(default=0, metadata=RESUMABLE)
     """Run the module's validation every this many steps (and at the end); 0 = never."""
 
-    ckpt_every: int = 1000
+    ckpt_every: int = field(default=1000, metadata=RESUMABLE)
     """Save run_dir/checkpoints/last.pt every this many steps (and at the end and on interruption)."""
 
-    keep_checkpoints: int = 0
+    keep_checkpoints: int = field(default=0, metadata=RESUMABLE)
     """Also keep this many numbered copies (step_XXXXXXXX.pt) of the latest periodic checkpoints; 0 = last.pt only."""
 
     seed: int = 0
     """Seed of the run: the model's initial weights (the stages build it under ``seeded_init``), the global RNGs
     at a fresh start (plus the rank) and each step's batch generator."""
 
-    progress: bool = True
+    progress: bool = field(default=True, metadata=RESUMABLE)
     """Show a tqdm progress bar (rank 0 only)."""
 
     def __post_init__(self) -> None:
@@ -101,3 +105,8 @@ class TrainerConfig:
             raise ValueError(f"betas must be two numbers in [0, 1), got {self.betas}")
         if self.precision not in ("auto", "fp32", "bf16"):
             raise ValueError(f"precision must be 'auto', 'fp32' or 'bf16', got {self.precision!r}")
+
+
+def resumable_keys() -> tuple[str, ...]:
+    """Names of the TrainerConfig fields a resume may change (those declared with ``RESUMABLE``)."""
+    return tuple(f.name for f in fields(TrainerConfig) if f.metadata.get("resumable"))

@@ -56,8 +56,10 @@ class VAEModule(TrainModule):
             from g2g.method.object_energy import ContactEnergy
 
             c = vae.cfg
-            self.energy = ContactEnergy(vae.hand, synth_cfg or SynthConfig(), c.object_head_pen, c.object_head_dis,
+            self.synth_cfg = synth_cfg or SynthConfig()
+            self.energy = ContactEnergy(vae.hand, self.synth_cfg, c.object_head_pen, c.object_head_dis,
                                         c.object_head_contacts)
+        self._head_objects: dict[tuple[str, str], Any] = {}
 
     def compile_networks(self) -> list[str]:
         """The point encoder and the two MLPs; the hand's FK (the mesh loss) stays eager."""
@@ -106,7 +108,20 @@ class VAEModule(TrainModule):
                 mu, logvar = vae.encode(points)
                 z = vae.reparameterise(mu, logvar) if self.training else mu
             g_dec = vae.usable(vae.denormalise(vae.decode_raw(z)))
-        return object_head_loss(vae, self.energy, self.train_pool.objects.get(oid), g_dec, g)
+        return object_head_loss(vae, self.energy, self._head_object(oid, g.device), g_dec, g)
+
+    def _head_object(self, oid: str, device: torch.device) -> Any:
+        """The object as the synthesis energy sees it: mesh SDFs as the [data] sdf_grid lattice, on ``device``
+        (the exact mesh SDF's closest-triangle search was 60 % of a head step on the CPU)."""
+        from g2g.objects.sdfgrid import FastSDFObject
+
+        key = (oid, str(device))
+        if key not in self._head_objects:
+            fast = FastSDFObject(self.train_pool.objects.get(oid), self.synth_cfg.sdf_grid)
+            if fast.grid is not None:
+                fast.grid.to(device)
+            self._head_objects[key] = fast
+        return self._head_objects[key]
 
     def val_batches(self) -> Iterable[Any]:
         if self.val_pool is None:

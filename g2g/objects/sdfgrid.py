@@ -45,10 +45,12 @@ class GridSDF:
         u = (pc - lo) / self.step.to(p)
         i0 = torch.clamp(u.detach().floor().long(), 0, self.n - 2)
         f = u - i0.to(u)
-        v = self.values.to(p)
+        v = self.values.to(p).reshape(-1)
+        n = self.n
         x0, y0, z0 = i0.unbind(-1)
+        base = (x0 * n + y0) * n + z0  # flat index of the cell's corner: index_select is ~10x faster than v[x, y, z]
         fx, fy, fz = f.unbind(-1)
-        c = lambda dx, dy, dz: v[x0 + dx, y0 + dy, z0 + dz]  # noqa: E731
+        c = lambda dx, dy, dz: v.index_select(0, base + ((dx * n + dy) * n + dz))  # noqa: E731
         c00 = c(0, 0, 0) * (1 - fx) + c(1, 0, 0) * fx
         c10 = c(0, 1, 0) * (1 - fx) + c(1, 1, 0) * fx
         c01 = c(0, 0, 1) * (1 - fx) + c(1, 0, 1) * fx

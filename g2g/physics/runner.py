@@ -106,10 +106,10 @@ def _as_tensor(grasps: Any) -> torch.Tensor:
     return torch.as_tensor(np.asarray(grasps, dtype=np.float32))
 
 
-def _bounds(obj: Any) -> torch.Tensor | None:
+def _bounds(obj: Any, device: torch.device | str = "cpu") -> torch.Tensor | None:
     mesh = getattr(obj, "mesh", None)
     b = getattr(mesh, "bounds", None)
-    return None if b is None else torch.tensor(np.asarray(b), dtype=torch.float32)
+    return None if b is None else torch.tensor(np.asarray(b), dtype=torch.float32, device=device)
 
 
 def _sdf_near(obj: Any, pts: torch.Tensor, bounds: torch.Tensor | None, margin: float) -> torch.Tensor:
@@ -120,40 +120,60 @@ def _sdf_near(obj: Any, pts: torch.Tensor, bounds: torch.Tensor | None, margin: 
     """
     if bounds is None:
         return obj.sdf(pts)
-    lo, hi = bounds[0].to(pts.dtype) - margin, bounds[1].to(pts.dtype) + margin
+    lo, hi = bounds[0].to(pts) - margin, bounds[1].to(pts) + margin
     mask = ((pts >= lo) & (pts <= hi)).all(-1)
-    out = torch.full(pts.shape[:-1], 1.0, dtype=pts.dtype)  # 1 m: "far"
+    out = torch.full(pts.shape[:-1], 1.0, dtype=pts.dtype, device=pts.device)  # 1 m: "far"
     if bool(mask.any()):
         out = out.masked_scatter(mask, obj.sdf(pts[mask]))
     return out
 
 
-def prepare(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig, chunk: int = 256) -> Prepared:
+CPU_CHUNK, DEVICE_CHUNK = 256, 2048
+"""Grasps prepared at once: on the CPU, and on another device (where fewer, larger launches pay)."""
+
+
+def prepare(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig, chunk: int = 0,
+            device: torch.device | str | None = None) -> Prepared:
     """Root poses, squeezed joint targets and penetration depth for every grasp (torch, batched).
 
-    Runs with one torch thread: these are many small ops, and with the worker processes busy on
-    every core, torch's intra-op threads spin against them (measured 50x slower on 2 cores).
+    ``device`` (default: the CPU) is where the torch work runs: a copy of the hand there (the caller's hand is
+    never moved), the grasps, the SDFs; the results come back as numpy. ``chunk`` grasps at a time (0: 256 on the
+    CPU, 2048 elsewhere; the result does not depend on it). Runs with one torch thread: these are many small ops,
+    and with the worker processes busy on every core, torch's intra-op threads spin against them (measured 50x
+    slower on 2 cores).
     """
+    dev = torch.device("cpu") if device is None else torch.device(device)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        return _prepare(hand, obj, grasps, cfg, chunk)
+        return _prepare(_hand_on(hand, dev), obj, grasps, cfg, chunk or (CPU_CHUNK if dev.type == "cpu" else DEVICE_CHUNK), dev)
     finally:
         torch.set_num_threads(threads)
 
 
-def _prepare(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig, chunk: int) -> Prepared:
+def _hand_on(hand: Any, dev: torch.device) -> Any:
+    """The hand on ``dev``: itself when it is there, else a copy (float32 when brought back to the CPU)."""
+    here = getattr(hand, "device", None)
+    if here is None or not hasattr(hand, "to") or torch.device(here) == dev:
+        return hand
+    if dev.type != "cpu":
+        from g2g.data.grasp_step import hand_on_device
+
+        return hand_on_device(hand, dev)
+    if hasattr(hand, "cpu_copy"):  # the SDFs and the simulator side are CPU; HandModel.to moves in place, so copy
+        return hand.cpu_copy(torch.float32)
+    import copy
+
+    return copy.deepcopy(hand).to("cpu", torch.float32)
+
+
+def _host(x: torch.Tensor) -> np.ndarray:
+    return x.detach().double().cpu().numpy()
+
+
+def _prepare(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig, chunk: int, dev: torch.device) -> Prepared:
     from g2g.geometry import matrix_to_quat_wxyz
 
-    dev = getattr(hand, "device", None)
-    if dev is not None and str(dev) != "cpu" and hasattr(hand, "to"):
-        # the SDFs and the simulator side are CPU; HandModel.to moves in place, so copy
-        if hasattr(hand, "cpu_copy"):
-            hand = hand.cpu_copy(torch.float32)
-        else:
-            import copy
-
-            hand = copy.deepcopy(hand).to("cpu", torch.float32)
     g = _as_tensor(grasps)
     dof = len(hand.joint_names)
     pdim = 9 + dof
@@ -176,11 +196,13 @@ def _prepare(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig, chunk: in
     pen = np.full(n, math.nan)
     idx = np.nonzero(valid)[0]
     lim = getattr(hand, "joint_limits", None)
-    lim = None if lim is None else torch.as_tensor(lim, dtype=torch.float32).cpu()
-    bounds = _bounds(obj)
+    lim = None if lim is None else torch.as_tensor(lim).to(dev, torch.float32)
+    bounds = _bounds(obj, dev)
+    exact = cfg.exact_penetration and hasattr(hand, "link_geometry") and hasattr(hand, "link_pose_tensor")
+    vol = np.full(n, math.nan) if exact and len(idx) else None
     for s in range(0, len(idx), chunk):
-        rows = torch.as_tensor(idx[s:s + chunk])
-        gb = g[rows].clone().requires_grad_(True)
+        rows = idx[s:s + chunk]
+        gb = g[torch.as_tensor(rows)].to(dev).requires_grad_(True)
         with torch.enable_grad():
             pts = hand.surface_points(gb)
             sdf = _sdf_near(obj, pts, bounds, cfg.squeeze_distance)
@@ -197,21 +219,17 @@ def _prepare(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig, chunk: in
             if lim is not None:
                 qt = torch.minimum(torch.maximum(qt, lim[:, 0]), lim[:, 1])
             T = hand.root_pose(gb.detach()).detach().to(torch.float64)
-            root7[rows.numpy(), :3] = T[:, :3, 3].numpy()
-            root7[rows.numpy(), 3:] = matrix_to_quat_wxyz(T[:, :3, :3]).numpy()
-            q_init[rows.numpy()] = q.double().numpy()
-            q_target[rows.numpy()] = qt.double().numpy()
-            pen[rows.numpy()] = torch.clamp(-sdf.detach(), min=0).amax(dim=1).double().numpy()
-    vol = None
-    if cfg.exact_penetration and hasattr(hand, "link_geometry") and hasattr(hand, "link_pose_tensor") and len(idx):
-        from g2g.physics.penetration import hand_penetration
+            root7[rows, :3] = _host(T[:, :3, 3])
+            root7[rows, 3:] = _host(matrix_to_quat_wxyz(T[:, :3, :3]))
+            q_init[rows] = _host(q)
+            q_target[rows] = _host(qt)
+            pen[rows] = _host(torch.clamp(-sdf.detach(), min=0).amax(dim=1))
+        if vol is not None:
+            from g2g.physics.penetration import hand_penetration
 
-        vol = np.full(n, math.nan)
-        for s in range(0, len(idx), chunk):
-            rows = idx[s:s + chunk]
-            depth, volume = hand_penetration(hand, obj, g[torch.as_tensor(rows)])
-            pen[rows] = np.maximum(pen[rows], depth.numpy())  # the surface sample is a lower bound of it
-            vol[rows] = volume.numpy()
+            depth, volume = hand_penetration(hand, obj, gb.detach())
+            pen[rows] = np.maximum(pen[rows], _host(depth))  # the surface sample is a lower bound of it
+            vol[rows] = _host(volume)
     return Prepared(valid=valid, detail=detail, root7=root7, q_init=q_init, q_target=q_target, penetration=pen,
                     penetration_volume=vol)
 

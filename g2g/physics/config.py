@@ -96,6 +96,12 @@ class MujocoWarpConfig:
     device: str = relevant("", speed=True)
     """Warp device ("cuda:0", "cpu"); "" = Warp's default (the first GPU, else the CPU)."""
 
+    prepare_device: str = relevant("auto", speed=True)
+    """Torch device of each grasp's preparation (runner.prepare: root pose, squeeze targets, penetration): "auto" =
+    Warp's device when it is a GPU that torch sees, else the CPU; or a torch device ("cpu", "cuda:1"). The same
+    arithmetic on another device; a mesh object's SDF searches its candidate faces otherwise off the CPU
+    (g2g/objects/sdf.py), which can move a rare point by a fraction of a millimetre."""
+
     contacts_per_pair: int = 4
     """Contacts budgeted per touching (hand geom, object part) pair (multiccd makes up to 4 per convex pair)."""
 
@@ -119,6 +125,14 @@ class MujocoWarpConfig:
 
         check_ranges(self, worlds=">=1", contacts_per_pair=">=1", parts_per_geom=">=1", rows_per_contact=">=1",
                      grow_on_overflow=">=0")
+        if self.prepare_device != "auto":
+            import torch
+
+            try:
+                torch.device(self.prepare_device)
+            except (RuntimeError, TypeError):
+                raise ValueError(f"'prepare_device' must be \"auto\" or a torch device (\"cpu\", \"cuda:0\"), "
+                                 f"got {self.prepare_device!r}") from None
 
 
 #: PhysicsTestConfig keys that moved into an engine's table: old flat key -> (table, key). Files written

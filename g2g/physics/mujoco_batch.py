@@ -236,13 +236,14 @@ def _check(worlds: Worlds) -> None:
 def judge_batched(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig,
                   open_worlds: Callable[[HandFrameScene, int], Worlds], nworld: int,
                   on_overflow: Callable[[BufferOverflow, int], Callable[[HandFrameScene, int], Worlds]] | None = None,
-                  timings: dict | None = None) -> list[PhysicsRecord]:
+                  timings: dict | None = None, prepare_device: str | None = None) -> list[PhysicsRecord]:
     """The six-push test of grasps (N, 9 + dof) on batched hand-frame worlds; records as run_mujoco_test's.
 
     ``open_worlds(scene, nworld)`` makes the worlds (once per call; reused by every batch). On a
     BufferOverflow, ``on_overflow(err, attempt)`` returns the opener to rerun that batch with (larger
     buffers), or raises; without it the overflow propagates. ``timings`` (optional) collects seconds:
-    prepare_s, scene_s, open_s, settle_s, push_s."""
+    prepare_s, scene_s, open_s, settle_s, push_s. ``prepare_device``: the torch device of runner.prepare
+    (None: the CPU)."""
     from g2g.physics.runner import object_spec, prepare
 
     if isinstance(hand, str):
@@ -250,7 +251,7 @@ def judge_batched(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig,
 
         hand = load_hand(hand)
     t = time.perf_counter()
-    prep = prepare(hand, obj, grasps, cfg)
+    prep = prepare(hand, obj, grasps, cfg, device=prepare_device)
     _add(timings, "prepare_s", t)
     ospec = object_spec(obj, cfg) if prep.valid.any() else None
     return simulate_prepared(hand, ospec, prep, cfg, open_worlds, nworld, on_overflow, timings,

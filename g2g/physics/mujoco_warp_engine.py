@@ -26,7 +26,8 @@ from g2g.physics.hand_frame import HandFrameScene
 from g2g.physics.mujoco_batch import BufferOverflow, judge_batched
 from g2g.physics.record import PhysicsRecord
 
-__all__ = ["MujocoWarpConfig", "WarpWorlds", "buffer_sizes", "run_mujoco_warp_test", "warp_opener", "available"]
+__all__ = ["MujocoWarpConfig", "WarpWorlds", "buffer_sizes", "run_mujoco_warp_test", "warp_opener", "available",
+           "prepare_device"]
 
 
 def _overflow_bits() -> tuple[dict[int, str], int]:
@@ -202,14 +203,33 @@ def warp_opener(cfg: PhysicsTestConfig, ecfg: MujocoWarpConfig) -> tuple[Any, An
     return open_worlds, on_overflow
 
 
+def prepare_device(ecfg: MujocoWarpConfig, warp_device: Any = None) -> str:
+    """The torch device of runner.prepare for this engine: ``ecfg.prepare_device``, where "auto" is the torch name
+    of Warp's device (``warp_device``, default: the one ``ecfg.device`` picks) when it is a GPU that torch sees, else
+    "cpu"."""
+    if ecfg.prepare_device != "auto":
+        return ecfg.prepare_device
+    if warp_device is None:
+        import warp as wp
+
+        warp_device = wp.get_device(ecfg.device or None)
+    if getattr(warp_device, "is_cuda", False):
+        import torch
+
+        if torch.cuda.is_available():
+            return f"cuda:{int(warp_device.ordinal)}"
+    return "cpu"
+
+
 def run_mujoco_warp_test(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig,
                          engine_cfg: MujocoWarpConfig) -> list[PhysicsRecord]:
     """The six-push test of grasps (N, 9 + dof) on MuJoCo Warp; records as run_mujoco_test's.
 
-    Raises RuntimeError when mujoco_warp is missing, BufferOverflow when the buffers overflow even
-    after ``engine_cfg.grow_on_overflow`` doublings."""
+    Grasps are prepared (runner.prepare) on ``prepare_device(engine_cfg)``. Raises RuntimeError when mujoco_warp
+    is missing, BufferOverflow when the buffers overflow even after ``engine_cfg.grow_on_overflow`` doublings."""
     why = available()
     if why:
         raise RuntimeError(why)
     open_worlds, on_overflow = warp_opener(cfg, engine_cfg)
-    return judge_batched(hand, obj, grasps, cfg, open_worlds, max(1, engine_cfg.worlds), on_overflow)
+    return judge_batched(hand, obj, grasps, cfg, open_worlds, max(1, engine_cfg.worlds), on_overflow,
+                         prepare_device=prepare_device(engine_cfg))

@@ -4,6 +4,7 @@
     python bench/bench_warp.py time  --hands allegro --worlds 1024 4096 16384 --out results/warp.json
     python bench/bench_warp.py probes                                             # agreement on the stored probe grasps
     python bench/bench_warp.py check                                              # hand frame = per-grasp scene (CPU)
+    python bench/bench_warp.py prepare --unique 256                               # runner.prepare: CPU against the GPU
 
 Objects: the procedural set's box_000 (one convex part) and mug_000 (25 parts), ``--objects`` to change.
 Grasps: ``--unique`` synthetic contact grasps per (hand, object): the probe pose of g2g.method.pretrained (palm 6-9 cm from the centre,
@@ -14,9 +15,12 @@ A mixed workload made the same way for every hand; the CPU judge's success rate 
 ``time`` for each (hand, object): the CPU pool (run_mujoco_test over ``--pool`` worker processes, 0 = all
 cores) on ``--pool-grasps`` grasps, end to end; the GPU judge at each ``--worlds`` W on W grasps (the
 unique ones repeated: the simulation does not care), after a 64-world warm-up run, with the time split
-into prepare (the CPU side: root poses, squeeze, penetration, done once for the unique grasps and counted
-per grasp in the end-to-end rate), opening the worlds (put_model, buffers, CUDA graph capture), settle and
+into prepare (root poses, squeeze, penetration, on ``--prepare-device``: "auto" = the engine's choice, the GPU that
+Warp runs on; done once for the unique grasps after a 64-grasp warm-up and counted per grasp in the end-to-end
+rate), opening the worlds (put_model, buffers, CUDA graph capture), settle and
 pushes; verdict agreement (paper and strict) of the GPU against the CPU pool on the pool's grasps.
+``prepare``: runner.prepare alone (no Warp needed), ms per grasp on the CPU (one thread, as the judge runs it) and
+on ``--prepare-device``, and how far the device's Prepared fields are from the CPU's.
 ``probes``: the same agreement on the stored grasps of g2g/pretrained/probe-*.npz (64 human and 64 shadow
 grasps on 8 test objects of the tables' object set). Prints a markdown table; ``--out`` writes the numbers
 as JSON.
@@ -116,6 +120,64 @@ def gpu_judge(hand, obj, prep, n: int, cfg: PhysicsTestConfig, ecfg) -> tuple[li
     return recs[:min(n, m)], timings
 
 
+def resolve_prepare_device(setting: str, warp_device: str) -> str:
+    """--prepare-device: "auto" = the MuJoCo Warp engine's choice (physics.mujoco_warp.prepare_device), or CUDA when
+    torch has it and Warp is not installed."""
+    if setting != "auto":
+        return setting
+    from g2g.physics.mujoco_warp_engine import MujocoWarpConfig, available, prepare_device
+
+    if available() == "":  # Warp imports
+        return prepare_device(MujocoWarpConfig(device=warp_device))
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+def timed_prepare(hand, obj, g: np.ndarray, cfg: PhysicsTestConfig, device: str):
+    """(runner.prepare of g on ``device``, seconds per grasp), after a warm-up call on 64 grasps (the hand's copy
+    there, the object's grids, CUDA's start)."""
+    from g2g.physics.runner import prepare
+
+    prepare(hand, obj, g[:64], cfg, device=device)
+    t = time.perf_counter()
+    prep = prepare(hand, obj, g, cfg, device=device)
+    return prep, (time.perf_counter() - t) / len(g)
+
+
+def _prepare_rows(args, cfg: PhysicsTestConfig) -> None:
+    """The ``prepare`` mode: CPU against ``--prepare-device`` on the same grasps (see the module docstring)."""
+    from g2g.hands import load_hand
+    from g2g.objects import load_object_set
+
+    dev = resolve_prepare_device(args.prepare_device, args.device)
+    objs = load_object_set("procedural", count=12)
+    results, rows = [], []
+    for h in args.hands:
+        hand = load_hand(h)
+        for oid in args.objects:
+            obj = objs.get(oid)
+            g = contact_grasps(hand, obj, args.unique, args.seed)
+            cpu, t_cpu = timed_prepare(hand, obj, g, cfg, "cpu")
+            res = dict(hand=h, object=oid, n=len(g), cpu_ms_per_grasp=1e3 * t_cpu, device=dev)
+            if dev != "cpu":
+                other, t_dev = timed_prepare(hand, obj, g, cfg, dev)
+                res.update(device_ms_per_grasp=1e3 * t_dev, same_q_target=float(np.mean(np.all(cpu.q_target == other.q_target, 1))),
+                           max_penetration_diff_m=float(np.nanmax(np.abs(cpu.penetration - other.penetration))),
+                           max_root7_diff=float(np.nanmax(np.abs(cpu.root7 - other.root7))))
+            results.append(res)
+            print(json.dumps(res), flush=True)
+            dev_ms = f"{res['device_ms_per_grasp']:.3f}" if "device_ms_per_grasp" in res else "-"
+            rows.append(f"| {h} | {oid} | {len(g)} | {res['cpu_ms_per_grasp']:.2f} | {dev_ms} | "
+                        f"{res.get('same_q_target', float('nan')):.3f} | {res.get('max_penetration_diff_m', float('nan')):.1e} |")
+    dname = torch.cuda.get_device_name(0) if dev.startswith("cuda") else dev
+    print(f"\nrunner.prepare: CPU (1 torch thread) and {dev} ({dname})")
+    print("| hand | object | grasps | CPU ms/grasp | device ms/grasp | same q_target | max penetration diff (m) |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print("\n".join(rows))
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(results, indent=1))
+
+
 def _agreement(a, b) -> dict:
     sa, sb = np.array([r.success for r in a]), np.array([r.success for r in b])
     ta, tb = np.array([r.strict_success for r in a]), np.array([r.strict_success for r in b])
@@ -125,14 +187,15 @@ def _agreement(a, b) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("mode", choices=["warm", "time", "check", "probes"])
+    ap.add_argument("mode", choices=["warm", "time", "check", "probes", "prepare"])
     ap.add_argument("--hands", nargs="+", default=["allegro", "human", "shadow"])
     ap.add_argument("--objects", nargs="+", default=["box_000", "mug_000"])
     ap.add_argument("--worlds", nargs="+", type=int, default=[1024, 4096, 16384])
     ap.add_argument("--unique", type=int, default=512, help="distinct synthetic grasps per (hand, object)")
     ap.add_argument("--pool-grasps", type=int, default=512)
     ap.add_argument("--pool", type=int, default=0, help="CPU pool workers (0 = all cores)")
-    ap.add_argument("--device", default="")
+    ap.add_argument("--device", default="", help="Warp device (MujocoWarpConfig.device)")
+    ap.add_argument("--prepare-device", default="auto", help="torch device of runner.prepare (auto: the engine's choice)")
     ap.add_argument("--nondeterministic", action="store_true", help="MujocoWarpConfig.deterministic=False")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path)
@@ -142,11 +205,12 @@ def main() -> None:
     from g2g.objects import load_object_set
     from g2g.physics.mujoco_warp_engine import MujocoWarpConfig, available
 
+    cfg = PhysicsTestConfig(workers=1)
+    if args.mode == "prepare":
+        return _prepare_rows(args, cfg)
     if args.mode != "check" and available():
         sys.exit(f"bench_warp.py: {available()}")
-    from g2g.physics.runner import prepare
-
-    cfg = PhysicsTestConfig(workers=1)
+    prep_dev = resolve_prepare_device(args.prepare_device, args.device)
     det = not args.nondeterministic
     if args.mode == "probes":
         return _probes(cfg, MujocoWarpConfig(worlds=1024, device=args.device, deterministic=det), args.out)
@@ -162,9 +226,7 @@ def main() -> None:
                 results.append(_check(hand, obj, g[:args.pool_grasps], cfg))
                 print(json.dumps(results[-1]), flush=True)
                 continue
-            t = time.perf_counter()
-            prep = prepare(hand, obj, g, cfg)
-            prep_per_grasp = (time.perf_counter() - t) / len(g)
+            prep, prep_per_grasp = timed_prepare(hand, obj, g, cfg, prep_dev)
             t = time.perf_counter()  # compiles the kernels of this (hand, object) unless ~/.cache/warp has them
             gpu_judge(hand, obj, prep, 64, cfg, MujocoWarpConfig(worlds=64, device=args.device, deterministic=det))
             warm_s = time.perf_counter() - t
@@ -176,7 +238,7 @@ def main() -> None:
             for W in args.worlds:
                 ecfg = MujocoWarpConfig(worlds=W, device=args.device, deterministic=det)
                 recs, tm = gpu_judge(hand, obj, prep, W, cfg, ecfg)
-                tm["prepare_s_per_grasp"], tm["warm_s"] = prep_per_grasp, warm_s
+                tm["prepare_s_per_grasp"], tm["prepare_device"], tm["warm_s"] = prep_per_grasp, prep_dev, warm_s
                 sim_rate = W / tm["total_sim_s"]
                 e2e = 1.0 / (1.0 / sim_rate + prep_per_grasp)
                 k = min(len(cpu), len(recs))
@@ -189,7 +251,7 @@ def main() -> None:
                 if args.out:  # after every row: a call stopped at its time limit keeps what it measured
                     args.out.parent.mkdir(parents=True, exist_ok=True)
                     args.out.write_text(json.dumps(results, indent=1))
-                rows.append(f"| {h} | {oid} | {W} | {sim_rate:.0f} | {e2e:.0f} | {pool_rate:.0f} ({workers}) | "
+                rows.append(f"| {h} | {oid} | {W} | {sim_rate:.0f} | {e2e:.0f} | {1e3 * prep_per_grasp:.3f} | {pool_rate:.0f} ({workers}) | "
                             f"{sim_rate / pool_rate:.1f}x | {100 * agree['paper']:.1f} / {100 * agree['strict']:.1f} % "
                             f"(n {agree['n']}) | {tm.get('settle_s', 0):.2f} / {tm.get('push_s', 0):.2f} / "
                             f"{tm.get('open_s', 0):.2f} s |")
@@ -197,10 +259,10 @@ def main() -> None:
         import torch as _t
 
         dev = _t.cuda.get_device_name(0) if _t.cuda.is_available() else "no CUDA"
-        print(f"\n{dev}; CPU pool: run_mujoco_test in {workers} processes")
-        print("| hand | object | worlds | GPU sim grasps/s | GPU end to end | CPU pool grasps/s (workers) | sim / pool "
-              "| agreement paper / strict | settle / push / open |")
-        print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+        print(f"\n{dev}; CPU pool: run_mujoco_test in {workers} processes; prepare on {prep_dev}")
+        print("| hand | object | worlds | GPU sim grasps/s | GPU end to end | prepare ms/grasp | CPU pool grasps/s (workers) "
+              "| sim / pool | agreement paper / strict | settle / push / open |")
+        print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
         print("\n".join(rows))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -149,6 +149,8 @@ def prepare(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig, chunk: int
         return _prepare(_hand_on(hand, dev), obj, grasps, cfg, chunk or (CPU_CHUNK if dev.type == "cpu" else DEVICE_CHUNK), dev)
     finally:
         torch.set_num_threads(threads)
+        if dev.type == "cuda":
+            torch.cuda.empty_cache()  # the simulator after it (MuJoCo Warp) allocates on the same GPU outside torch's cache
 
 
 def _hand_on(hand: Any, dev: torch.device) -> Any:

@@ -156,8 +156,11 @@ def prepare(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig, chunk: int
 def _hand_on(hand: Any, dev: torch.device) -> Any:
     """The hand on ``dev``: itself when it is there, else a copy (float32 when brought back to the CPU)."""
     here = getattr(hand, "device", None)
-    if here is None or not hasattr(hand, "to") or torch.device(here) == dev:
+    if here is None or not hasattr(hand, "to"):
         return hand
+    here = torch.device(here)
+    if here.type == dev.type and (here.index is None or dev.index is None or here.index == dev.index):
+        return hand  # "cuda" and "cuda:0" alike
     if dev.type != "cpu":
         from g2g.data.grasp_step import hand_on_device
 

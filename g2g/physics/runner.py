@@ -143,6 +143,8 @@ def prepare(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig, chunk: int
     slower on 2 cores).
     """
     dev = torch.device("cpu") if device is None else torch.device(device)
+    if dev.type == "cuda" and dev.index is None:  # the current GPU, by number: a hand there is used as it is
+        dev = torch.device("cuda", torch.cuda.current_device())
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -158,9 +160,8 @@ def _hand_on(hand: Any, dev: torch.device) -> Any:
     here = getattr(hand, "device", None)
     if here is None or not hasattr(hand, "to"):
         return hand
-    here = torch.device(here)
-    if here.type == dev.type and (here.index is None or dev.index is None or here.index == dev.index):
-        return hand  # "cuda" and "cuda:0" alike
+    if torch.device(here) == dev:
+        return hand
     if dev.type != "cpu":
         from g2g.data.grasp_step import hand_on_device
 

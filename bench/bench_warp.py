@@ -168,7 +168,7 @@ def _prepare_rows(args, cfg: PhysicsTestConfig) -> None:
             dev_ms = f"{res['device_ms_per_grasp']:.3f}" if "device_ms_per_grasp" in res else "-"
             rows.append(f"| {h} | {oid} | {len(g)} | {res['cpu_ms_per_grasp']:.2f} | {dev_ms} | "
                         f"{res.get('same_q_target', float('nan')):.3f} | {res.get('max_penetration_diff_m', float('nan')):.1e} |")
-    dname = torch.cuda.get_device_name(0) if dev.startswith("cuda") else dev
+    dname = torch.cuda.get_device_name(torch.device(dev)) if dev.startswith("cuda") else dev
     print(f"\nrunner.prepare: CPU (1 torch thread) and {dev} ({dname})")
     print("| hand | object | grasps | CPU ms/grasp | device ms/grasp | same q_target | max penetration diff (m) |")
     print("| --- | --- | --- | --- | --- | --- | --- |")

@@ -56,11 +56,14 @@ class GuidanceConfig:
     sample by scale * dt (1.0: the best of 0.5, 1, 2, 4 on the shipped pairs' probes, docs/METHOD.md)."""
     num_contacts: int = 4
     """Contact candidates per grasp in the contact-distance energy: those nearest the surface."""
+    w_fc: float = relevant(0.0, neutral=0.0)
+    """Weight of synthesis' force-closure term (the squared net wrench of unit normals at those contacts) in the
+    guided energy; 0 = contact and penetration only (synthesis itself uses [data] w_fc = 1)."""
 
     def __post_init__(self) -> None:
         from g2g.config import check_ranges
 
-        check_ranges(self, steps=">=0", scale=">=0", num_contacts=">=1")
+        check_ranges(self, steps=">=0", scale=">=0", num_contacts=">=1", w_fc=">=0")
 
 
 @dataclass

@@ -181,6 +181,28 @@ def test_guidance_lowers_the_energy_and_moves_samples_no_more_than_its_bound(han
     assert torch.equal(off, plain)  # off: the sampler as before
 
 
+def test_force_closure_weight_adds_the_net_wrench_of_the_contacts_to_the_guided_energy(hand, scene):
+    """guidance.w_fc > 0 adds w_fc x |sum_i [n_i ; p_i x n_i]|^2 over the 4 candidates nearest the surface, computed
+    here from the object's SDF normals; at 0 the energy is the contact energy alone (the guidance before w_fc)."""
+    from g2g.data.config import SynthConfig
+    from g2g.method.object_energy import ContactEnergy
+
+    obj, g = scene
+    synth = SynthConfig()
+    plain = ContactEnergy(hand, synth, synth.w_pen, synth.w_dis, 4)
+    closing = ContactEnergy(hand, synth, synth.w_pen, synth.w_dis, 4, w_fc=2.0)
+    with torch.no_grad():
+        a, b = plain.terms(obj, g), closing.terms(obj, g)
+        cand = hand.contact_candidates(g)
+        idx = obj.sdf(cand).abs().topk(4, dim=1, largest=False).indices
+        p = torch.gather(cand, 1, idx[..., None].expand(-1, -1, 3))
+        _, n = obj.sdf_and_normal(p)
+        wrench = torch.cat([n.sum(1), torch.linalg.cross(p, n).sum(1)], -1)
+    assert torch.allclose(a["total"], synth.w_pen * a["pen"] + synth.w_dis * a["dis"])
+    assert torch.allclose(b["total"] - a["total"], 2.0 * wrench.square().sum(-1), rtol=1e-4, atol=1e-6)
+    assert (wrench.square().sum(-1) > 0).all()
+
+
 def test_all_three_options_train_and_translate_end_to_end(tmp_path):
     """A tiny human -> allegro run with the parameter latent, the object-aware head and guidance: the target
     latents the bridge learns are the parameter encoder's, the head is trained (it moved from zero) and is applied

@@ -4,7 +4,8 @@ Two precision options use it, both beyond the paper: the object-aware head (``va
 and physics-guided sampling (``[guidance]``) follows its gradient with respect to the latent, through the decoder,
 in the last sampler steps. The terms are :func:`g2g.data.energy.grasp_energy`'s: E_pen (hand inside the object and
 object inside the hand, metres summed over points) and E_dis (|SDF| of the grasp's ``num_contacts`` contact
-candidates nearest the surface, chosen afresh for each call and held fixed within it).
+candidates nearest the surface, chosen afresh for each call and held fixed within it), and for guidance with
+``guidance.w_fc > 0`` E_fc, the squared net wrench of the unit normals at those contacts.
 """
 
 from __future__ import annotations
@@ -20,9 +21,11 @@ if TYPE_CHECKING:
 class ContactEnergy:
     """w_pen E_pen + w_dis E_dis of grasps of ``hand``; one energy context per (object, device), made once."""
 
-    def __init__(self, hand: Any, synth_cfg: SynthConfig, w_pen: float, w_dis: float, num_contacts: int) -> None:
+    def __init__(self, hand: Any, synth_cfg: SynthConfig, w_pen: float, w_dis: float, num_contacts: int,
+                 w_fc: float = 0.0) -> None:
         self.hand, self.synth_cfg = hand, synth_cfg
         self.w_pen, self.w_dis, self.num_contacts = float(w_pen), float(w_dis), int(num_contacts)
+        self.w_fc = float(w_fc)
         self._ctx: dict[tuple[str, str], Any] = {}
 
     def context(self, obj: Any, device: torch.device) -> Any:
@@ -34,13 +37,16 @@ class ContactEnergy:
         return self._ctx[key]
 
     def terms(self, obj: Any, g: torch.Tensor) -> dict[str, torch.Tensor]:
-        """{'pen', 'dis', 'total'}: (B,) each, differentiable with respect to g (B, 9 + dof)."""
+        """{'pen', 'dis', 'fc', 'total'}: (B,) each, differentiable with respect to g (B, 9 + dof)."""
         from g2g.data.energy import grasp_energy
         from g2g.method.refine import nearest_contacts
 
         idx = nearest_contacts(self.hand, obj, g.detach(), self.num_contacts)
         e = grasp_energy(self.hand, obj, g, idx, self.context(obj, g.device), self.synth_cfg)
-        return {"pen": e["pen"], "dis": e["dis"], "total": self.w_pen * e["pen"] + self.w_dis * e["dis"]}
+        total = self.w_pen * e["pen"] + self.w_dis * e["dis"]
+        if self.w_fc:
+            total = total + self.w_fc * e["fc"]
+        return {"pen": e["pen"], "dis": e["dis"], "fc": e["fc"], "total": total}
 
 
 def object_head_loss(vae: Any, energy: ContactEnergy, obj: Any, g_dec: torch.Tensor,

@@ -67,7 +67,8 @@ class _LatentTranslator(Translator):
 
         gcfg, synth = self.guidance
         if self._energy is None:
-            self._energy = ContactEnergy(self.parts.tgt_vae.hand, synth, synth.w_pen, synth.w_dis, gcfg.num_contacts)
+            self._energy = ContactEnergy(self.parts.tgt_vae.hand, synth, synth.w_pen, synth.w_dis, gcfg.num_contacts,
+                                         gcfg.w_fc)
         return {"guide": energy_gradient(lambda z: self._decode(z, obj), self._energy, obj),
                 "guide_steps": gcfg.steps, "guide_scale": gcfg.scale}
 

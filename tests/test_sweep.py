@@ -120,6 +120,23 @@ def test_rows_columns_grid_and_smoke(tmp_path: Path) -> None:
         s.only(["nope"])
 
 
+def test_refined_rows_are_each_rows_twin_with_refinement_on(tmp_path: Path) -> None:
+    """`refined = { steps = N }`: every (expanded) row again, named "<row>-refined", with refine.steps = N and
+    nothing else changed; `rows` picks a subset; a bad table is one SweepError naming the key."""
+    s = parse_sweep(write(tmp_path, 'refined = { steps = 30, rows = ["sigma-0.1", "k8"] }\n' + SWEEP))
+    assert [r for r, _ in s.rows] == ["sigma-0.01", "sigma-0.1", "k8", "sigma-0.1-refined", "k8-refined"]
+    cfgs = dict((r.name, c) for r, c in validate_sweep_runs(s))
+    twin, plain = cfgs["k8-refined.HS"], cfgs["k8.HS"]
+    assert twin.refine.steps == 30 and plain.refine.steps == 0 and twin.eval.samples_per_grasp == 8
+    assert twin.bridge.sigma == plain.bridge.sigma and twin.target_hand.name == plain.target_hand.name == "shadow"
+    assert dict(s.rows)["k8-refined"] == dict(s.rows)["k8"] + " + refinement"
+    for bad, match in (("refined = { steps = 0 }", "'steps' must be an integer >= 1"),
+                       ('refined = { steps = 5, rows = ["nope"] }', "'rows': \\['nope'\\] not among the rows"),
+                       ("refined = { steps = 5, every = true }", "every")):
+        with pytest.raises(SweepError, match=match):
+            parse_sweep(write(tmp_path, bad + "\n" + SWEEP))
+
+
 def test_cli_preset_and_set_replace_the_base_and_go_last(tmp_path: Path) -> None:
     """`g2g sweep FILE --preset P --set K=V`: the same table at another scale (conf/cpu.toml)."""
     preset = tmp_path / "small.toml"

@@ -26,9 +26,14 @@ EXPECTED = {  # table: (rows, columns, metrics)
 }
 
 
+REFINED = {1, 2, 3, 5, 7, 8, 9}
+"""Tables of translation quality: each paper row also runs "+ refinement" (30 steps, baselines alike)."""
+
+
 @pytest.mark.parametrize("table", sorted(EXPECTED))
 def test_table_rows_columns_and_smoke(table: int) -> None:
-    rows, columns, metrics = EXPECTED[table]
+    paper_rows, columns, metrics = EXPECTED[table]
+    rows = paper_rows + [f"{r}-refined" for r in paper_rows] if table in REFINED else paper_rows
     s = parse_sweep(SWEEPS / f"table{table}.toml")
     assert [r for r, _ in s.rows] == rows and [c for c, _ in s.columns] == columns and s.metrics == metrics
     assert len(s.runs) == len(rows) * max(1, len(columns)) and s.paper == f"table{table}"
@@ -42,7 +47,8 @@ def test_table_settings_follow_the_paper() -> None:
     assert 'bridge.cost.name="jacobian"' in t1["ours-jacobian.SA"].overrides
     assert 'source_hand.name="shadow"' in t1["ours-jacobian.SA"].overrides
     t2 = parse_sweep(SWEEPS / "table2.toml").runs
-    assert [r.overrides[-1] for r in t2] == ["bridge.sigma=0.01", "bridge.sigma=0.1", "bridge.sigma=1.0"]
+    assert [r.overrides[-1] for r in t2[:3]] == ["bridge.sigma=0.01", "bridge.sigma=0.1", "bridge.sigma=1.0"]
+    assert [r.overrides[-2:] for r in t2[3:4]] == [["bridge.sigma=0.01", "refine.steps=30"]]
     t3 = {r.name: r for r in parse_sweep(SWEEPS / "table3.toml").runs}
     assert {"bridge.sampler.steps=200", "diffusion.steps=200", 'method="diffusion"'} <= set(t3["steps-200.diffusion"].overrides)
     t6 = parse_sweep(SWEEPS / "table6.toml")

@@ -22,6 +22,9 @@ then the base overrides, then the column's, then the row's (then, for ``--smoke`
     label = "σ = {bridge.sigma}"           # {dotted.key} is replaced by the grid value
     grid = { "bridge.sigma" = [0.01, 0.1, 1.0] }   # expands to rows sigma-0.01, sigma-0.1, sigma-1.0
 
+    refined = { steps = 30 }               # optional: each row again as "<row>-refined", "<label> + refinement",
+                                           # with refine.steps = 30 (rows = [...] picks a subset; beyond the paper)
+
     [smoke]                                # the CI variant (g2g sweep FILE --smoke)
     rows = ["sigma-0.01"]                  # subset of the (expanded) row names; default all
     columns = ["HA"]                       # subset of the columns; default all
@@ -45,7 +48,8 @@ from g2g.config import ConfigError, _toml_scalar, apply_overrides, from_dict, re
 __all__ = ["SweepError", "Run", "Sweep", "parse_sweep", "validate_sweep", "resolve_run", "flatten"]
 
 _NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
-_TOP_KEYS = {"title", "paper", "metrics", "target", "mean_column", "base", "columns", "rows", "smoke", "out"}
+_TOP_KEYS = {"title", "paper", "metrics", "target", "mean_column", "base", "columns", "rows", "smoke", "out",
+             "refined"}
 
 
 class SweepError(ConfigError):
@@ -269,6 +273,7 @@ def parse_sweep(path: str | Path, smoke: bool = False, base_preset: str | Path |
     rows: list[tuple[str, str, list[str]]] = []
     for i, row in enumerate(rows_list):
         rows.extend(_expand_row(row, f"{where} [[rows]] entry {i}"))
+    rows.extend(_refined_rows(data.get("refined"), rows, f"{where} [refined]"))
     seen: set[str] = set()
     for name, _, _ in rows:
         if name in seen:
@@ -321,6 +326,27 @@ def parse_sweep(path: str | Path, smoke: bool = False, base_preset: str | Path |
                 column=cname, column_label=clabel, overrides=base_sets + csets + rsets + smoke_sets, preset=preset,
             ))
     return sweep
+
+
+def _refined_rows(refined: Any, rows: list[tuple[str, str, list[str]]],
+                  where: str) -> list[tuple[str, str, list[str]]]:
+    """The "+ refinement" twins of the (expanded) rows: same row, then ``refine.steps = steps`` (every method,
+    baselines included, refined alike: g2g.method.refine)."""
+    if refined is None:
+        return []
+    if not isinstance(refined, dict):
+        raise SweepError(f"{where}: expected a table such as {{ steps = 30 }}, got {refined!r}")
+    _check_keys(refined, {"steps", "rows"}, where)
+    steps = refined.get("steps")
+    if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
+        raise SweepError(f"{where}: key 'steps' must be an integer >= 1 (refinement steps), got {steps!r}")
+    names = [n for n, _, _ in rows]
+    pick = refined.get("rows", names)
+    if not isinstance(pick, list) or any(p not in names for p in pick):
+        bad = pick if not isinstance(pick, list) else [p for p in pick if p not in names]
+        raise SweepError(f"{where}: key 'rows': {bad!r} not among the rows: {', '.join(names)}")
+    return [(f"{n}-refined", f"{lab} + refinement", [*sets, f"refine.steps={steps}"])
+            for n, lab, sets in rows if n in pick]
 
 
 # ----------------------------------------------------------------------------- resolve + validate

@@ -12,6 +12,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from g2g import registry
+from g2g.config import ConfigError, from_dict_component, make_component_config, to_dict
 from g2g.objects.base import GraspObject, ObjectSet, ObjectSetConfig, ObjectSetError, prepare_mesh
 from g2g.objects.convex import Decomposition, DecompositionSettings, cache_dir, convex_decomposition
 from g2g.objects.sdf import SDF, AnalyticSDF, MeshSDF
@@ -40,9 +42,6 @@ def load_object_set(cfg_or_name: Any = "procedural", **overrides: Any) -> Object
 
     ``load_object_set("mesh_dir", path="meshes/", target_size=0.12)``
     """
-    from g2g import registry
-    from g2g.config import make_component_config
-
     if isinstance(cfg_or_name, str):
         cfg = make_component_config("object_set", cfg_or_name)
     elif dataclasses.is_dataclass(cfg_or_name) and not isinstance(cfg_or_name, type):
@@ -63,16 +62,11 @@ def load_object_set(cfg_or_name: Any = "procedural", **overrides: Any) -> Object
 
 def object_set_table(cfg: Any) -> dict[str, Any]:
     """The whole Config of an object set as a plain table with its ``name`` (stored in dataset manifests)."""
-    from g2g import registry
-    from g2g.config import to_dict
-
     return {**to_dict(cfg), "name": registry.name_of(cfg, "object_set")}
 
 
 def object_set_from_table(table: dict[str, Any], source: str = "<table>") -> Any:
     """The object-set Config that :func:`object_set_table` wrote (ConfigError naming ``source`` if unusable)."""
-    from g2g.config import ConfigError, from_dict_component
-
     if not isinstance(table, dict) or not table.get("name"):
         raise ConfigError(f"{source}: expected an object-set table with a 'name', got {table!r}")
     return from_dict_component("object_set", table, source)

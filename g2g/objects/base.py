@@ -19,6 +19,7 @@ import trimesh
 from g2g.atomic import atomic_write_text
 from g2g.config import ComponentConfig
 from g2g.objects.convex import Decomposition, DecompositionSettings, cached_info, convex_decomposition
+from g2g.objects.remesh import RemeshError, enclosed_volume, voxel_remesh
 from g2g.objects.sdf import SDF, AnalyticSDF, MeshSDF
 from g2g.registry import suggest
 
@@ -68,8 +69,7 @@ def prepare_mesh(mesh: trimesh.Trimesh, where: str, repair: bool = True, remesh_
     ``mesh.metadata["g2g_volume_in"]`` is the volume of the hole-filled original (the capped solid, else
     the input with its holes closed by fans, :func:`~g2g.objects.remesh.enclosed_volume`), to report the change.
     """
-    from g2g.objects.holes import close_holes, orient_components
-    from g2g.objects.remesh import RemeshError, enclosed_volume, voxel_remesh
+    from g2g.objects.holes import close_holes, orient_components  # late: tests patch g2g.objects.holes.close_holes
 
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ObjectSetError(f"{where}: no triangles found; expected a closed triangle mesh")

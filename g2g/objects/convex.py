@@ -13,6 +13,7 @@ import hashlib
 import json
 import os
 import shutil
+import sys
 import tempfile
 import time
 from dataclasses import asdict, dataclass
@@ -130,8 +131,6 @@ def convex_decomposition(
         shutil.rmtree(folder, ignore_errors=True)
     t0 = time.perf_counter()
     if not convex:  # CoACD takes 1-20 s per object on first use: say so (cached afterwards)
-        import sys
-
         print(f"g2g: convex decomposition of {label or 'a mesh'} (CoACD, first use; cached in {root}) ...",
               file=sys.stderr, flush=True)
     parts = [mesh.convex_hull] if convex else _run_coacd(mesh, settings)

@@ -27,6 +27,8 @@ import trimesh
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
+from g2g.objects.remesh import enclosed_volume
+
 FLAT = 1e-6
 """A capped shell whose |volume| is below this fraction of the largest one is flat (a sheet): dropped."""
 
@@ -214,8 +216,6 @@ def _boolean(solids: list[trimesh.Trimesh], cavities: list[trimesh.Trimesh]) -> 
 def orient_components(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     """``mesh`` wound consistently, each edge-connected component outward (its volume with fan caps
     positive): what the voxel remesh's winding number needs of a mesh caps cannot close."""
-    from g2g.objects.remesh import enclosed_volume
-
     f = orient_consistently(np.asarray(mesh.faces))
     out = trimesh.Trimesh(np.asarray(mesh.vertices), f, process=False)
     label = trimesh.graph.connected_component_labels(out.face_adjacency, node_count=len(f))

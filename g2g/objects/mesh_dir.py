@@ -15,6 +15,7 @@ moves across, so both splits are non-empty whenever there are two or more object
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import re
 from pathlib import Path
 from typing import Any
@@ -150,8 +151,6 @@ class MeshDirObjectSet(ObjectSet):
         files = sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower().lstrip(".") in exts)
         if not files:
             raise ObjectSetError(f"mesh_dir: no mesh files in {root}; expected files ending in {', '.join('.' + e for e in sorted(exts))}")
-        import hashlib
-
         by_id: dict[str, Path] = {}
         by_hash: dict[str, Path] = {}
         self.report: list[dict[str, Any]] = []

@@ -27,6 +27,7 @@ import numpy as np
 import trimesh
 
 from g2g.objects.base import GraspObject, ObjectSet, ObjectSetConfig, ObjectSetError, prepare_mesh
+from g2g.objects.mesh_dir import fit_mesh
 from g2g.registry import register
 
 TOTAL = 1000
@@ -250,8 +251,6 @@ class RandomURDFsObjectSet(ObjectSet):
         return "test" if self._numbers[id] % self.config.test_every == 1 else "train"
 
     def _build(self, id: str) -> GraspObject:
-        from g2g.objects.mesh_dir import fit_mesh
-
         cfg = self.config
         n = self._numbers[id]
         urdf = self.root / f"{n:03d}" / f"{n:03d}.urdf"

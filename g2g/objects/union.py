@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 
 from g2g.config import ComponentConfig, component
+from g2g.objects import load_object_set
 from g2g.objects.base import GraspObject, ObjectSet, ObjectSetError
 from g2g.registry import register
 
@@ -37,8 +38,6 @@ class UnionObjectSet(ObjectSet):
     name = "union"
 
     def __init__(self, config: UnionConfig | None = None):
-        from g2g.objects import load_object_set
-
         config = config or UnionConfig(name="union")
         super().__init__(config)  # type: ignore[arg-type]
         for part in ("first", "second"):

@@ -9,6 +9,7 @@ Config :class:`HandConfig`). Third-party spec files register with
 from __future__ import annotations
 
 import os
+import tomllib
 from pathlib import Path
 
 import torch
@@ -97,8 +98,6 @@ def hand_folders() -> list[Path]:
 def find_hand(name: str) -> str | None:
     """Register what an unknown hand name stands for: a spec file path, or ``NAME.toml`` (or a spec
     whose ``name`` is NAME) in a hand folder. Returns the registered name, or None."""
-    import tomllib
-
     path = Path(name).expanduser()
     if path.is_file() or name.endswith(".toml"):
         return register_hand_spec(path) if path.is_file() or path.suffix == ".toml" else None

@@ -19,13 +19,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from g2g.hands.closing import closing_joints
+from g2g.geometry import g_from_pose, make_transform, random_rotations
+from g2g.hands import load_hand
+from g2g.hands.closing import closing_joints, infer_closing
+from g2g.hands.init import draft_spec
 
 FK_TOLERANCE = 1e-5
 """Largest FK position error (m) against SAPIEN (rotations count x 10 cm of lever)."""
@@ -55,7 +59,6 @@ def fk_vs_sapien(hand: Any, n: int = 6, seed: int = 0) -> CheckResult:
         import sapien
     except ImportError:
         return CheckResult("fk_vs_sapien", True, "skipped", "SAPIEN is not installed")
-    from g2g.geometry import g_from_pose, make_transform, random_rotations
 
     gen = torch.Generator().manual_seed(seed)
     R = random_rotations(n, gen, dtype=torch.float64)
@@ -137,9 +140,6 @@ def _section(text: str, header: str) -> list[str]:
 def suggest_palm_frame(hand: Any) -> str:
     """The spec lines that would pass: [closing] lines where the spec disagrees with the closing sides the
     geometry gives (g2g.hands.closing), and the palm frame `hands init` infers with the resulting sides."""
-    from g2g.hands.closing import infer_closing
-    from g2g.hands.init import draft_spec
-
     closing = dict(hand.spec.closing) if hand.spec.closing is not None else None
     lines = [f"change these lines of {hand.spec.path}:"]
     if closing is not None:
@@ -192,8 +192,6 @@ def self_collision(hand: Any) -> CheckResult:
 def _jointed_pairs(hand: Any) -> set[frozenset]:
     """Link pairs that may touch: joined by one joint, or by a chain whose links in between have no
     geometry (a two-axis knuckle through a massless link), or fixed to each other."""
-    import xml.etree.ElementTree as ET
-
     root = ET.parse(hand.urdf_path).getroot()
     parent = {j.find("child").get("link"): (j.find("parent").get("link"), j.get("type")) for j in root.findall("joint")}
     has_geo = {n for n, geo in hand.link_geometry.items() if geo.primitives}
@@ -223,8 +221,6 @@ def _jointed_pairs(hand: Any) -> set[frozenset]:
 def distal_links(hand: Any) -> list[str]:
     """Links with collision geometry at the end of a movable chain: for every leaf of the URDF tree,
     itself or its nearest ancestor that has geometry, where a movable joint lies above it."""
-    import xml.etree.ElementTree as ET
-
     root = ET.parse(hand.urdf_path).getroot()
     parent = {j.find("child").get("link"): (j.find("parent").get("link"), j.get("type")) for j in root.findall("joint")}
     has_geo = {n for n, geo in hand.link_geometry.items() if geo.primitives}
@@ -246,8 +242,6 @@ def distal_links(hand: Any) -> list[str]:
 
 def rigid_body(hand: Any, link: str) -> set[str]:
     """``link`` and every link fixed to it (directly or through other fixed joints)."""
-    import xml.etree.ElementTree as ET
-
     root = ET.parse(hand.urdf_path).getroot()
     fixed = [(j.find("parent").get("link"), j.find("child").get("link")) for j in root.findall("joint") if j.get("type") == "fixed"]
     body, grew = {link}, True
@@ -314,8 +308,6 @@ def joint_limits(hand: Any) -> CheckResult:
 
 def check_hand(name_or_spec: str | Path) -> list[CheckResult]:
     """Load a hand (name or spec path; HandSpecError if it cannot be loaded) and run every check."""
-    from g2g.hands import load_hand
-
     hand = load_hand(name_or_spec, dtype=torch.float64)
     return [fk_vs_sapien(hand), fingers_covered(hand), palm_frame(hand), self_collision(hand), contacts_on_surface(hand),
             joint_limits(hand)]

@@ -34,7 +34,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from g2g.hands.spec import KEYPOINT_NAMES, ContactPoint, HandSpec, HandSpecError, LinkPoint, read_urdf_info
+from g2g.atomic import atomic_write_text
+from g2g.hands.closing import closing_joints, infer_closing
+from g2g.hands.model import HandConfig, HandModel
+from g2g.hands.spec import KEYPOINT_NAMES, ContactPoint, HandSpec, HandSpecError, LinkPoint, read_urdf_info, load_spec
 
 FINGER_NAMES = ("index", "middle", "ring", "little")
 
@@ -127,8 +130,6 @@ def _find_palm(root: str, children: dict[str, list[_Joint]], urdf: Path) -> str:
 
 
 def _provisional(name: str, urdf: Path, palm: str, tips: list[str], frame: np.ndarray) -> Any:
-    from g2g.hands.model import HandConfig, HandModel
-
     spec = HandSpec(name=name, path=urdf, urdf_path=urdf, palm_link=palm, palm_frame=frame,
                     fingertips=[LinkPoint(t, t, (0.0, 0.0, 0.0)) for t in tips],
                     keypoints=[LinkPoint(k, palm, (0.0, 0.0, 0.0)) for k in KEYPOINT_NAMES],
@@ -194,8 +195,6 @@ def draft_spec(urdf_path: str | Path, spec_path: str | Path, name: str | None = 
     ``closing``: joint -> +1/-1/0 overriding the inferred closing side (``--closing``); ``palm_frame``:
     any of origin / y_axis / z_axis (palm_link coordinates) overriding the inferred frame (``--palm-frame``).
     """
-    from g2g.hands.closing import closing_joints, infer_closing
-
     urdf = Path(urdf_path).resolve()
     if not urdf.is_file():
         raise HandSpecError(f"URDF not found: {urdf}")
@@ -462,9 +461,6 @@ def format_link_frames(draft: Draft) -> str:
 def write_draft(urdf_path: str | Path, out: str | Path, name: str | None = None, force: bool = False,
                 closing: dict[str, int] | None = None, palm_frame: dict[str, np.ndarray] | None = None) -> Draft:
     """Draft the spec and write it to ``out`` (atomically; an existing file only with ``force``)."""
-    from g2g.atomic import atomic_write_text
-    from g2g.hands.spec import load_spec
-
     out = Path(out)
     if out.exists() and not force:
         raise HandSpecError(f"{out} exists; pass --force to overwrite it")

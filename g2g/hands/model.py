@@ -22,9 +22,13 @@ workers, CPU SDF code) takes :meth:`HandModel.cpu_copy`.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
+import hashlib
+import io
 import warnings
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,10 +37,10 @@ import numpy as np
 import torch
 import torch.autograd.forward_ad as fwAD
 
-from g2g.config import ComponentConfig
+from g2g.config import ComponentConfig, atomic_write_text
 from g2g.runtime import cache_dir as _cache_dir
 from g2g.geometry import make_transform, matrix_to_quat_wxyz, pose_from_g, quat_wxyz_to_matrix
-from g2g.hands.collision import LinkGeometry, allot, read_collision_geometry
+from g2g.hands.collision import LinkGeometry, allot, read_collision_geometry, _find_mesh_file, _origin
 from g2g.hands.spec import KEYPOINT_NAMES, HandSpec, HandSpecError, load_spec, mimic_sources, read_urdf_info, spec_path_for
 
 
@@ -69,9 +73,6 @@ class HandConfig(ComponentConfig):
 def _quiet_chain(urdf_text: str):
     import pytorch_kinematics as pk
 
-    import contextlib
-    import io
-
     # the parser writes one stderr line per tag it does not know (e.g. LEAP's <joint_properties>)
     with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
         warnings.simplefilter("ignore")
@@ -85,12 +86,6 @@ def cache_dir() -> Path:
 
 def collision_only_urdf(urdf_path: Path) -> Path:
     """``urdf_path`` if it has no <visual>; else a cached copy without visuals, mesh paths made absolute."""
-    import hashlib
-    import xml.etree.ElementTree as ET
-
-    from g2g.config import atomic_write_text
-    from g2g.hands.collision import _find_mesh_file
-
     text = urdf_path.read_text()
     if "<visual" not in text:
         return urdf_path
@@ -119,10 +114,6 @@ def _refine_precision(chain, urdf_path: Path) -> None:
     this restores full float64 precision. It touches private attributes of
     pytorch-kinematics 0.10 and does nothing if they are not there or disagree.
     """
-    import xml.etree.ElementTree as ET
-
-    from g2g.hands.collision import _origin
-
     if not (hasattr(chain, "_static_offsets") and hasattr(chain, "axes") and hasattr(chain, "idx_to_frame")):
         return
     root = ET.parse(urdf_path).getroot()
@@ -596,8 +587,6 @@ class HandModel(torch.nn.Module):
 
 def _no_autocast(device_type: str) -> Any:
     """Autocast switched off on ``device_type``; nothing to switch off where there is no autocast (e.g. meta)."""
-    import contextlib
-
     if torch.amp.is_autocast_available(device_type):
         return torch.autocast(device_type=device_type, enabled=False)
     return contextlib.nullcontext()

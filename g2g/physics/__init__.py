@@ -20,7 +20,7 @@ _JUDGE_NAMES = ("judge", "judge_many")
 
 def __getattr__(name: str):  # PEP 562: `from g2g.physics import judge` imports the judge (and torch) here
     if name in _RUNNER_NAMES:
-        from g2g.physics import runner
+        from g2g.physics import runner  # lazy attribute (PEP 562)
 
         return getattr(runner, name)
     if name in _JUDGE_NAMES:

@@ -17,13 +17,17 @@ from __future__ import annotations
 
 import json
 import sys
+import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from g2g.atomic import atomic_write_text
+from g2g.hands import load_hand
+from g2g.objects import load_object_set
 from g2g.physics.config import PhysicsTestConfig
+from g2g.physics.judging import judge_many
 from g2g.physics.record import PhysicsRecord, strict_success_rate, success_rate
 
 
@@ -40,7 +44,6 @@ def read_grasps_file(path: Path, param_dim: int | None = None,
     path = Path(path)
     if not path.exists():
         raise GraspFileError(f"grasps file not found: {path}")
-    import zipfile
 
     if path.is_dir() or not zipfile.is_zipfile(path):
         raise GraspFileError(f"{path}: not an .npz archive; expected np.savez keys 'g' + 'object_id' or 'g/<object_id>'")
@@ -114,10 +117,6 @@ def _atomic_write_lines(path: Path, lines: list[str]) -> None:
 def physics_test_command(hand: str, object_set_cfg: Any, grasps_file: Path, cfg: PhysicsTestConfig,
                          json_out: bool, out: Path | None) -> int:
     """Run the physics test on a grasps file; write JSONL records; print the success rate."""
-    from g2g.hands import load_hand
-    from g2g.objects import load_object_set
-    from g2g.physics.judging import judge_many
-
     grasps_file = Path(grasps_file)
     try:
         hand_model = load_hand(hand)

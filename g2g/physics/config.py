@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from g2g import registry
+from g2g.config import check_ranges
 from g2g.relevance import relevant
 
 #: Push directions, in this order everywhere (records, displacement vectors).
@@ -46,8 +48,6 @@ class SapienEngineConfig:
     """Relative speed (m/s) below which contacts do not bounce (GenDexGrasp: 0.2)."""
 
     def __post_init__(self) -> None:
-        from g2g.config import check_ranges
-
         check_ranges(self, position_iterations=">=1", velocity_iterations=">=0", contact_offset=">=0",
                      max_depenetration_velocity=">0", bounce_threshold=">=0")
 
@@ -79,8 +79,6 @@ class MujocoEngineConfig:
     """Several contacts per convex-convex pair (multi-point CCD) instead of one."""
 
     def __post_init__(self) -> None:
-        from g2g.config import check_ranges
-
         check_ranges(self, impratio=">=1", solref_steps=">0", solref_damping=">0", margin=">=0", iterations=">=1")
         if not (0 < self.solimp[0] <= self.solimp[1] < 1 and self.solimp[2] > 0):
             raise ValueError(f"'solimp' must be (dmin, dmax, width) with 0 < dmin <= dmax < 1 and width > 0, got {self.solimp!r}")
@@ -115,8 +113,6 @@ class MujocoWarpConfig:
     """MuJoCo Warp's deterministic mode (sorted contacts, canonical constraint rows, ordered atomics): a record then depends only on its grasp, as on the CPU; False is faster and lets float32 contact order vary run to run."""
 
     def __post_init__(self) -> None:
-        from g2g.config import check_ranges
-
         check_ranges(self, worlds=">=1", contacts_per_pair=">=1", parts_per_geom=">=1", rows_per_contact=">=1",
                      grow_on_overflow=">=0")
 
@@ -252,8 +248,6 @@ class PhysicsTestConfig:
     MOVED_KEYS = MOVED_KEYS
 
     def __post_init__(self) -> None:
-        from g2g.config import check_ranges
-
         check_ranges(
             self, timestep=">0", substeps=">=1", settle_steps=">=0", settle_min_steps=">=0", settle_tol=">0",
             push_accel=">=0", push_steps=">=1", threshold=">0", stiffness=">=0", damping=">=0",
@@ -265,7 +259,6 @@ class PhysicsTestConfig:
         if self.ensemble % 2 == 0 or self.ensemble > len(ENSEMBLE_DIRECTIONS) + 1:
             raise ValueError(f"'ensemble' must be an odd number from 1 to {len(ENSEMBLE_DIRECTIONS) + 1}, "
                              f"got {self.ensemble!r}")
-        from g2g import registry
 
         if self.engine not in registry.names("physics_engine"):  # check before any work, naming the known ones
             known = registry.names("physics_engine")

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from g2g.physics.config import PhysicsTestConfig
+from g2g.physics.mujoco_engine import hand_mjcf, scene_xml
 
 __all__ = ["HandFrameScene", "build_scene", "object_start", "push_directions", "relative_angle", "IDENTITY7"]
 
@@ -127,8 +128,6 @@ class HandFrameScene:
 def build_scene(hand: Any, ospec: Any, cfg: PhysicsTestConfig) -> HandFrameScene:
     """The hand-frame scene of ``hand`` (a HandModel) and the object spec ``ospec`` (runner.object_spec)."""
     import mujoco
-
-    from g2g.physics.mujoco_engine import hand_mjcf, scene_xml
 
     hand_xml, act, jnames = hand_mjcf(hand.urdf_path, cfg)
     xml = scene_xml(hand_xml, act, IDENTITY7, ospec, cfg)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
+from g2g import registry
 from g2g.physics.config import PhysicsTestConfig
 from g2g.physics.record import PhysicsRecord
 
@@ -19,8 +20,6 @@ __all__ = ["judge", "judge_many", "engine"]
 
 def engine(cfg: PhysicsTestConfig) -> Any:
     """The engine object ``cfg.engine`` names (registry kind 'physics_engine')."""
-    from g2g import registry
-
     return registry.get("physics_engine", cfg.engine, where="[physics] engine").cls()
 
 
@@ -39,7 +38,7 @@ def judge_many(hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTestConfi
     """
     _check(cfg, "judge")
     if isinstance(hand, str):
-        from g2g.hands import load_hand
+        from g2g.hands import load_hand  # heavy: torch, trimesh
 
         hand = load_hand(hand)
     out = engine(cfg).judge(hand, jobs, cfg, workers)

@@ -243,10 +243,10 @@ def judge_batched(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig,
     BufferOverflow, ``on_overflow(err, attempt)`` returns the opener to rerun that batch with (larger
     buffers), or raises; without it the overflow propagates. ``timings`` (optional) collects seconds:
     prepare_s, scene_s, open_s, settle_s, push_s."""
-    from g2g.physics.runner import object_spec, prepare
+    from g2g.physics.runner import object_spec, prepare  # heavy: torch
 
     if isinstance(hand, str):
-        from g2g.hands import load_hand
+        from g2g.hands import load_hand  # heavy: torch, trimesh
 
         hand = load_hand(hand)
     t = time.perf_counter()
@@ -267,7 +267,7 @@ def simulate_prepared(hand: Any, ospec: Any, prep: Any, cfg: PhysicsTestConfig,
                       on_overflow: Callable[[BufferOverflow, int], Callable[[HandFrameScene, int], Worlds]] | None = None,
                       timings: dict | None = None, object_id: str = "") -> list[PhysicsRecord]:
     """judge_batched after runner.prepare: ``prep`` (runner.Prepared) of the object ``ospec`` (runner.object_spec)."""
-    from g2g.physics.runner import ensemble_roots, majority, record_from_run
+    from g2g.physics.runner import ensemble_roots, majority, record_from_run  # heavy: torch
 
     valid = np.nonzero(prep.valid)[0]
     n_runs = len(valid) * cfg.ensemble

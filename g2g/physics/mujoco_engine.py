@@ -68,7 +68,7 @@ def hand_mjcf(urdf_path: str | Path, cfg: PhysicsTestConfig) -> tuple[str, str, 
     follow its parent, as the linkage of a real hand does. Its ``<equality>`` section travels in the
     actuator XML (MJCF allows repeated sections), so the scene template needs no change.
     """
-    from g2g.hands.collision import read_collision_geometry
+    from g2g.hands.collision import read_collision_geometry  # heavy: torch, trimesh
     from g2g.hands.spec import read_urdf_info
 
     mimic = read_urdf_info(Path(urdf_path)).mimic
@@ -254,12 +254,12 @@ def finish_reason(r: dict) -> None:
 
 def run_mujoco_test(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig | None = None) -> list[PhysicsRecord]:
     """The six-push test of grasps (N, 9 + dof) in MuJoCo, in this process; records as run_physics_test's."""
-    from g2g.physics.runner import ensemble_roots, majority, object_spec, prepare, record_from_run
+    from g2g.physics.runner import ensemble_roots, majority, object_spec, prepare, record_from_run  # heavy: torch
 
     if cfg is None:
         raise ValueError("run_mujoco_test needs a physics config (PhysicsTestConfig): no silent defaults")
     if isinstance(hand, str):
-        from g2g.hands import load_hand
+        from g2g.hands import load_hand  # heavy: torch, trimesh
 
         hand = load_hand(hand)
     prep = prepare(hand, obj, grasps, cfg)

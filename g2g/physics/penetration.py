@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from g2g.objects.sdfgrid import GridSDF
+
 __all__ = ["PenetrationProbe", "penetration_probe", "hand_penetration"]
 
 
@@ -175,8 +177,6 @@ def _coarse_sdf(obj: Any, resolution: int) -> Any:
         return None
     cache = obj.__dict__.setdefault("_penetration_grids", {}) if hasattr(obj, "__dict__") else {}
     if resolution not in cache:
-        from g2g.objects.sdfgrid import GridSDF
-
         cache[resolution] = GridSDF(obj, resolution, margin=0.01)
     return cache[resolution]
 

@@ -17,20 +17,26 @@ from __future__ import annotations
 
 import atexit
 import concurrent.futures
+import copy
 import dataclasses
 import hashlib
 import math
+import multiprocessing as mp
 import os
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from multiprocessing import util
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 import torch
 
+from g2g.geometry import matrix_to_quat_wxyz
+from g2g.hands import load_hand
 from g2g.physics.config import ENSEMBLE_DIRECTIONS, PhysicsTestConfig
+from g2g.physics.penetration import hand_penetration
 from g2g.runtime import cache_dir, cpu_count
 from g2g.physics.record import PhysicsRecord, majority_verdict, run_letter, strict_verdict
 from g2g.physics.sim import HandSpec, ObjectSpec, run_chunk, worker_init
@@ -143,16 +149,12 @@ def prepare(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig, chunk: int
 
 
 def _prepare(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig, chunk: int) -> Prepared:
-    from g2g.geometry import matrix_to_quat_wxyz
-
     dev = getattr(hand, "device", None)
     if dev is not None and str(dev) != "cpu" and hasattr(hand, "to"):
         # the SDFs and the simulator side are CPU; HandModel.to moves in place, so copy
         if hasattr(hand, "cpu_copy"):
             hand = hand.cpu_copy(torch.float32)
         else:
-            import copy
-
             hand = copy.deepcopy(hand).to("cpu", torch.float32)
     g = _as_tensor(grasps)
     dof = len(hand.joint_names)
@@ -204,8 +206,6 @@ def _prepare(hand: Any, obj: Any, grasps: Any, cfg: PhysicsTestConfig, chunk: in
             pen[rows.numpy()] = torch.clamp(-sdf.detach(), min=0).amax(dim=1).double().numpy()
     vol = None
     if cfg.exact_penetration and hasattr(hand, "link_geometry") and hasattr(hand, "link_pose_tensor") and len(idx):
-        from g2g.physics.penetration import hand_penetration
-
         vol = np.full(n, math.nan)
         for s in range(0, len(idx), chunk):
             rows = idx[s:s + chunk]
@@ -236,7 +236,6 @@ def _get_pool(n: int) -> ProcessPoolExecutor:
         _stop_pool_before_multiprocessing_joins()
     if _POOL is None or _POOL_SIZE != n:
         shutdown_pool()
-        import multiprocessing as mp
 
         _POOL = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=worker_init,
                                     initargs=(os.getpid(),))
@@ -250,8 +249,6 @@ def _stop_pool_before_multiprocessing_joins() -> None:
     A multiprocessing finalizer runs before those joins; its priority (100) puts it before the finalizers that
     close multiprocessing queues (10), which the pool needs to stop. Registered once per process, with its
     first pool (a forked child starts with an empty finalizer registry)."""
-    from multiprocessing import util
-
     util.Finalize(None, shutdown_pool, exitpriority=100)
 
 
@@ -297,8 +294,6 @@ def run_physics_tests(hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTe
     if not isinstance(cfg, PhysicsTestConfig):
         raise TypeError("run_physics_tests needs a PhysicsTestConfig (the [physics] table): no silent default")
     if isinstance(hand, str):
-        from g2g.hands import load_hand
-
         hand = load_hand(hand)
     hspec = hand_spec(hand)
     bs = max(1, cfg.batch_size)

@@ -28,10 +28,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from g2g.physics.config import DIRECTIONS, PhysicsTestConfig
+from g2g.physics.urdf_prep import sim_urdf
+from g2g.runtime import die_with_parent
 
 _DIR_VECS = np.array(
     [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
@@ -92,9 +95,7 @@ _MIMIC: dict[str, dict] = {}
 def _mimic_joints(urdf_path: str) -> dict:
     """mimic joint -> MimicJoint of a hand URDF, cached per process."""
     if str(urdf_path) not in _MIMIC:
-        from pathlib import Path
-
-        from g2g.hands.spec import read_urdf_info
+        from g2g.hands.spec import read_urdf_info  # heavy: torch, trimesh
 
         _MIMIC[str(urdf_path)] = read_urdf_info(Path(urdf_path)).mimic
     return _MIMIC[str(urdf_path)]
@@ -102,8 +103,6 @@ def _mimic_joints(urdf_path: str) -> dict:
 
 def _articulation_builder(scene, urdf_path: str, cfg: PhysicsTestConfig):
     """Parsed URDF (SAPIEN ArticulationBuilder), cached per process: parsing is the slow part of building."""
-    from g2g.physics.urdf_prep import sim_urdf
-
     key = (str(urdf_path), cfg.friction, cfg.hand_density, cfg.merge_fixed_links)
     builder = _ART_BUILDERS.get(key)
     if builder is None:
@@ -196,7 +195,7 @@ class GraspScene:
                 f"(missing in URDF: {missing}, not in joint_names: {extra})"
             )
         if mimic:
-            from g2g.hands.spec import mimic_sources
+            from g2g.hands.spec import mimic_sources  # heavy: torch, trimesh
 
             index, mult, off = mimic_sources(names, list(hand.joint_names), mimic)
             self.perm = np.array(index, dtype=np.int64)
@@ -347,8 +346,6 @@ def worker_init(parent: int | None = None) -> None:
     SAPIEN now (the first task would pay for it otherwise)."""
     global _WORKER_READY
     if not _WORKER_READY:
-        from g2g.runtime import die_with_parent
-
         die_with_parent(parent)
         _WORKER_READY = True
     import sapien  # noqa: F401

@@ -18,7 +18,7 @@ class MujocoEngine:
     def judge(self, hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTestConfig,
               workers: int | None = None) -> list[list[PhysicsRecord]]:
         try:
-            from g2g.physics.mujoco_engine import run_mujoco_test
+            from g2g.physics.mujoco_engine import run_mujoco_test  # heavy: mujoco (the except names the extra)
         except ModuleNotFoundError as err:
             raise RuntimeError(f"physics.engine = 'mujoco' needs the mujoco package ({err}); "
                                "install the extra: pip install -e '.[mujoco]'") from None

@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any, Sequence
 
 from g2g.physics.config import MujocoWarpConfig, PhysicsTestConfig
+from g2g.physics.mujoco_warp_engine import run_mujoco_warp_test
 from g2g.physics.record import PhysicsRecord
 from g2g.registry import register
 
@@ -18,6 +19,4 @@ class MujocoWarpEngine:
 
     def judge(self, hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTestConfig,
               workers: int | None = None) -> list[list[PhysicsRecord]]:
-        from g2g.physics.mujoco_warp_engine import run_mujoco_warp_test
-
         return [run_mujoco_warp_test(hand, obj, grasps, cfg, cfg.mujoco_warp) for obj, grasps in jobs]

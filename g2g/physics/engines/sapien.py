@@ -17,6 +17,6 @@ class SapienEngine:
 
     def judge(self, hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTestConfig,
               workers: int | None = None) -> list[list[PhysicsRecord]]:
-        from g2g.physics.runner import run_physics_tests
+        from g2g.physics.runner import run_physics_tests  # late: tests patch g2g.physics.runner.run_physics_tests
 
         return run_physics_tests(hand, jobs, cfg, workers)

@@ -22,25 +22,27 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from g2g import registry
 from g2g.data.config import SynthConfig
+from g2g.data.mgg import read_mgg_file
+from g2g.data.stats import dataset_stats, format_object_stats, format_stats, object_stats, pair_stats
 from g2g.data.storage import DatasetError, load_grasps
+from g2g.data.synth import synthesize
+from g2g.hands import HandSpecError, load_hand
+from g2g.objects import ObjectSetError
 
 
 def synth_command(cfg: SynthConfig, out_dir: Path | None = None, hands: list[str] | None = None, resume: bool = True,
                   objects: Any = None, physics_config: Any = None, shard: tuple[int, int] | None = None) -> int:
     """Make or finish a synthesised dataset (or its ``shard`` = (I, N) share of the pairs); print the per-hand
     table of the whole root."""
-    from g2g.data.stats import dataset_stats, format_stats
-    from g2g.data.synth import synthesize
-    from g2g.hands import HandSpecError
-    from g2g.objects import ObjectSetError
-
     out_dir = Path(out_dir if out_dir is not None else cfg.root)
     try:
         summary = synthesize(cfg, out_dir, hands, resume=resume, objects=objects, physics_config=physics_config,
@@ -65,8 +67,6 @@ def synth_command(cfg: SynthConfig, out_dir: Path | None = None, hands: list[str
 
 def _json(info: dict[str, Any]) -> str:
     """Strict JSON: NaN and infinities (no value) become null."""
-    import math
-
     def clean(v: Any) -> Any:
         if isinstance(v, float) and not math.isfinite(v):
             return None
@@ -82,9 +82,6 @@ def _json(info: dict[str, Any]) -> str:
 def _check_hand(rs: Any, path: Path, hand: str | None) -> None:
     """A grasp file's ``hand`` is the hand asked for (--hand), the one of its grasps/<hand>/ folder, and a known
     hand whose parameter count is the file's column count: otherwise every number shown would be about nothing."""
-    from g2g import registry
-    from g2g.hands import load_hand
-
     if hand and rs.hand != hand:
         raise DatasetError(f"{path}: grasps of hand {rs.hand!r} (key 'hand'), not of --hand {hand!r}")
     folder = path.parent.name
@@ -107,8 +104,6 @@ def _check_hand(rs: Any, path: Path, hand: str | None) -> None:
 
 def data_show_command(path: str | Path, hand: str | None = None) -> int:
     """Summarise a data root, a grasp file, or a MultiGripperGrasp JSON file."""
-    from g2g.data.stats import dataset_stats, format_object_stats, format_stats, object_stats, pair_stats
-
     path = Path(path)
     try:
         if path.is_dir():
@@ -116,9 +111,6 @@ def data_show_command(path: str | Path, hand: str | None = None) -> int:
             print()
             print(format_object_stats(object_stats(path)))
         elif path.suffix == ".json":
-            from g2g.data.mgg import read_mgg_file
-            from g2g.hands import load_hand
-
             gripper = hand or path.stem.split("-", 1)[0]
             rs = read_mgg_file(path, load_hand(gripper))
             info = {"hand": rs.hand, "object": rs.object_id, **pair_stats(rs)}

@@ -8,7 +8,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from g2g.config import check_ranges, to_dict, to_toml
-from g2g.relevance import relevant
+from g2g.relevance import relevant, content_tree
+from g2g.runtime import check_device_name
 
 
 
@@ -99,7 +100,6 @@ class SynthConfig:
             object_points=">=1", hand_points=">=0", sdf_grid=">=0", init_distance=">=0", init_jitter_angle="[0,180]",
             init_close="[0,1]", init_joint_noise=">=0", jobs=">=0", threads=">=0",
         )
-        from g2g.runtime import check_device_name
 
         check_device_name(self.device)
         if self.init_distance[0] > self.init_distance[1] or self.init_close[0] > self.init_close[1]:
@@ -111,8 +111,6 @@ class SynthConfig:
 
     def digest(self) -> str:
         """Short hash of the fields that change what one grasp file holds (g2g.relevance: no speed or scope fields)."""
-        from g2g.relevance import content_tree
-
         data = content_tree(SynthConfig, to_dict(self))
         return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
 

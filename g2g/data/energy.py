@@ -22,6 +22,7 @@ from typing import Any
 import torch
 
 from g2g.data.config import SynthConfig
+from g2g.hands.collision import read_collision_geometry
 
 TERMS = ("fc", "dis", "pen", "spen", "joints")
 
@@ -35,8 +36,6 @@ class HandPrimitives:
     KINDS = {"box": 0, "sphere": 1, "capsule": 2, "cylinder": 3}
 
     def __init__(self, hand: Any, device: torch.device):
-        from g2g.hands.collision import read_collision_geometry
-
         geo = read_collision_geometry(hand.urdf_path)
         links, T, kind, size = [], [], [], []
         self.mesh_links: list[str] = []

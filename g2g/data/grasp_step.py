@@ -4,6 +4,7 @@ the hand on the optimiser's device."""
 
 from __future__ import annotations
 
+import copy
 import weakref
 from typing import Any
 
@@ -31,8 +32,6 @@ _DEVICE_COPIES: "weakref.WeakKeyDictionary[Any, Any]" = weakref.WeakKeyDictionar
 def hand_on_device(hand: Any, device: Any) -> Any:
     """``hand`` where it already is on ``device``, else its copy there (made once per hand and device; HandModel.to
     moves in place, so the caller's model is never moved)."""
-    import copy
-
     device = torch.device(device)
     if getattr(hand, "device", None) == device or not hasattr(hand, "to"):
         return hand

@@ -18,10 +18,15 @@ from typing import Any, Iterator
 import numpy as np
 import torch
 
+from g2g import registry
 from g2g.atomic import atomic_path
+from g2g.config import ConfigError, from_dict, make_component_config
+from g2g.costs import GraspBatch, index_descriptor
 from g2g.data.config import LoaderConfig
 from g2g.data.observe import Observation, observe
 from g2g.data.storage import DatasetError, GraspRecordSet, grasp_path, load_grasps, read_manifest
+from g2g.hands import load_hand
+from g2g.objects import load_object_set, object_set_from_table
 
 #: Descriptor variants that can be named in LoaderConfig.costs besides the registered costs (label ->
 #: config table). Not in the default list: 6-D hulls have ~20k halfspaces a grasp (~0.5 MB each).
@@ -67,9 +72,6 @@ def _g_digest(g: np.ndarray) -> str:
 
 def default_costs(names: list[str] | None = None) -> dict[str, Any]:
     """Label -> OTCost for every registered cost at its defaults, or for ``names`` (registered or EXTRA_COSTS)."""
-    from g2g import registry
-    from g2g.config import from_dict, make_component_config
-
     out: dict[str, Any] = {}
     wanted = list(names) if names else registry.names("cost")
     for label in wanted:
@@ -122,8 +124,6 @@ class DescriptorCache:
 
     @staticmethod
     def compute(hand: Any, obj: Any, rs: GraspRecordSet, cost: Any, rows: np.ndarray | None = None) -> dict[str, torch.Tensor]:
-        from g2g.costs import GraspBatch
-
         g = rs.g if rows is None else rs.g[rows]
         batch = GraspBatch(hand=hand, obj=obj, g=torch.as_tensor(g, dtype=torch.float32))
         desc = cost.describe_all(batch) if hasattr(cost, "describe_all") else cost.descriptor(batch)  # may need autograd
@@ -142,9 +142,6 @@ class GraspDataset:
                  hands: dict[str, Any] | None = None, costs: dict[str, Any] | None = None):
         """``costs`` (label -> OTCost) gives the descriptors to attach, e.g. the experiment's ``[bridge.cost]``;
         without it, ``cfg.costs`` names registered costs at their defaults."""
-        from g2g.hands import load_hand
-        from g2g.objects import load_object_set
-
         self.root = Path(root)
         self.cfg = cfg or LoaderConfig()
         self.device = torch.device(device)
@@ -201,8 +198,6 @@ class GraspDataset:
         return {label: self.cache.get(self.hands[hand], obj, rs, label, cost, rows) for label, cost in self.costs.items()}
 
     def _hand_batch(self, hand: str, object_id: str, rng: np.random.Generator) -> HandBatch:
-        from g2g.costs import index_descriptor
-
         rows = self.usable[(hand, object_id)]
         B = self.cfg.batch_size
         pos = rng.choice(len(rows), size=B, replace=len(rows) < B)  # positions among the usable rows
@@ -238,9 +233,6 @@ class GraspDataset:
 def manifest_objects(root: Path, manifest: dict[str, Any]) -> Any:
     """The object-set Config a data root was made with: its manifest's whole [objects] table
     (older roots: the set's name, at its defaults)."""
-    from g2g.config import ConfigError, make_component_config
-    from g2g.objects import object_set_from_table
-
     try:
         if isinstance(manifest.get("objects"), dict):
             return object_set_from_table(manifest["objects"], f"{root / 'manifest.json'} [objects]")
@@ -250,8 +242,6 @@ def manifest_objects(root: Path, manifest: dict[str, Any]) -> Any:
 
 
 def _registered(hand: str) -> bool:
-    from g2g import registry
-
     try:
         registry.get("hand", hand)
     except registry.RegistryError:

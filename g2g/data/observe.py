@@ -94,7 +94,7 @@ def contact_anchors(object_points: torch.Tensor, hand_points: torch.Tensor, thre
     mask = d <= threshold
     counts = mask.sum(1)
     try:
-        from g2g.grasp.contacts import contact_anchors as _fps_anchors
+        from g2g.grasp.contacts import contact_anchors as _fps_anchors  # guarded: its except is the fallback
 
         anchors, _ = _fps_anchors(object_points, mask, k)
     except ImportError:
@@ -137,7 +137,7 @@ def hand_collision_meshes(hand: Any) -> dict[str, trimesh.Trimesh]:
         return cached
     meshes: dict[str, trimesh.Trimesh] = {}
     try:
-        from g2g.hands.collision import read_collision_geometry
+        from g2g.hands.collision import read_collision_geometry  # guarded: its except is the fallback
     except ImportError:
         read_collision_geometry = None
     if hasattr(hand, "link_meshes"):

@@ -16,19 +16,24 @@ import dataclasses
 import hashlib
 import json
 import shutil
+import sys
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
+from g2g import registry
+from g2g.config import to_dict
+from g2g.data.storage import DatasetError, load_grasps, read_manifest, records_to_columns, save_grasps, write_manifest
+from g2g.hands import load_hand
+from g2g.objects import load_object_set
 from g2g.physics.config import PhysicsTestConfig
+from g2g.physics.judging import judge_many
 from g2g.physics.record import valid_verdicts
+from g2g.relevance import content_tree
 
 
 def _digest(cfg: PhysicsTestConfig, require_strict: bool, require_unanimous: bool = False) -> str:
-    from g2g.config import to_dict
-    from g2g.relevance import content_tree
-
     d = content_tree(PhysicsTestConfig, to_dict(cfg))  # what decides a verdict (g2g.relevance)
     d["require_strict"] = require_strict
     if require_unanimous:  # off: the digest of re-judged files made before the option existed
@@ -41,11 +46,6 @@ def rejudge_dataset(root: Path, out: Path | None = None, cfg: PhysicsTestConfig 
                     progress: Callable[[str], None] | None = None,
                     require_unanimous: bool = False) -> dict[str, Any]:
     """Re-judge every grasp file of ``root`` into ``out`` (default: in place). Returns per-hand counts."""
-    from g2g.data.storage import DatasetError, load_grasps, read_manifest, records_to_columns, save_grasps, write_manifest
-    from g2g.hands import load_hand
-    from g2g.objects import load_object_set
-    from g2g.physics.judging import judge_many
-
     if not isinstance(cfg, PhysicsTestConfig):
         raise TypeError("rejudge_dataset needs the physics config to judge with (a PhysicsTestConfig): no silent default")
     if require_unanimous and cfg.ensemble < 3:
@@ -54,8 +54,6 @@ def rejudge_dataset(root: Path, out: Path | None = None, cfg: PhysicsTestConfig 
     manifest = read_manifest(root)
     unknown = [h for h in hands or [] if h not in manifest["hands"]]
     if unknown:
-        from g2g import registry
-
         have = sorted(manifest["hands"])
         raise ValueError(f"--hands {unknown[0]!r}: no grasps of that hand in the data root{registry.suggest(unknown[0], have)}; "
                          f"it holds {', '.join(have) or 'none'}")
@@ -119,10 +117,6 @@ def _count(row: dict[str, Any], rs: Any) -> None:
 def rejudge_command(root: Path, out: Path | None, cfg: PhysicsTestConfig, hands: list[str] | None,
                     require_strict: bool, require_unanimous: bool = False) -> int:
     """CLI body of `g2g physics rejudge ROOT [--out DIR]`: prints a per-hand table; 2 on bad input."""
-    import sys
-
-    from g2g.data.storage import DatasetError
-
     try:
         summary = rejudge_dataset(root, out, cfg, hands, require_strict, progress=lambda s: print(s, flush=True),
                                   require_unanimous=require_unanimous)

@@ -9,19 +9,28 @@ every (hand, object) pair, writes one file per pair atomically and skips pairs a
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
+import multiprocessing as mp
 import os
 import time
+import tomllib
+import traceback
 import zlib
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import Any, Callable
 
 import numpy as np
 import torch
 
+from g2g.atomic import atomic_write_text
+from g2g.config import ConfigError, dumps_toml, from_dict, make_component_config, read_toml, to_dict
 from g2g.data.config import SynthConfig
 from g2g.data.energy import TERMS, EnergyContext, grasp_energy, make_context
 from g2g.data.grasp_step import hand_on_device, rms_normalised_step  # noqa: F401  (re-exported)
+from g2g.data.lock import root_lock, shard_of, synth_lock
 from g2g.data.storage import (
     DatasetError,
     GraspRecordSet,
@@ -33,13 +42,13 @@ from g2g.data.storage import (
     write_manifest,
 )
 from g2g.geometry import matrix_to_rot6d
+from g2g.hands import load_hand
+from g2g.objects import load_object_set, object_set_from_table, object_set_table
+from g2g.objects.sdfgrid import FastSDFObject
+from g2g.physics.config import PhysicsTestConfig
 from g2g.physics.record import valid_verdicts
-
-
-from g2g.runtime import cpu_count as _cpu_count, resolve_device  # noqa: E402  (one place for both)
-
-if TYPE_CHECKING:
-    from g2g.physics.config import PhysicsTestConfig
+from g2g.relevance import content_tree
+from g2g.runtime import cpu_count as _cpu_count, die_with_parent, resolve_device  # noqa: E402  (one place for both)
 
 
 PHYSICS_CHUNK = 64
@@ -177,24 +186,16 @@ def optimise(hand: Any, obj: Any, g0: torch.Tensor, cfg: SynthConfig, gen: torch
 
 def default_objects() -> Any:
     """The object-set Config synthesis uses when none is given (the procedural set's defaults)."""
-    from g2g.config import make_component_config
-
     return make_component_config("object_set", "procedural")
 
 
 def dataset_tables(cfg: SynthConfig, objects: Any, pcfg: PhysicsTestConfig) -> dict[str, Any]:
     """Everything that decides a dataset, as TOML tables: [data], [objects] (whole set config), [physics]."""
-    from g2g.config import to_dict
-    from g2g.objects import object_set_table
-
     return {"data": to_dict(cfg), "objects": object_set_table(objects), "physics": to_dict(pcfg)}
 
 
 def digested_tables(cfg: SynthConfig, objects: Any, pcfg: PhysicsTestConfig) -> dict[str, Any]:
     """The dataset tables without the fields that do not decide a root's content (g2g.relevance)."""
-    from g2g.physics.config import PhysicsTestConfig
-    from g2g.relevance import content_tree
-
     tables = dataset_tables(cfg, objects, pcfg)
     return {"data": content_tree(SynthConfig, tables["data"]), "objects": tables["objects"],
             "physics": content_tree(PhysicsTestConfig, tables["physics"])}
@@ -202,16 +203,13 @@ def digested_tables(cfg: SynthConfig, objects: Any, pcfg: PhysicsTestConfig) -> 
 
 def dataset_digest(cfg: SynthConfig, objects: Any, pcfg: PhysicsTestConfig) -> str:
     """Short hash of what a data root holds: the synth fields that matter, the object set, the physics test."""
-    import hashlib
-    import json
-
     tables = digested_tables(cfg, objects, pcfg)
     return hashlib.sha1(json.dumps(tables, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
 
 def physics_test(hand: Any, obj: Any, g: torch.Tensor, pcfg: PhysicsTestConfig) -> list[Any]:
     """Judge grasps g (N, 9+dof) with the dataset's physics config (g2g.physics.judging)."""
-    from g2g.physics.judging import judge
+    from g2g.physics.judging import judge  # late: tests patch g2g.physics.judging.judge
 
     return list(judge(hand, obj, g.detach().cpu(), pcfg))
 
@@ -229,8 +227,6 @@ def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", obje
     replacement test ``f(hand, obj, g) -> records`` (tests). ``config_text``: the TOML stored in the
     file (default: the synth config alone).
     """
-    from g2g.objects.sdfgrid import FastSDFObject
-
     device = resolve_device(cfg.device)
     t0 = time.perf_counter()
     c0 = time.process_time()
@@ -321,10 +317,6 @@ def _read_root_tables(path: Path) -> tuple[SynthConfig, Any, Any]:
     Roots made before the [data]/[objects]/[physics] layout hold the SynthConfig fields at the top level
     with ``object_set`` (a set name at its defaults) and ``physics`` (overrides); they are read as such.
     """
-    from g2g.config import from_dict, make_component_config, read_toml
-    from g2g.objects import object_set_from_table
-    from g2g.physics.config import PhysicsTestConfig
-
     raw = read_toml(path)
     if "data" not in raw:  # the old layout
         raw = dict(raw)
@@ -339,8 +331,6 @@ def _read_root_tables(path: Path) -> tuple[SynthConfig, Any, Any]:
 
 def _check_root_config(out_dir: Path, cfg: SynthConfig, objects: Any, pcfg: PhysicsTestConfig, resume: bool) -> None:
     """Refuse to mix datasets in one root: its synth.toml must decide the same data (then rewrite it)."""
-    from g2g.config import ConfigError, dumps_toml
-
     path = out_dir / "synth.toml"
     if resume and path.exists():
         try:
@@ -354,7 +344,6 @@ def _check_root_config(out_dir: Path, cfg: SynthConfig, objects: Any, pcfg: Phys
                 f"{out_dir} was made with a different synth config (differs in: {', '.join(diff)}); "
                 "use another data root, or resume=False (--no-resume) to redo every pair"
             )
-    from g2g.atomic import atomic_write_text
 
     atomic_write_text(path, dumps_toml(dataset_tables(cfg, objects, pcfg)))
 
@@ -364,12 +353,6 @@ _WORKER: dict[str, Any] = {}
 
 def _worker_setup(tables_toml: str) -> None:
     """Read the dataset tables (TOML of :func:`dataset_tables`) into this process's worker state."""
-    import tomllib
-
-    from g2g.config import from_dict
-    from g2g.objects import object_set_from_table
-    from g2g.physics.config import PhysicsTestConfig
-
     raw = tomllib.loads(tables_toml)
     _WORKER.clear()
     _WORKER["cfg"] = from_dict(SynthConfig, raw["data"], "synth worker", "data")
@@ -383,8 +366,6 @@ def _worker_init(tables_toml: str, messages: Any = None, parent: int | None = No
     """Worker start: exit with the parent, 1 torch thread, the dataset tables, and the progress queue
     (a multiprocessing SimpleQueue the parent reads; its put writes straight into the pipe, so no
     message is left in a buffer when the pair's result arrives)."""
-    from g2g.runtime import die_with_parent
-
     die_with_parent(parent)
     torch.set_num_threads(1)
     _worker_setup(tables_toml)
@@ -412,10 +393,6 @@ def _make_pair(out_dir: str, h: str, o: str, physics: Callable[..., list[Any]] |
 
     ``h`` is a registered hand name or a spec path; files are named by the hand's own name.
     """
-    from g2g.objects.sdfgrid import FastSDFObject
-    from g2g.hands import load_hand
-    from g2g.objects import load_object_set, object_set_table
-
     cfg = _WORKER["cfg"]
     hands = _WORKER.setdefault("hands", {})
     fast = _WORKER.setdefault("fast", {})
@@ -442,7 +419,6 @@ def _make_pair_safe(out_dir: str, h: str, o: str) -> dict[str, Any]:
     try:
         return _make_pair(out_dir, h, o, progress=_report(h, o))
     except Exception as err:  # noqa: BLE001 - reported by the parent, the run goes on
-        import traceback
 
         return {"hand": h, "object": o, "error": f"{type(err).__name__}: {err}", "traceback": traceback.format_exc()}
 
@@ -468,10 +444,6 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[
     optimiser chunk, each physics batch, each round's result) shows in the bar's postfix, from worker
     processes too (through a queue), and goes to ``on_progress(hand, object, message)`` if given.
     """
-    from g2g.hands import load_hand
-    from g2g.objects import load_object_set, object_set_table
-    from g2g.physics.config import PhysicsTestConfig
-
     objects = objects if objects is not None else default_objects()
     if physics_config is None and physics is None:
         raise TypeError("synthesize needs physics_config (the experiment's [physics] table): no silent default")
@@ -493,7 +465,6 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[
     for h in hand_args:  # unknown hands and bad spec files fail here, before any work
         names[h] = load_hand(h).name
     out_dir.mkdir(parents=True, exist_ok=True)
-    from g2g.data.lock import synth_lock
 
     with synth_lock(out_dir, shard):
         return _synthesize_pairs(cfg, out_dir, hand_args, names, ids, objects, pcfg, resume, show_progress, physics,
@@ -506,9 +477,6 @@ def _synthesize_pairs(cfg: SynthConfig, out_dir: Path, hand_args: list[str], nam
                       shard: tuple[int, int] | None) -> dict[str, Any]:
     """The body of :func:`synthesize` once its inputs are checked, under the lock of its share of ``out_dir``."""
     from tqdm import tqdm
-
-    from g2g.data.lock import root_lock, shard_of
-    from g2g.objects import object_set_table
 
     set_name = object_set_table(objects)["name"]
     _check_root_config(out_dir, cfg, objects, pcfg, resume)
@@ -563,9 +531,6 @@ def _synthesize_pairs(cfg: SynthConfig, out_dir: Path, hand_args: list[str], nam
                 finished(_make_pair(str(out_dir), h, o, physics=physics,
                                     progress=lambda msg, h=h, o=o: progress(msg, h, o)))
         else:
-            import multiprocessing as mp
-            from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
             tables["physics"]["workers"] = 1
             ctx = mp.get_context("spawn")
             messages = ctx.SimpleQueue()
@@ -609,6 +574,4 @@ def _synthesize_pairs(cfg: SynthConfig, out_dir: Path, hand_args: list[str], nam
 
 def dumps_tables(tables: dict[str, Any]) -> str:
     """TOML text of dataset tables."""
-    from g2g.config import dumps_toml
-
     return dumps_toml(tables)

@@ -41,6 +41,9 @@ from typing import Any, Literal
 
 import numpy as np
 import torch
+import torch.autograd.forward_ad as fwAD
+
+from g2g.grasp.contacts import compute_contacts
 
 __all__ = [
     "JacobianConfig",
@@ -87,7 +90,7 @@ def _warp():
 
         wp.config.quiet = True
         wp.init()
-        from g2g.grasp import _warp_kernels as kernels
+        from g2g.grasp import _warp_kernels as kernels  # heavy: warp
 
         _WP = (wp, kernels)
     return _WP
@@ -127,8 +130,6 @@ def contact_point_jacobians(hand: Any, g: torch.Tensor, link_index: torch.Tensor
     if K == 0 or dof == 0 or B == 0:
         return out
     try:
-        import torch.autograd.forward_ad as fwAD
-
         for j in range(dof):
             tangent = torch.zeros_like(g)
             tangent[:, 9 + j] = 1.0
@@ -317,8 +318,6 @@ def manipulability(
     Contacts come from :func:`g2g.grasp.contacts.compute_contacts` (``contact_config``)
     unless given. Grasps without contacts get m = 0.
     """
-    from g2g.grasp.contacts import compute_contacts
-
     cfg = config or JacobianConfig()
     if contacts is None:
         contacts = compute_contacts(hand, obj, g, contact_config)

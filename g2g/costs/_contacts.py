@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from g2g.costs.batch import GraspBatch
+from g2g.grasp.contacts import ContactConfig, compute_contacts, contact_map
 
 ContactList = list[tuple[torch.Tensor, torch.Tensor | None]]
 
@@ -33,7 +34,6 @@ def contact_map_sets(batch: GraspBatch, threshold: float, num_object_points: int
         return None
     if batch.hand is None or batch.obj is None or batch.g is None:
         raise ValueError("need GraspBatch.contacts, contact_points, or hand + obj + g to find contacts")
-    from g2g.grasp.contacts import contact_map
 
     with torch.no_grad():
         hp = batch.hand.surface_points(batch.g)
@@ -52,7 +52,6 @@ def hand_contacts(batch: GraspBatch, threshold: float, max_contacts: int, num_ob
             return given
         if batch.hand is None or batch.obj is None or batch.g is None:
             raise ValueError("need GraspBatch.contacts, contact_points + contact_normals, or hand + obj + g")
-        from g2g.grasp.contacts import ContactConfig, compute_contacts
 
         cfg = ContactConfig(threshold=threshold, num_object_points=num_object_points, max_contacts=max_contacts,
                             seed=seed)

@@ -9,7 +9,7 @@ and :class:`g2g.ot.OTPlanner` counts them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields, is_dataclass, replace
 from typing import Any, Sequence
 
 import torch
@@ -98,8 +98,6 @@ class GraspBatch:
 
 def _subset_contacts(c: Any, ids: list[int]) -> Any:
     """Rows ``ids`` of a GraspContacts (per-grasp fields; object samples shared)."""
-    from dataclasses import is_dataclass
-
     if not is_dataclass(c):
         raise TypeError(f"cannot take a subset of contacts of type {type(c).__name__}")
     shared = {"object_points", "object_normals"}

@@ -35,6 +35,9 @@ import torch
 from g2g.costs._contacts import hand_contacts, resample
 from g2g.costs.base import CostConfig, OTCost
 from g2g.costs.batch import Descriptor, GraspBatch
+from g2g.grasp.hull import build_hull, empty_hull
+from g2g.grasp.iou import halfspaces_to_padded, pairwise_iou_mc, sobol_points
+from g2g.grasp.wrench import characteristic_length, wrench_set
 from g2g.registry import register
 
 
@@ -76,9 +79,6 @@ class GWHCost(OTCost):
 
     def hulls(self, grasps: GraspBatch) -> list:
         """Per-grasp WrenchHull of dimension cfg.dims (given in the batch, or built from contacts)."""
-        from g2g.grasp.hull import build_hull, empty_hull
-        from g2g.grasp.wrench import characteristic_length, wrench_set
-
         cfg = self.cfg
         if grasps.hulls is not None:
             return list(grasps.hulls)
@@ -116,8 +116,6 @@ class GWHCost(OTCost):
 
     def sample_points(self) -> torch.Tensor:
         """The (S, dims) Sobol points of the fixed box."""
-        from g2g.grasp.iou import sobol_points
-
         R = self.fixed_radius()
         lo = torch.full((self.cfg.dims,), -R, dtype=torch.float64)
         return sobol_points(self.cfg.num_samples, lo, -lo, seed=self.cfg.seed, dtype=torch.float64)
@@ -157,8 +155,6 @@ class GWHCost(OTCost):
         elif not bool(vs.any()) or not bool(vt.any()):
             return torch.ones(vs.shape[0], vt.shape[0], dtype=torch.float32, device=dev)
         else:
-            from g2g.grasp.iou import pairwise_iou_mc
-
             hs_s = src["halfspaces"]
             hs_t = tgt["halfspaces"].to(dev, hs_s.dtype)
             lo = torch.cat([src["lo"].cpu()[vs.cpu()], tgt["lo"].cpu()[vt.cpu()]], 0).double().amin(0)
@@ -218,8 +214,6 @@ def unpack_bits(p: torch.Tensor, S: int) -> torch.Tensor:
 def descriptor_from_hulls(hulls: list, dims: int, dtype: torch.dtype = torch.float32,
                           device: torch.device | str = "cpu") -> Descriptor:
     """The gwh descriptor of a list of WrenchHull (degenerate ones get valid = False)."""
-    from g2g.grasp.iou import halfspaces_to_padded
-
     hs = halfspaces_to_padded(hulls, dims, dtype=dtype, device=device)
     valid = torch.as_tensor([not h.degenerate for h in hulls], dtype=torch.bool, device=device)
     lo = torch.as_tensor(np.stack([np.asarray(h.lo, dtype=np.float64).reshape(dims) if not h.degenerate

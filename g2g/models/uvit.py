@@ -22,6 +22,7 @@ from typing import Literal
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.utils.checkpoint import checkpoint as recompute
 
 from g2g.config import ComponentConfig
 from g2g.models.condition import BridgeCondition
@@ -146,8 +147,6 @@ def run_block(blk: Block, x: torch.Tensor, skip: torch.Tensor | None = None, kv:
               checkpoint: bool = False) -> torch.Tensor:
     """blk(x, skip, kv), under activation checkpointing when asked and gradients are being recorded."""
     if checkpoint and torch.is_grad_enabled() and blk.training:
-        from torch.utils.checkpoint import checkpoint as recompute
-
         return recompute(blk, x, skip, kv, use_reentrant=False)
     return blk(x, skip, kv)
 

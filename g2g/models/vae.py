@@ -31,8 +31,9 @@ from typing import TYPE_CHECKING, Any, Literal
 import torch
 from torch import nn
 
+from g2g.models.object_head import ObjectHead
 from g2g.relevance import relevant
-from g2g.config import component
+from g2g.config import check_ranges, component
 from g2g.geometry import matrix_to_rot6d, rot6d_to_matrix
 from g2g.registry import build
 
@@ -110,8 +111,6 @@ class VAEConfig:
     """Contact candidates per grasp pulled onto the surface by the contact-distance energy: those nearest it."""
 
     def __post_init__(self) -> None:
-        from g2g.config import check_ranges
-
         check_ranges(self, distill_weight=">=0", object_head_batch=">=1", object_head_pen=">=0",
                      object_head_dis=">=0", object_head_contacts=">=1")
 
@@ -173,8 +172,6 @@ class HandVAE(nn.Module):
         self.param_encoder = _mlp([self.param_dim, *cfg.encoder_hidden, cfg.latent_dim], act) \
             if cfg.latent_from == "params" else None
         if cfg.object_head:
-            from g2g.models.object_head import ObjectHead
-
             self.object_head = ObjectHead(self.param_dim, hand.num_contact_candidates, cfg.object_head_hidden, act)
         else:
             self.object_head = None

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from g2g.relevance import relevant
+from g2g.runtime import check_device_name
 
 
 @dataclass
@@ -90,7 +91,6 @@ class TrainerConfig:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
         if not self.lr > 0 or self.lr == float("inf"):  # nan fails the first test
             raise ValueError(f"lr must be a finite number > 0, got {self.lr}")
-        from g2g.runtime import check_device_name
 
         check_device_name(self.device)
         if self.grad_clip < 0:

@@ -11,6 +11,7 @@ from typing import Any
 import torch
 import torch.distributed as dist
 from torch import nn
+from torch.nn.parallel import DistributedDataParallel
 
 from g2g.runtime import DistInfo, dist_info
 
@@ -60,7 +61,6 @@ def wrap(module: nn.Module, device: torch.device) -> nn.Module:
     step_forward = StepForward(module)
     if not active():
         return step_forward
-    from torch.nn.parallel import DistributedDataParallel
 
     device_ids = [device.index] if device.type == "cuda" else None
     unused = bool(getattr(module, "find_unused_parameters", False))

@@ -25,7 +25,7 @@ from torch.optim.lr_scheduler import LambdaLR
 
 from g2g.atomic import atomic_path, atomic_write_text
 from g2g.config import to_dict
-from g2g.runtime import DistInfo, resolve_device
+from g2g.runtime import DistInfo, dist_info, resolve_device
 from g2g.train import distributed
 from g2g.train.config import TrainerConfig
 from g2g.train.ema import EMA
@@ -453,8 +453,6 @@ class Trainer:
         device = resolve_device(self.cfg.device)
         if device.type == "cuda":
             if device.index is None:
-                from g2g.runtime import dist_info
-
                 device = torch.device("cuda", dist_info().local_rank % torch.cuda.device_count())
             torch.cuda.set_device(device)
         return device

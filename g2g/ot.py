@@ -36,6 +36,8 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
+from g2g import registry
+
 __all__ = ["OTConfig", "OTStats", "OTPlanner", "ot_plan", "sample_pairs", "sample_rowwise", "uniform_plan"]
 
 
@@ -323,8 +325,6 @@ class OTPlanner:
     def from_config(cls, cost_cfg: Any, ot_cfg: OTConfig | None = None, generator: torch.Generator | None = None,
                     **cost_kwargs: Any) -> "OTPlanner":
         """Build the registered cost named by ``cost_cfg`` (``g2g.registry.build('cost', cost_cfg)``)."""
-        from g2g import registry
-
         return cls(registry.build("cost", cost_cfg, **cost_kwargs), ot_cfg, generator)
 
     def descriptor(self, grasps: Any) -> dict[str, torch.Tensor]:

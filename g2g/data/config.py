@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from g2g.config import check_ranges, to_dict, to_toml
-from g2g.relevance import relevant, content_tree
+from g2g.relevance import content_tree, relevant
 from g2g.runtime import check_device_name
 
 

@@ -419,7 +419,6 @@ def _make_pair_safe(out_dir: str, h: str, o: str) -> dict[str, Any]:
     try:
         return _make_pair(out_dir, h, o, progress=_report(h, o))
     except Exception as err:  # noqa: BLE001 - reported by the parent, the run goes on
-
         return {"hand": h, "object": o, "error": f"{type(err).__name__}: {err}", "traceback": traceback.format_exc()}
 
 

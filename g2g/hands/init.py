@@ -37,7 +37,7 @@ import torch
 from g2g.atomic import atomic_write_text
 from g2g.hands.closing import closing_joints, infer_closing
 from g2g.hands.model import HandConfig, HandModel
-from g2g.hands.spec import KEYPOINT_NAMES, ContactPoint, HandSpec, HandSpecError, LinkPoint, read_urdf_info, load_spec
+from g2g.hands.spec import KEYPOINT_NAMES, ContactPoint, HandSpec, HandSpecError, LinkPoint, load_spec, read_urdf_info
 
 FINGER_NAMES = ("index", "middle", "ring", "little")
 

@@ -40,7 +40,7 @@ import torch.autograd.forward_ad as fwAD
 from g2g.config import ComponentConfig, atomic_write_text
 from g2g.runtime import cache_dir as _cache_dir
 from g2g.geometry import make_transform, matrix_to_quat_wxyz, pose_from_g, quat_wxyz_to_matrix
-from g2g.hands.collision import LinkGeometry, allot, read_collision_geometry, _find_mesh_file, _origin
+from g2g.hands.collision import LinkGeometry, _find_mesh_file, _origin, allot, read_collision_geometry
 from g2g.hands.spec import KEYPOINT_NAMES, HandSpec, HandSpecError, load_spec, mimic_sources, read_urdf_info, spec_path_for
 
 

@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Iterable
+from typing import Any, Iterable
 
 import torch
 
+from g2g import registry
 from g2g.bridge.sf2m import sf2m_loss, sf2m_targets
+from g2g.data.config import ObservationConfig
 from g2g.method.coupling import LatentBank, LatentStandardiser, couple_from_bank, draw_objects, draw_picks, step_rng
-from g2g.train.module import TrainModule
-
-if TYPE_CHECKING:
-    from g2g.data.config import ObservationConfig
+from g2g.train.module import TrainModule, compile_in_place
 
 
 class BridgeNets(torch.nn.Module):
@@ -19,8 +18,6 @@ class BridgeNets(torch.nn.Module):
 
     def __init__(self, backbone_cfg: Any, latent_dim: int, object_global_dim: int, object_local_dim: int,
                  num_anchors: int, shared_trunk: bool = False) -> None:
-        from g2g import registry
-
         super().__init__()
         dims = dict(latent_dim=latent_dim, object_global_dim=object_global_dim, object_local_dim=object_local_dim,
                     num_anchors=num_anchors)
@@ -84,7 +81,6 @@ class BridgeModule(TrainModule):
         self._tokens: dict[str, Any] | None = None if train_encoder else {}  # frozen encoder: tokens once per object
         # frozen VAEs: every usable grasp observed and encoded once (train and validation objects)
         encoders = {dataset.source_hand: (src_vae, src_std), dataset.target_hand: (tgt_vae, tgt_std)}
-        from g2g.data.config import ObservationConfig
 
         obs_cfg = obs_cfg or ObservationConfig()
         self.bank = LatentBank(dataset, encoders, obs_cfg, seed)
@@ -98,8 +94,6 @@ class BridgeModule(TrainModule):
 
     def compile_networks(self) -> list[str]:
         """The trainable nets (v and s, a shared trunk, or the diffusion model's one); the OT coupling stays eager."""
-        from g2g.train.module import compile_in_place
-
         return compile_in_place(self.nets, [name for name, _ in self.nets.named_children()], "nets")
 
     def _batches(self, dataset: Any, step: int, rank: int, world_size: int) -> list[Any]:

@@ -20,14 +20,31 @@ What ``g2g translate --out`` writes, npz: ``g`` (B, K, 9 + dof) target grasps, `
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
-from g2g.atomic import atomic_path
+from g2g import registry
+from g2g.atomic import atomic_path, atomic_write_text
+from g2g.config import ConfigError
+from g2g.data.observe import Observation, contact_anchors, observe
+from g2g.data.storage import load_grasps
+from g2g.eval.evaluate import ObjectTranslations, write_translations
+from g2g.hands import load_hand
+from g2g.method import runs
+from g2g.method.pretrained import load_pretrained, pretrained_config
+from g2g.method.refine import refine_translation
+from g2g.method.runs import read_run_config
+from g2g.method.translators import BridgeTranslator
+from g2g.objects import ObjectSetError, load_object_set, object_set_from_table, object_set_table
+from g2g.runtime import resolve_device
+from g2g.translator import TranslationQuery
+from g2g.viz.rerun_log import log_translations
 
 if TYPE_CHECKING:
     from g2g.experiment import ExperimentConfig
@@ -43,8 +60,6 @@ class TranslateError(ValueError):
 
 def train_command(cfg: ExperimentConfig, stage: str, role: str = "both") -> int:
     """Train one stage (resuming a finished or interrupted one); print its summary."""
-    from g2g.method import runs
-
     if stage == "vae":
         roles = ["source", "target"] if role == "both" else [role]
         for r in roles:
@@ -109,7 +124,6 @@ def read_observation(path: str | Path, cfg: ExperimentConfig, source_hand: str) 
     if not (np.isfinite(hp).all() and np.isfinite(op).all()):
         raise TranslateError(f"--obs {path}: hand_points or object_points contain NaN or infinite values")
     hand = str(data["source_hand"])
-    from g2g import registry
 
     if hand not in registry.names("hand"):
         raise TranslateError(f"--obs {path}: unknown source_hand {hand!r}{registry.suggest(hand, registry.names('hand'))}")
@@ -118,9 +132,6 @@ def read_observation(path: str | Path, cfg: ExperimentConfig, source_hand: str) 
     out = {"hand_points": torch.as_tensor(hp), "object_points": torch.as_tensor(op), "source_hand": hand,
            "object_id": str(data["object_id"]) if "object_id" in data else "", "object_set": None}
     if "object_set" in data:
-        from g2g.config import ConfigError
-        from g2g.objects import object_set_from_table
-
         try:
             out["object_set"] = object_set_from_table(json.loads(str(data["object_set"])), f"--obs {path} object_set")
         except (ValueError, ConfigError) as err:
@@ -142,10 +153,6 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
     The model is a trained run folder (``run``) or a pretrained pair ``(source or None, target)`` (source
     None: the observation's hand) from the package in ``pretrained_dir`` (default: g2g/pretrained/).
     """
-    from g2g.data.observe import Observation, contact_anchors
-    from g2g.runtime import resolve_device
-    from g2g.translator import TranslationQuery
-
     if samples < 1:
         raise TranslateError(f"--samples must be >= 1, got {samples}")
     if steps is not None and steps < 1:
@@ -158,15 +165,12 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         raise TranslateError("give either --run RUN or --pretrained --target HAND")
     dev = resolve_device(device)
     if pretrained is not None:
-        from g2g.method.pretrained import load_pretrained, pretrained_config
-
         source = pretrained[0] or _observed_hand(obs_path)
         cfg = pretrained_config(source, pretrained[1], pretrained_dir)
         obs = read_observation(obs_path, cfg, source)
         translator = load_pretrained(source, pretrained[1], pretrained_dir, dev, steps=steps)
     else:
-        from g2g.method.runs import read_run_config
-        from g2g.method.translators import load_translator
+        from g2g.method.translators import load_translator  # late: tests patch g2g.method.translators.load_translator
 
         stage = find_stage_dir(run)
         cfg = read_run_config(stage)
@@ -184,12 +188,9 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
     objects, obj = _observed_object(obs, cfg, obs_path, needed=physics or bool(rerun) or bool(refine_steps)
                                     or bool(guidance_steps))
     if guidance_steps:  # beyond the paper: physics-guided sampling (g2g.method.guidance)
-        import dataclasses
-
         if obj is None:
             raise TranslateError(f"--guidance-steps needs an object_id of the run's object set (or of the file's "
                                  f"object_set) in {obs_path}")
-        from g2g.method.translators import BridgeTranslator
 
         if not isinstance(translator, BridgeTranslator):
             raise TranslateError("--guidance-steps guides a bridge's sampler; this run is not a bridge")
@@ -205,10 +206,6 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
     gen = torch.Generator(device=dev).manual_seed(seed)
     result = translator.translate(query, num_samples=samples, generator=gen, trajectory=bool(rerun))
     if refine_steps:  # beyond the paper: tighten each grasp on the object (g2g.method.refine); its time counts
-        import dataclasses
-
-        from g2g.method.refine import refine_translation
-
         result = refine_translation(result, translator.target_hand, obj,
                                     dataclasses.replace(cfg.refine, steps=refine_steps), cfg.data, dev)
     arrays = {"g": result.g.numpy().astype(np.float32), "hand": np.array(translator.target_hand.name),
@@ -224,11 +221,10 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
     if rerun:
         _write_rerun(Path(rerun), out, obs, result, translator, objects)
     if physics:
-        from g2g.physics.judging import judge
+        from g2g.physics.judging import judge  # late: tests patch g2g.physics.judging.judge
 
         records = judge(translator.target_hand, obj, result.g.reshape(-1, result.g.shape[-1]), cfg.physics)
         rec_path = out.with_suffix(".physics.jsonl")
-        from g2g.atomic import atomic_write_text
 
         atomic_write_text(rec_path, "".join(json.dumps(r.to_dict()) + "\n" for r in records))
         ok = sum(bool(r.success) for r in records)
@@ -257,7 +253,6 @@ def _observed_object(obs: dict[str, Any], cfg: ExperimentConfig, obs_path: str |
     """(object set, GraspObject) of the observation's object_id: the file's object_set, else the model's set."""
     if not obs["object_id"]:
         return None, None
-    from g2g.objects import ObjectSetError, load_object_set
 
     try:
         objects = load_object_set(obs["object_set"] if obs["object_set"] is not None else cfg.objects)
@@ -270,11 +265,6 @@ def _observed_object(obs: dict[str, Any], cfg: ExperimentConfig, obs_path: str |
 
 def _write_rerun(rrd: Path, out: Path, obs: dict[str, Any], result: Any, translator: Any, objects: Any) -> None:
     """The object, the source hand and every sample's decoded bridge trajectory (timeline bridge_t) in an .rrd."""
-    import tempfile
-
-    from g2g.eval.evaluate import ObjectTranslations, write_translations
-    from g2g.viz.rerun_log import log_translations
-
     traj = result.trajectory.numpy() if result.trajectory is not None else None
     steps = traj.shape[2] - 1 if traj is not None else 0
     with tempfile.TemporaryDirectory() as tmp:
@@ -294,11 +284,6 @@ def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: s
     observation settings from ``cfg.loader.observation``, or, with ``pretrained_target``, from the
     pretrained (hand -> target) pair, so that ``g2g translate --pretrained`` accepts the file.
     """
-    from g2g.data.observe import observe
-    from g2g.data.storage import load_grasps
-    from g2g.hands import load_hand
-    from g2g.objects import load_object_set, object_set_table
-
     rs = load_grasps(grasps)
     hand = load_hand(hand_name)
     if rs.hand and rs.hand != hand.name:
@@ -313,16 +298,12 @@ def observe_command(hand_name: str, grasps: str | Path, out: str | Path, rows: s
                              "among those selected); pick other --rows")
     objects = load_object_set(cfg.objects)
     if rs.object_id not in objects.ids():
-        from g2g import registry
-
         raise TranslateError(f"--grasps {grasps}: object {rs.object_id!r} is not in object set {objects.name!r}"
                              f"{registry.suggest(rs.object_id, objects.ids())}; give the set the grasps were made on "
                              "(--config or --set objects...)")
     obj = objects.get(rs.object_id)
     obs_cfg, seed = cfg.loader.observation, cfg.seed
     if pretrained_target is not None:
-        from g2g.method.pretrained import pretrained_config
-
         pcfg = pretrained_config(hand.name, pretrained_target, pretrained_dir)
         obs_cfg, seed = pcfg.loader.observation, pcfg.seed
     obs = observe(hand, obj, torch.as_tensor(rs.g[idx]), obs_cfg, seed=seed)

@@ -13,17 +13,20 @@ from typing import Any
 import numpy as np
 import torch
 
+from g2g.data.observe import observe
+from g2g.method.grasp_pool import HandGraspPool, surface_observation
+from g2g.method.references import PalmCopyTranslator, RandomLatentTranslator
+from g2g.method.runs import load_vae, read_run_config
+from g2g.method.vae_stage import grasp_errors
+from g2g.objects import load_object_set
+from g2g.translator import TranslationQuery
+
 
 def compare_on_test(bridge_dir: str | Path, per_object: int = 8, samples: int = 1, seed: int = 0,
                     device: str = "cpu", steps: int | None = None) -> dict[str, Any]:
     """{method: {success, strict_success (if recorded), grasps, seconds_per_grasp}} on the test split."""
-    from g2g.data.observe import observe
-    from g2g.method.grasp_pool import HandGraspPool
-    from g2g.method.references import PalmCopyTranslator, RandomLatentTranslator
-    from g2g.method.translators import load_translator
-    from g2g.objects import load_object_set
-    from g2g.physics.judging import judge
-    from g2g.translator import TranslationQuery
+    from g2g.method.translators import load_translator  # late: tests patch g2g.method.translators.load_translator
+    from g2g.physics.judging import judge  # late: tests patch g2g.physics.judging.judge
 
     bridge = load_translator(bridge_dir, device, steps=steps)
     parts = bridge.parts
@@ -71,11 +74,7 @@ def vae_reconstruction_check(vae_dir: str | Path, per_object: int = 8, seed: int
     """Held-out objects: the VAE's reconstruction errors (param L2 as in the paper's VAE table, translation,
     rotation, joints) and the physics success of decoded reconstructions beside that of the very grasps they
     reconstruct (re-judged by the same test, so the two rates are comparable)."""
-    from g2g.method.grasp_pool import HandGraspPool, surface_observation
-    from g2g.method.runs import load_vae, read_run_config
-    from g2g.method.vae_stage import grasp_errors
-    from g2g.objects import load_object_set
-    from g2g.physics.judging import judge
+    from g2g.physics.judging import judge  # late: tests patch g2g.physics.judging.judge
 
     cfg = read_run_config(vae_dir)
     vae, hand = load_vae(vae_dir)

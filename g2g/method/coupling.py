@@ -15,6 +15,8 @@ import numpy as np
 import torch
 
 from g2g.costs import index_descriptor
+from g2g.data.observe import observe
+from g2g.models.condition import BridgeCondition
 
 if TYPE_CHECKING:
     from g2g.data.config import ObservationConfig
@@ -80,8 +82,6 @@ def target_latent(vae: torch.nn.Module, points: torch.Tensor, g: torch.Tensor) -
 def object_condition(encoder: torch.nn.Module, object_points: torch.Tensor, anchors: torch.Tensor,
                      token_cache: dict[str, Any] | None = None, key: str = "") -> Any:
     """BridgeCondition from (O, P, 3) object clouds (one per row, or one for all) and (N, k, 3) anchors."""
-    from g2g.models.condition import BridgeCondition
-
     if token_cache is not None and key in token_cache:
         tokens = token_cache[key]
     else:
@@ -120,8 +120,6 @@ class LatentBank:
                  seed: int = 0) -> None:
         """The target hand's latents come from its grasps' parameters when its VAE encodes them (latent_from =
         'params'); the source hand's always from the observation, as at test time."""
-        from g2g.data.observe import observe
-
         self.z: dict[tuple[str, str], torch.Tensor] = {}
         self.anchors: dict[tuple[str, str], torch.Tensor] = {}
         for (hand, oid), rows in sorted(dataset.usable.items()):
@@ -173,8 +171,6 @@ def couple_from_bank(picks: list[BankPick], bank: LatentBank, dataset: Any, enco
                      cost_label: str, latent_cost: bool, device: torch.device,
                      token_cache: dict[str, Any] | None = None) -> LatentPairs:
     """Like :func:`couple`, from precomputed latents: OT per object, then conditions."""
-    from g2g.models.condition import BridgeCondition
-
     zb, ab = bank.on(device)
     src, tgt = dataset.source_hand, dataset.target_hand
     z0s, z1s, parts, costs = [], [], [], []

@@ -7,6 +7,7 @@ from typing import Any
 
 import torch
 
+from g2g import registry
 from g2g.method.bridge_stage import BridgeModule
 
 
@@ -15,8 +16,6 @@ class EpsNet(torch.nn.Module):
 
     def __init__(self, backbone_cfg: Any, latent_dim: int, object_global_dim: int, object_local_dim: int,
                  num_anchors: int) -> None:
-        from g2g import registry
-
         super().__init__()
         self.net = registry.build("bridge_net", backbone_cfg, latent_dim=latent_dim, object_global_dim=object_global_dim,
                                   object_local_dim=object_local_dim, num_anchors=num_anchors, num_outputs=1)

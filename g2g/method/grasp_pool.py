@@ -12,6 +12,7 @@ import torch
 from g2g.data.config import ObservationConfig
 from g2g.data.observe import observe
 from g2g.data.storage import DatasetError, grasp_path, load_grasps, read_manifest
+from g2g.geometry import matrix_to_rot6d, quat_wxyz_to_matrix, rot6d_to_matrix
 
 
 def surface_subset(batch: int, num_surface: int, n: int, rng: np.random.Generator) -> torch.Tensor:
@@ -39,8 +40,6 @@ def surface_observation(hand: Any, g: torch.Tensor, n: int, rng: np.random.Gener
 
 def random_rotations(n: int, rng: np.random.Generator) -> torch.Tensor:
     """(n, 3, 3) uniform random rotations (normalised Gaussian quaternions)."""
-    from g2g.geometry import quat_wxyz_to_matrix
-
     q = rng.normal(size=(n, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     return quat_wxyz_to_matrix(torch.as_tensor(q, dtype=torch.float32))
@@ -48,8 +47,6 @@ def random_rotations(n: int, rng: np.random.Generator) -> torch.Tensor:
 
 def rotate_grasps(g: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     """Grasps turned by R about the object origin: t -> R t, palm rotation -> R · palm rotation, joints kept."""
-    from g2g.geometry import matrix_to_rot6d, rot6d_to_matrix
-
     g = g.float()
     t = (R @ g[:, :3, None])[..., 0]
     r6 = matrix_to_rot6d(R @ rot6d_to_matrix(g[:, 3:9]))

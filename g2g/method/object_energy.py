@@ -13,6 +13,9 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
+from g2g.data.energy import grasp_energy, make_context
+from g2g.method.refine import nearest_contacts
+
 if TYPE_CHECKING:
     from g2g.data.config import SynthConfig
 
@@ -26,8 +29,6 @@ class ContactEnergy:
         self._ctx: dict[tuple[str, str], Any] = {}
 
     def context(self, obj: Any, device: torch.device) -> Any:
-        from g2g.data.energy import make_context
-
         key = (str(getattr(obj, "id", id(obj))), str(device))
         if key not in self._ctx:
             self._ctx[key] = make_context(self.hand, obj, self.synth_cfg, device)
@@ -35,9 +36,6 @@ class ContactEnergy:
 
     def terms(self, obj: Any, g: torch.Tensor) -> dict[str, torch.Tensor]:
         """{'pen', 'dis', 'total'}: (B,) each, differentiable with respect to g (B, 9 + dof)."""
-        from g2g.data.energy import grasp_energy
-        from g2g.method.refine import nearest_contacts
-
         idx = nearest_contacts(self.hand, obj, g.detach(), self.num_contacts)
         e = grasp_energy(self.hand, obj, g, idx, self.context(obj, g.device), self.synth_cfg)
         return {"pen": e["pen"], "dis": e["dis"], "total": self.w_pen * e["pen"] + self.w_dis * e["dis"]}

@@ -7,7 +7,7 @@ from typing import Any, Iterable
 import numpy as np
 import torch
 
-from g2g.train.module import TrainModule
+from g2g.train.module import TrainModule, compile_in_place
 
 
 class ObjectCloudPool:
@@ -41,8 +41,6 @@ class ObjectAEModule(TrainModule):
 
     def compile_networks(self) -> list[str]:
         """The point decoders; the encoder's farthest-point sampling and neighbour search stay eager."""
-        from g2g.train.module import compile_in_place
-
         return compile_in_place(self.autoencoder, ("point_decoder", "coarse_decoder"), "autoencoder")
 
     def train_batch(self, step: int, rank: int, world_size: int, generator: Any = None) -> Any:

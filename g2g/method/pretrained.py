@@ -27,16 +27,30 @@ import os
 import shutil
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import Any, Callable
 
 import numpy as np
 import torch
 
+from g2g import registry
 from g2g.atomic import atomic_path, atomic_write_text
+from g2g.config import load_config, save_config
+from g2g.data.observe import observe
+from g2g.data.storage import grasp_path
+from g2g.eval.evaluate import evaluation_objects, select_source_grasps
+from g2g.experiment import ExperimentConfig
+from g2g.geometry import matrix_to_rot6d
+from g2g.method.coupling import LatentStandardiser
+from g2g.method.guidance import GuidanceConfig
+from g2g.method.runs import (
+    TrainedParts, build_hand, input_dirs, load_latent_stage, make_bridge_nets, make_vae, read_run_config,
+    read_stage_meta, read_summary,
+)
+from g2g.method.translators import translator_from_parts
+from g2g.models.object_encoder import ObjectEncoder
+from g2g.objects import load_object_set, object_set_from_table, object_set_table
+from g2g.translator import TranslationQuery
 
-if TYPE_CHECKING:
-    from g2g.experiment import ExperimentConfig
-    from g2g.method.runs import TrainedParts
 
 FORMAT = 1
 ENV = "G2G_PRETRAINED"
@@ -176,12 +190,6 @@ def _load(path: Path, kind: str) -> dict[str, Any]:
 def load_parts(source: str, target: str, folder: str | os.PathLike | None = None,
                device: Any = "cpu") -> TrainedParts:
     """What :func:`g2g.method.translators.translator_from_parts` needs, from the package (float32, eval mode)."""
-    from g2g.config import load_config
-    from g2g.experiment import ExperimentConfig
-    from g2g.method.coupling import LatentStandardiser
-    from g2g.method.runs import TrainedParts, build_hand, make_bridge_nets, make_vae
-    from g2g.models.object_encoder import ObjectEncoder
-
     root = package_dir(folder)
     entry = resolve(source, target, root)
     cfg = load_config(ExperimentConfig, root / (entry["bridge"] + ".toml"))
@@ -214,16 +222,11 @@ def load_parts(source: str, target: str, folder: str | os.PathLike | None = None
 def load_pretrained(source: str, target: str, folder: str | os.PathLike | None = None, device: Any = "cpu",
                     steps: int | None = None) -> Any:
     """The pretrained (source, target) bridge as a :class:`g2g.translator.Translator`."""
-    from g2g.method.translators import translator_from_parts
-
     return translator_from_parts(load_parts(source, target, folder, device), device, steps=steps)
 
 
 def pretrained_config(source: str, target: str, folder: str | os.PathLike | None = None) -> Any:
     """The resolved ExperimentConfig the pair was trained with (observation settings, sampler, physics)."""
-    from g2g.config import load_config
-    from g2g.experiment import ExperimentConfig
-
     root = package_dir(folder)
     return load_config(ExperimentConfig, root / (resolve(source, target, root)["bridge"] + ".toml"))
 
@@ -249,8 +252,6 @@ def find_bridge_run(run: str | os.PathLike) -> tuple[Path, Path]:
 
 
 def _registered_hand(hand_cfg: Any, where: str) -> str:
-    from g2g import registry
-
     name = hand_cfg.name
     if getattr(hand_cfg, "spec_path", "") or name not in registry.names("hand"):
         raise PretrainedError(f"{where}: hand {getattr(hand_cfg, 'spec_path', '') or name!r} is not a registered hand; "
@@ -260,8 +261,6 @@ def _registered_hand(hand_cfg: Any, where: str) -> str:
 
 def probe_observations(hand: Any, n: int = 4, seed: int = 0) -> torch.Tensor:
     """``n`` grasps of ``hand``: the palm 6-9 cm from the object centre facing it, joints mid-range (a fixed probe)."""
-    from g2g.geometry import matrix_to_rot6d
-
     rng = np.random.default_rng(seed)
     d = rng.normal(size=(n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
@@ -277,10 +276,6 @@ def probe_observations(hand: Any, n: int = 4, seed: int = 0) -> torch.Tensor:
 
 def compare_translators(a: Any, b: Any, cfg: ExperimentConfig, seed: int = 0, samples: int = 2) -> float:
     """max |g_a - g_b| over probe grasps of the source hand on two procedural objects, both sampled with ``seed``."""
-    from g2g.data.observe import observe
-    from g2g.objects import load_object_set
-    from g2g.translator import TranslationQuery
-
     objects = load_object_set("procedural", count=12)
     worst = 0.0
     for k, oid in enumerate(("box_000", "mug_000")):
@@ -295,10 +290,6 @@ def compare_translators(a: Any, b: Any, cfg: ExperimentConfig, seed: int = 0, sa
 
 def _write_probe(path: Path, cfg: ExperimentConfig, data_root: Path, objects: int, grasps: int) -> dict[str, Any] | None:
     """Held-out source grasps for the package's physics check: the eval selection on the test split."""
-    from g2g.data.storage import grasp_path
-    from g2g.eval.evaluate import evaluation_objects, select_source_grasps
-    from g2g.objects import load_object_set, object_set_table
-
     if not (data_root / "manifest.json").exists():
         return None
     ecfg = dataclasses.replace(cfg.eval, split="test", max_objects=int(objects), source_grasps=int(grasps),
@@ -337,11 +328,6 @@ def export_run(run: str | os.PathLike, folder: str | os.PathLike | None = None, 
                data_root: str | os.PathLike | None = None, probe_objects: int = 8, probe_grasps: int = 8,
                tolerance: float = FP16_TOLERANCE, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Export the bridge of ``run`` into the package folder; returns its index entry (also printed via ``log``)."""
-    from g2g.config import load_config, save_config
-    from g2g.experiment import ExperimentConfig
-    from g2g.method.runs import input_dirs, load_latent_stage, read_run_config, read_stage_meta, read_summary
-    from g2g.method.translators import translator_from_parts
-
     stage, run_folder = find_bridge_run(run)
     summary = read_summary(stage)  # also: a finished stage
     meta = read_stage_meta(stage)
@@ -482,10 +468,7 @@ def check_pair(source: str, target: str, folder: str | os.PathLike | None = None
     """Translate the pair's held-out probe (one sample per grasp, unrefined, seed 0) and judge it with the
     physics test of the pair's config: {'source', 'target', 'grasps', 'success', 'strict_success'} (counts).
     ``guidance``: a GuidanceConfig for physics-guided sampling (beyond the paper; None: the plain sampler)."""
-    from g2g.data.observe import observe
-    from g2g.objects import load_object_set, object_set_from_table
-    from g2g.physics import judge
-    from g2g.translator import TranslationQuery
+    from g2g.physics import judge  # late: tests patch g2g.physics.judging.judge
 
     root = package_dir(folder)
     entry = resolve(source, target, root)
@@ -517,8 +500,6 @@ def check_command(source: str | None = None, target: str | None = None, folder: 
     with ``guidance_steps`` the bridge's last sampler steps are physics-guided (``[guidance]``, beyond the paper)."""
     guidance = None
     if guidance_steps:
-        from g2g.method.guidance import GuidanceConfig
-
         try:
             guidance = GuidanceConfig(steps=int(guidance_steps), **({} if guidance_scale is None else
                                                                    {"scale": float(guidance_scale)}))

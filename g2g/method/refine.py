@@ -12,10 +12,20 @@ one. Each grasp keeps its lowest-energy iterate, so refinement never raises a gr
 
 from __future__ import annotations
 
+import dataclasses
+import sys
+import time
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import torch
+from g2g.config import save_config
+from g2g.data.energy import grasp_energy, make_context
+from g2g.data.grasp_step import hand_on_device, rms_normalised_step
+from g2g.eval.evaluate import EvalError, read_translations, write_translations
 from g2g.experiment import RefineConfig  # noqa: F401  (the config lives in the config tree)
+from g2g.hands import load_hand
+from g2g.objects import load_object_set
 
 if TYPE_CHECKING:
     from g2g.data.config import SynthConfig
@@ -36,9 +46,6 @@ def refine_grasps(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth
 
     Everything runs on ``device``: the grasps, the energy context and the hand (its copy there, when the caller's
     hand is elsewhere: the translator's hand stays on the CPU while refinement runs on a GPU)."""
-    from g2g.data.energy import grasp_energy, make_context
-    from g2g.data.grasp_step import hand_on_device, rms_normalised_step
-
     device = torch.device(device)
     g = g.detach().to(device=device, dtype=torch.float32)
     if cfg.steps == 0 or len(g) == 0:
@@ -69,8 +76,6 @@ def refine_grasps(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth
 def refine_timed(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth_cfg: SynthConfig,
                  device: Any = "cpu") -> tuple[torch.Tensor, float]:
     """(grasps of any leading shape (..., P) refined, as one batch, in that shape; the wall-clock seconds)."""
-    import time
-
     start = time.perf_counter()
     flat, _ = refine_grasps(hand, obj, g.reshape(-1, g.shape[-1]), cfg, synth_cfg, device)
     return flat.reshape(g.shape), time.perf_counter() - start
@@ -80,8 +85,6 @@ def refine_translation(result: Any, hand: Any, obj: Any, cfg: RefineConfig, synt
                        device: Any = "cpu") -> Any:
     """A :class:`g2g.translator.TranslationResult` with its (B, K, P) grasps refined; the refinement's
     wall-clock time is added to its seconds (what a user waits for is translation and refinement)."""
-    import dataclasses
-
     g, seconds = refine_timed(hand, obj, result.g, cfg, synth_cfg, device)
     return dataclasses.replace(result, g=g, seconds=result.seconds + seconds)
 
@@ -95,15 +98,6 @@ def refine_command(cfg: ExperimentConfig, source: Any, out: Any, steps: int | No
     OUT/translations/, one file per object, atomically and resumably, and write OUT/config.toml so that
     `g2g eval --run OUT` judges them as the run was judged. Any translator's output, including the baselines'
     and runs whose weights are gone (e.g. left on the GPU machine), refined as the translate stage would."""
-    import dataclasses
-    import sys
-    from pathlib import Path
-
-    from g2g.config import save_config
-    from g2g.eval.evaluate import EvalError, read_translations, write_translations
-    from g2g.hands import load_hand
-    from g2g.objects import load_object_set
-
     source, out = Path(source), Path(out)
     folder = source / "translations" if (source / "translations").is_dir() else source
     steps = cfg.refine.steps if steps is None else int(steps)

@@ -22,20 +22,33 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
+from g2g import registry
 from g2g.atomic import atomic_write_text
-from g2g.config import load_config, save_config
+from g2g.bridge.diffusion import GaussianDiffusion
+from g2g.bridge.sf2m import entropic_reg_for_sigma
+from g2g.config import ConfigError, load_config, save_config, to_dict
+from g2g.costs.euclidean import EuclideanCost
+from g2g.data.loader import GraspDataset
+from g2g.experiment import ExperimentConfig
+from g2g.hands import load_hand
+from g2g.method.bridge_stage import BridgeModule, BridgeNets
+from g2g.method.coupling import LatentStandardiser, encode_mean, target_latent
+from g2g.method.diffusion_stage import DiffusionModule, EpsNet
+from g2g.method.grasp_pool import HandGraspPool
+from g2g.method.objects_stage import ObjectAEModule, ObjectCloudPool
+from g2g.method.vae_stage import VAEModule
+from g2g.models.object_encoder import ObjectAutoencoder
+from g2g.models.vae import HandVAE
+from g2g.objects import load_object_set
+from g2g.ot import OTPlanner
+from g2g.stage_keys import SPECS, config_view
+from g2g.train.trainer import Trainer, checkpoint_path, load_weights, mix_seed, seeded_init
 
 if TYPE_CHECKING:
     from g2g.hands.model import HandConfig
     from g2g.train.config import TrainerConfig
-    from g2g.bridge.diffusion import GaussianDiffusion
-    from g2g.data.loader import GraspDataset
-    from g2g.experiment import ExperimentConfig
     from g2g.hands.model import HandModel
-    from g2g.method.coupling import LatentStandardiser
     from g2g.models.object_encoder import ObjectEncoder
-    from g2g.models.vae import HandVAE
-    from g2g.ot import OTPlanner
 
 
 class RunError(ValueError):
@@ -77,8 +90,6 @@ class TrainedParts:
 
 def build_hand(hand_cfg: HandConfig, device: Any = "cpu") -> Any:
     """HandModel from a [source_hand]/[target_hand] config (a registered name or its spec_path)."""
-    from g2g.hands import load_hand
-
     return load_hand(getattr(hand_cfg, "spec_path", "") or hand_cfg.name, device=device, config=hand_cfg)
 
 
@@ -89,8 +100,6 @@ def stage_dir(cfg: ExperimentConfig, stage: str, hand: str | None = None) -> Pat
 
 def read_run_config(run_dir: str | Path) -> Any:
     """The ExperimentConfig a stage folder was made with."""
-    from g2g.experiment import ExperimentConfig
-
     path = Path(run_dir) / "config.toml"
     if not path.exists():
         raise RunError(f"{run_dir}: not a g2g run folder (no config.toml); train it with `g2g train ...`")
@@ -126,14 +135,10 @@ def read_summary(run_dir: str | Path) -> dict[str, Any]:
 
 
 def _trainer(train_cfg: TrainerConfig, run_dir: Path) -> Any:
-    from g2g.train.trainer import Trainer
-
     return Trainer(train_cfg, run_dir)
 
 
 def _objects(cfg: ExperimentConfig) -> Any:
-    from g2g.objects import load_object_set
-
     return load_object_set(cfg.objects)
 
 
@@ -148,9 +153,6 @@ _SPEC_OF = {"vae": "vae", "objects": "object_encoder", "bridge": "fit_bridge", "
 def _stage_view(cfg: ExperimentConfig, stage: str, role: str | None) -> dict[str, Any]:
     """What determines a stage folder's weights, flattened to dotted keys (the sweep's stage view, without the
     data root and the run-time trainer fields)."""
-    from g2g.config import to_dict
-    from g2g.stage_keys import SPECS, config_view
-
     tree = to_dict(cfg)
     spec = SPECS[_SPEC_OF[stage]]
     view = config_view(tree, spec, tree.get(f"{role}_hand") if role else None)
@@ -173,9 +175,6 @@ def _stage_view(cfg: ExperimentConfig, stage: str, role: str | None) -> dict[str
 def claim_stage_dir(cfg: ExperimentConfig, stage: str, run_dir: Path, role: str | None = None) -> None:
     """Write ``cfg`` as the folder's config.toml, unless the folder already holds weights trained with a config
     that differs where it matters: then RunError ("made with a different config: ...") and nothing is touched."""
-    from g2g.config import ConfigError
-    from g2g.train.trainer import checkpoint_path
-
     run_dir = Path(run_dir)
     if (run_dir / "config.toml").exists() and checkpoint_path(run_dir).exists():
         try:
@@ -198,17 +197,11 @@ def claim_stage_dir(cfg: ExperimentConfig, stage: str, run_dir: Path, role: str 
 
 
 def make_vae(cfg: ExperimentConfig, hand: Any) -> torch.nn.Module:
-    from g2g.models.vae import HandVAE
-
     return HandVAE(cfg.vae, hand)
 
 
 def train_vae(cfg: ExperimentConfig, role: str, run_dir: str | Path | None = None) -> dict[str, Any]:
     """Train the VAE of ``cfg.source_hand`` (role 'source') or ``cfg.target_hand`` ('target'); resumable."""
-    from g2g.method.grasp_pool import HandGraspPool
-    from g2g.method.vae_stage import VAEModule
-    from g2g.train.trainer import seeded_init
-
     hand_cfg = cfg.source_hand if role == "source" else cfg.target_hand
     hand = build_hand(hand_cfg)
     run_dir = Path(run_dir or stage_dir(cfg, "vae", hand.name))
@@ -221,7 +214,6 @@ def train_vae(cfg: ExperimentConfig, role: str, run_dir: str | Path | None = Non
     except Exception:
         val = None
     g_all = torch.as_tensor(train.all_g())
-    from g2g.models.vae import HandVAE
 
     with seeded_init(cfg.train.vae.seed):
         vae = HandVAE(cfg.vae, hand, g_mean=g_all.mean(0), g_std=g_all.std(0))
@@ -238,7 +230,7 @@ def train_vae(cfg: ExperimentConfig, role: str, run_dir: str | Path | None = Non
 
 def _final_val(module: Any, run_dir: Path) -> dict[str, float]:
     """Validation metrics of the EMA weights (what inference uses)."""
-    from g2g.train.trainer import load_weights
+    from g2g.train.trainer import load_weights  # late: tests replace g2g.train.trainer.load_weights
 
     model_state = copy.deepcopy(module.state_dict())
     module.load_state_dict(load_weights(run_dir, ema=True))
@@ -254,8 +246,6 @@ def _final_val(module: Any, run_dir: Path) -> dict[str, float]:
 
 def load_vae(run_dir: str | Path, device: Any = "cpu") -> tuple[torch.nn.Module, Any]:
     """(HandVAE with EMA weights in eval mode, its hand) from a VAE folder."""
-    from g2g.train.trainer import load_weights
-
     cfg = read_run_config(run_dir)
     meta = read_stage_meta(run_dir)
     read_summary(run_dir)
@@ -272,10 +262,6 @@ def load_vae(run_dir: str | Path, device: Any = "cpu") -> tuple[torch.nn.Module,
 
 def train_objects(cfg: ExperimentConfig, run_dir: str | Path | None = None) -> dict[str, Any]:
     """Pretrain the object encoder by autoencoding the training objects; resumable."""
-    from g2g.method.objects_stage import ObjectAEModule, ObjectCloudPool
-    from g2g.models.object_encoder import ObjectAutoencoder
-    from g2g.train.trainer import seeded_init
-
     run_dir = Path(run_dir or stage_dir(cfg, "objects"))
     claim_stage_dir(cfg, "objects", run_dir)
     objects = _objects(cfg)
@@ -294,12 +280,8 @@ def train_objects(cfg: ExperimentConfig, run_dir: str | Path | None = None) -> d
 
 def load_object_encoder(run_dir: str | Path | None, cfg: ExperimentConfig, device: Any = "cpu") -> torch.nn.Module:
     """The pretrained encoder from an objects folder (EMA weights), or a fresh one when ``run_dir`` is None."""
-    from g2g.models.object_encoder import ObjectAutoencoder
-
     ae = ObjectAutoencoder(cfg.object_encoder)
     if run_dir is not None:
-        from g2g.train.trainer import load_weights
-
         read_summary(run_dir)
         state = load_weights(run_dir, ema=True)
         ae.load_state_dict({k.removeprefix("autoencoder."): v for k, v in state.items() if k.startswith("autoencoder.")})
@@ -353,13 +335,6 @@ class LatentStageInputs:
 
 def _latent_module_parts(cfg: ExperimentConfig, vae_dirs: dict[str, Path], objects_dir: Path | None) -> LatentStageInputs:
     """What the bridge and the diffusion baseline both train from (frozen VAEs, encoder, datasets, planner)."""
-    from g2g.costs.euclidean import EuclideanCost
-    from g2g.data.loader import GraspDataset
-    from g2g.method.coupling import LatentStandardiser, encode_mean, target_latent
-    from g2g.method.grasp_pool import HandGraspPool
-    from g2g.ot import OTPlanner
-    from g2g import registry
-
     src_vae, src_hand = load_vae(vae_dirs["source"])
     tgt_vae, tgt_hand = load_vae(vae_dirs["target"])
     for role, hand, want in (("source", src_hand, cfg.source_hand.name), ("target", tgt_hand, cfg.target_hand.name)):
@@ -369,8 +344,6 @@ def _latent_module_parts(cfg: ExperimentConfig, vae_dirs: dict[str, Path], objec
     objects = _objects(cfg)
     ot_cfg = cfg.bridge.ot
     if cfg.bridge.ot_reg_from_sigma and ot_cfg.method == "sinkhorn":
-        from g2g.bridge.sf2m import entropic_reg_for_sigma
-
         ot_cfg = dataclasses.replace(ot_cfg, reg=entropic_reg_for_sigma(cfg.bridge.sigma))
     planner = OTPlanner.from_config(cfg.bridge.cost, ot_cfg,
                                     generator=torch.Generator().manual_seed(cfg.seed))
@@ -405,15 +378,11 @@ def _latent_module_parts(cfg: ExperimentConfig, vae_dirs: dict[str, Path], objec
 
 
 def make_bridge_nets(cfg: ExperimentConfig, object_global_dim: int, object_local_dim: int) -> torch.nn.Module:
-    from g2g.method.bridge_stage import BridgeNets
-
     return BridgeNets(cfg.bridge.backbone, cfg.vae.latent_dim, object_global_dim, object_local_dim,
                       cfg.loader.observation.num_anchors, cfg.bridge.shared_trunk)
 
 
 def make_eps_net(cfg: ExperimentConfig, object_global_dim: int, object_local_dim: int) -> torch.nn.Module:
-    from g2g.method.diffusion_stage import EpsNet
-
     return EpsNet(cfg.diffusion.backbone, cfg.vae.latent_dim, object_global_dim, object_local_dim,
                   cfg.loader.observation.num_anchors)
 
@@ -421,10 +390,6 @@ def make_eps_net(cfg: ExperimentConfig, object_global_dim: int, object_local_dim
 def train_latent_stage(cfg: ExperimentConfig, stage: str, run_dir: str | Path | None = None,
                        vae_dirs: dict[str, Path] | None = None, objects_dir: Path | None = None) -> dict[str, Any]:
     """Train the bridge (``stage='bridge'``) or the diffusion baseline (``'diffusion'``); resumable."""
-    from g2g.method.bridge_stage import BridgeModule
-    from g2g.method.diffusion_stage import DiffusionModule
-    from g2g.train.trainer import mix_seed, seeded_init
-
     if stage not in ("bridge", "diffusion"):
         raise ValueError(f"stage must be 'bridge' or 'diffusion', got {stage!r}")
     vae_dirs, objects_dir = _stage_inputs(cfg, vae_dirs, objects_dir)
@@ -449,8 +414,6 @@ def train_latent_stage(cfg: ExperimentConfig, stage: str, run_dir: str | Path | 
             module = BridgeModule(nets=make_bridge_nets(cfg, parts.object_global_dim, parts.object_local_dim),
                                   **common)
         else:
-            from g2g.bridge.diffusion import GaussianDiffusion
-
             module = DiffusionModule(eps_net=make_eps_net(cfg, parts.object_global_dim, parts.object_local_dim),
                                      diffusion=GaussianDiffusion(cfg.diffusion), **common)
     start = time.time()
@@ -483,9 +446,6 @@ def input_dirs(run_dir: str | Path) -> dict[str, Path | None]:
 
 def load_latent_stage(run_dir: str | Path, device: Any = "cpu") -> TrainedParts:
     """Everything inference needs from a bridge or diffusion folder: nets (EMA), VAEs, standardisers, encoder, config."""
-    from g2g.method.coupling import LatentStandardiser
-    from g2g.train.trainer import load_weights
-
     run_dir = Path(run_dir)
     cfg = read_run_config(run_dir)
     read_summary(run_dir)

@@ -12,8 +12,17 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
+from g2g import registry
 from g2g.atomic import atomic_write_text
+from g2g.data.loader import GraspDataset
+from g2g.data.observe import observe
+from g2g.eval.evaluate import ObjectTranslations, evaluation_objects, select_source_grasps, write_translations
+from g2g.method.refine import refine_translation
+from g2g.method.runs import build_hand, read_summary, train_latent_stage, train_objects, train_vae
+from g2g.objects import load_object_set
+from g2g.runtime import resolve_device
 from g2g.stage_keys import STAGES
+from g2g.translator import TranslationQuery
 
 if TYPE_CHECKING:
     from g2g.experiment import ExperimentConfig
@@ -25,8 +34,6 @@ def _with_data_root(cfg: ExperimentConfig, inputs: dict[str, dict[str, Any]], ro
 
 
 def vae_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    from g2g.method.runs import train_vae
-
     role = "source" if inputs["stage"]["role"] == "vae_source" else "target"
     cfg = _with_data_root(cfg, inputs, "data")
     summary = train_vae(cfg, role, Path(stage_dir))
@@ -35,8 +42,6 @@ def vae_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str
 
 def vae_eval_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Table 6: held-out reconstruction error of the target hand's VAE (from its EMA weights)."""
-    from g2g.method.runs import read_summary
-
     val = read_summary(inputs["vae"]["vae_dir"]).get("val", {})
     n = int(val.get("n", 0))
     metrics = {"vae_param_l2": {"value": val.get("param_l2", float("nan")),
@@ -48,8 +53,6 @@ def vae_eval_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dic
 
 
 def object_encoder_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    from g2g.method.runs import train_objects
-
     if cfg.object_encoder.pretrain == "joint":
         return {"objects_dir": None}
     train_objects(cfg, Path(stage_dir))
@@ -57,8 +60,6 @@ def object_encoder_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[st
 
 
 def _fit(kind: str, cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    from g2g.method.runs import train_latent_stage
-
     cfg = _with_data_root(cfg, inputs, "data_source")
     vae_dirs = {"source": Path(inputs["vae_source"]["vae_dir"]), "target": Path(inputs["vae_target"]["vae_dir"])}
     objects_dir = inputs["object_encoder"].get("objects_dir")
@@ -81,13 +82,9 @@ def fit_baseline_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str,
 
 def make_translator(cfg: ExperimentConfig, inputs: dict[str, dict[str, Any]]) -> Any:
     """The run's translator: the trained bridge/diffusion of the fit stage, or the configured baseline."""
-    from g2g import registry
-    from g2g.method.runs import build_hand
-    from g2g.method.translators import load_translator
+    from g2g.method.translators import load_translator  # late: tests patch g2g.method.translators.load_translator
 
     if cfg.method in ("bridge", "diffusion"):
-        from g2g.runtime import resolve_device
-
         steps = cfg.bridge.sampler.steps if cfg.method == "bridge" else cfg.diffusion.steps
         device = resolve_device(getattr(cfg.train, cfg.method).device)  # where it trained: the GPU when there is one
         return load_translator(inputs["fit"]["model_dir"], device, steps=steps, sampler_cfg=cfg.bridge.sampler
@@ -95,8 +92,6 @@ def make_translator(cfg: ExperimentConfig, inputs: dict[str, dict[str, Any]]) ->
     tr = registry.build("baseline", cfg.baseline, source_hand=build_hand(cfg.source_hand),
                         target_hand=build_hand(cfg.target_hand))
     if getattr(tr, "learns", False):
-        from g2g.data.loader import GraspDataset
-
         root = inputs["data_source"]["root"]
         tr.fit(GraspDataset(root, tr.source_hand.name, tr.target_hand.name, "train", cfg.loader), inputs["fit"]["fit_dir"])
     return tr
@@ -104,12 +99,6 @@ def make_translator(cfg: ExperimentConfig, inputs: dict[str, dict[str, Any]]) ->
 
 def translate_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Translate the evaluation split's selected source grasps; one translations file per object."""
-    from g2g.data.observe import observe
-    from g2g.eval.evaluate import ObjectTranslations, evaluation_objects, select_source_grasps, write_translations
-    from g2g.method.refine import refine_translation
-    from g2g.objects import load_object_set
-    from g2g.translator import TranslationQuery
-
     tr = make_translator(cfg, inputs)
     if cfg.guidance.steps > 0:  # beyond the paper: physics-guided sampling (g2g.method.guidance)
         if cfg.method != "bridge":

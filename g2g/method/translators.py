@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import torch
 
+from g2g import registry
+from g2g.bridge.diffusion import GaussianDiffusion
 from g2g.method.coupling import encode_mean, object_condition
+from g2g.method.guidance import energy_gradient
+from g2g.method.object_energy import ContactEnergy
+from g2g.method.runs import load_latent_stage
 from g2g.translator import TranslationQuery, TranslationResult, Translator
 
 if TYPE_CHECKING:
@@ -60,8 +66,6 @@ class _LatentTranslator(Translator):
         """The sampler's guidance arguments for one object ({} when off or without an object)."""
         if self.guidance is None or obj is None:
             return {}
-        from g2g.method.guidance import energy_gradient
-        from g2g.method.object_energy import ContactEnergy
 
         gcfg, synth = self.guidance
         if self._energy is None:
@@ -129,25 +133,18 @@ class DiffusionTranslator(_LatentTranslator):
 def load_translator(run_dir: str | Path, device: Any = "cpu", steps: int | None = None,
                     sampler_cfg: Any = None) -> Translator:
     """The translator of a trained bridge or diffusion folder (EMA weights); ``steps`` overrides the sampler's."""
-    from g2g.method.runs import load_latent_stage
-
     return translator_from_parts(load_latent_stage(run_dir, device), device, steps=steps, sampler_cfg=sampler_cfg)
 
 
 def translator_from_parts(parts: TrainedParts, device: Any = "cpu", steps: int | None = None,
                           sampler_cfg: Any = None) -> Translator:
     """A translator from loaded parts (:func:`g2g.method.runs.load_latent_stage` or a pretrained package)."""
-    import dataclasses
-
-    from g2g import registry
-
     cfg = parts.cfg
     if parts.stage == "bridge":
         scfg = sampler_cfg or cfg.bridge.sampler
         if steps is not None:
             scfg = dataclasses.replace(scfg, steps=int(steps))
         return BridgeTranslator(parts, registry.build("sampler", scfg), device)
-    from g2g.bridge.diffusion import GaussianDiffusion
 
     dcfg = cfg.diffusion if steps is None else dataclasses.replace(cfg.diffusion, steps=int(steps))
     parts.diffusion = GaussianDiffusion(dcfg)

@@ -2,25 +2,22 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Iterable
+from typing import Any, Iterable
 
 import numpy as np
 import torch
 
-from g2g.data.config import ObservationConfig
+from g2g.data.config import ObservationConfig, SynthConfig
+from g2g.geometry import rot6d_to_matrix
 from g2g.method.grasp_pool import HandGraspPool, SurfaceDraw
-from g2g.train.module import TrainModule
-
-if TYPE_CHECKING:
-    from g2g.data.config import SynthConfig
+from g2g.method.object_energy import ContactEnergy, object_head_loss
+from g2g.train.module import TrainModule, compile_in_place
 
 
 def grasp_errors(g_hat: torch.Tensor, g: torch.Tensor) -> dict[str, float]:
     """Reconstruction errors in the units users read: parameter L2 (the paper's VAE table) with its standard
     error over the grasps (``param_l2_se``, so that two VAEs' rows can be told apart), translation (m), rotation
     (rad, geodesic) and joints (rad, mean absolute); ``n`` is the number of grasps."""
-    from g2g.geometry import rot6d_to_matrix
-
     g_hat, g = g_hat.double(), g.double()
     R1, R2 = rot6d_to_matrix(g_hat[:, 3:9]), rot6d_to_matrix(g[:, 3:9])
     cos = ((R1.transpose(-1, -2) @ R2).diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2
@@ -52,17 +49,12 @@ class VAEModule(TrainModule):
         self._val: list[tuple[torch.Tensor, torch.Tensor]] | None = None
         self.energy = None
         if getattr(vae, "object_head", None) is not None:  # beyond the paper: the object-aware head (issue 30)
-            from g2g.data.config import SynthConfig
-            from g2g.method.object_energy import ContactEnergy
-
             c = vae.cfg
             self.energy = ContactEnergy(vae.hand, synth_cfg or SynthConfig(), c.object_head_pen, c.object_head_dis,
                                         c.object_head_contacts)
 
     def compile_networks(self) -> list[str]:
         """The point encoder and the two MLPs; the hand's FK (the mesh loss) stays eager."""
-        from g2g.train.module import compile_in_place
-
         return compile_in_place(self.vae, ("encoder", "to_latent", "decoder"), "vae")
 
     def train_batch(self, step: int, rank: int, world_size: int, generator: Any = None) -> Any:
@@ -96,8 +88,6 @@ class VAEModule(TrainModule):
 
     def _head_loss(self, oid: str, points: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, dict[str, Any]]:
         """The object-aware head on decoded grasps of one object (the decoder's output held fixed)."""
-        from g2g.method.object_energy import object_head_loss
-
         vae = self.vae
         with torch.no_grad():
             if vae.encodes_params:

@@ -26,6 +26,7 @@ from torch import nn
 
 from g2g.atomic import atomic_path
 from g2g.baselines.common import palm_frame_keypoints, repeat_samples, require_source_g
+from g2g.baselines.dex_retargeting import available
 from g2g.config import ComponentConfig, make_component_config
 from g2g.geometry import matrix_to_rot6d, pose_from_g, rot6d_to_matrix
 from g2g.registry import build, register
@@ -105,8 +106,6 @@ class CrossDexTranslator(Translator):
         """The labelling baseline; dex_retargeting falls back to naive (stated) when the package is absent."""
         name = self.cfg.teacher
         if name == "dex_retargeting":
-            from g2g.baselines.dex_retargeting import available
-
             why = available()
             if why:
                 log.warning("crossdex: teacher 'dex_retargeting' unavailable (%s); labels come from 'naive'", why)

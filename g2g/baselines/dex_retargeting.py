@@ -30,6 +30,7 @@ import torch
 
 from g2g.atomic import atomic_write_text
 from g2g.baselines.common import TIP_AND_MIDDLE_KEYPOINTS, BaselineError, repeat_samples, require_source_g, unique_keypoints
+from g2g.baselines.naive import NaiveConfig, NaiveTranslator
 from g2g.config import ComponentConfig
 from g2g.geometry import matrix_to_quat_wxyz
 from g2g.registry import register
@@ -163,7 +164,6 @@ class DexRetargetingTranslator(Translator):
             raise BaselineError(f"baseline 'dex_retargeting': joints {missing} of {target_hand.name!r} are not in the generated model")
         self._joint_index = np.array([names.index(j) for j in target_hand.joint_names])
         self._root_frame = robot.get_link_index(target_hand.root_link)
-        from g2g.baselines.naive import NaiveConfig, NaiveTranslator
 
         self._naive = NaiveTranslator(NaiveConfig(name="naive"), source_hand, target_hand)
 

@@ -13,7 +13,14 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
-from g2g.eval.evaluate import EvalError, EvalResult
+import numpy as np
+
+from g2g import registry
+from g2g.eval.evaluate import EvalError, EvalResult, write_translations
+from g2g.objects import load_object_set
+from g2g.outputs import OutputPathError, beside, check_output
+from g2g.physics.cli import GraspFileError
+from g2g.registry import RegistryError
 
 __all__ = ["eval_command", "format_metrics"]
 
@@ -37,8 +44,6 @@ def format_metrics(result: EvalResult, oracle: EvalResult | None = None) -> str:
 
 def _is_translations(path: Path) -> bool:
     """A translations file (``target_g``) or what ``g2g translate --out`` writes (``g`` of shape (S, K, P))."""
-    import numpy as np
-
     if not path.is_file():
         return False
     try:
@@ -50,8 +55,6 @@ def _is_translations(path: Path) -> bool:
 
 def _file_hand(path: Path) -> str | None:
     """The ``hand`` key of a grasps file (dataset and translate files have one), or None."""
-    import numpy as np
-
     try:
         with np.load(path, allow_pickle=False) as z:
             return str(z["hand"]) if "hand" in z.files and z["hand"].ndim == 0 else None
@@ -65,8 +68,6 @@ def _same_hand(arg: str, given: str | None, in_file: str | None, path: Any) -> N
 
 
 def _check_names(*hands: str) -> None:
-    from g2g import registry
-
     for h in hands:
         if h not in registry.names("hand"):
             registry.get("hand", h, where="g2g eval")  # a spec path registers; an unknown name is one line
@@ -89,11 +90,7 @@ def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, 
     :func:`g2g.viz.rerun_log.log_translations`, given by the CLI, which sits above both rooms).
     """
     from g2g.eval.evaluate import (check_columns, evaluate, evaluation_objects, oracle_translations,
-                                   pair_grasps_files, read_translations, write_outputs)
-    from g2g.objects import load_object_set
-    from g2g.outputs import OutputPathError, beside, check_output
-    from g2g.physics.cli import GraspFileError
-    from g2g.registry import RegistryError
+                                   pair_grasps_files, read_translations, write_outputs)  # late: tests patch g2g.eval.evaluate.evaluate
 
     ecfg = cfg.eval
     try:
@@ -147,8 +144,6 @@ def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, 
             oracle_result = evaluate(ecfg, cfg.physics, src, tgt, objects, o_items)
             paths.update({f"oracle_{k}": v for k, v in write_outputs(oracle_result, out, ecfg.records, "oracle").items()})
     if rerun is not None:
-        from g2g.eval.evaluate import write_translations
-
         folder = Path(run) / "translations" if run is not None else out / "translations"
         if run is None:
             for it in items:

@@ -33,15 +33,25 @@ import inspect
 import json
 import math
 import time
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
+import torch
 
+from g2g import registry
 from g2g.atomic import atomic_write_text
+from g2g.config import from_dict
+from g2g.data.storage import atomic_savez, grasp_path, load_grasps
 from g2g.eval.config import EvalConfig
-from g2g.eval.metrics import MetricResult, SuccessRate
+from g2g.eval.metrics import Metric, MetricResult, SuccessRate
+from g2g.grasp.analysis import GraspAnalysisConfig, analyze_grasps
+from g2g.grasp.contacts import ContactConfig
+from g2g.hands import load_hand
+from g2g.physics.cli import read_grasps_file
+from g2g.physics.judging import judge_many
 
 if TYPE_CHECKING:
     from g2g.physics.config import PhysicsTestConfig
@@ -89,8 +99,6 @@ class ObjectTranslations:
 
 def write_translations(folder: str | Path, tr: ObjectTranslations, source_hand: str, target_hand: str) -> Path:
     """Write one object's translations (the format above) atomically; returns the file."""
-    from g2g.data.storage import atomic_savez
-
     arrays: dict[str, np.ndarray] = {
         "object_id": np.asarray(tr.object_id), "source_hand": np.asarray(source_hand),
         "target_hand": np.asarray(target_hand), "source_g": np.asarray(tr.source_g, np.float32),
@@ -152,9 +160,6 @@ def read_translations(folder: str | Path) -> tuple[list[ObjectTranslations], str
 def check_columns(folder: Path, items: list[ObjectTranslations], source: str, target: str) -> None:
     """Each file's grasps have the columns of the hands it names (9 + dof): another hand's file, or a file
     whose 'hand' key is wrong, is refused here rather than deep inside a metric."""
-    from g2g import registry
-    from g2g.hands import load_hand
-
     for key, name, arrays in (("source_hand", source, [it.source_g for it in items]),
                               ("target_hand", target, [it.target_g for it in items])):
         if name not in registry.names("hand"):
@@ -171,8 +176,6 @@ def check_columns(folder: Path, items: list[ObjectTranslations], source: str, ta
 
 def pair_grasps_files(grasps: Path, source: Path) -> list[ObjectTranslations]:
     """--grasps/--source-grasps (physics-test layouts): target row i pairs with source row i // K per object."""
-    from g2g.physics.cli import read_grasps_file
-
     tg, sg = read_grasps_file(grasps), read_grasps_file(source)
     seconds = float("nan")
     with np.load(grasps, allow_pickle=False) as z:
@@ -206,8 +209,6 @@ def select_source_grasps(cfg: EvalConfig, root: str | Path, hand: str, object_id
     Rows drawn without replacement with seed (cfg.seed, object id) among the file's grasps (the
     successful ones when source_success_only); sorted, so the choice is stable across methods.
     """
-    from g2g.data.storage import grasp_path, load_grasps
-
     rs = load_grasps(grasp_path(Path(root), hand, object_id))
     rows = np.nonzero(rs.success)[0] if cfg.source_success_only else np.arange(len(rs))
     n = len(rows) if cfg.source_grasps <= 0 else min(cfg.source_grasps, len(rows))
@@ -217,8 +218,6 @@ def select_source_grasps(cfg: EvalConfig, root: str | Path, hand: str, object_id
 
 
 def _stable(text: str) -> int:
-    import zlib
-
     return zlib.crc32(text.encode())
 
 
@@ -229,8 +228,6 @@ def oracle_translations(cfg: EvalConfig, source_root: str | Path, target_root: s
     Drawn (with replacement only when the file has fewer than S*K successful grasps) among the target
     file's physics-passing grasps, seed (cfg.seed + 1, object id); seconds = NaN (nothing generated).
     """
-    from g2g.data.storage import grasp_path, load_grasps
-
     out = []
     for oid in object_ids:
         src, rows = select_source_grasps(cfg, source_root, source_hand, oid)
@@ -299,8 +296,6 @@ class _Inputs:
         return self._cache[name]
 
     def _make_records(self) -> list[Any]:
-        from g2g.physics.judging import judge_many
-
         self.progress(f"physics test of {sum(it.num_sources * it.k for it in self.items)} grasps")
         jobs = [(self.objects.get(it.object_id), it.target_g.reshape(-1, it.target_g.shape[-1])) for it in self.items]
         workers = self.cfg.physics_workers or None
@@ -320,11 +315,6 @@ class _Inputs:
 
     def _analysis(self) -> dict[str, Any]:
         if "_analysis" not in self._cache:
-            import torch
-
-            from g2g.grasp.analysis import GraspAnalysisConfig, analyze_grasps
-            from g2g.grasp.contacts import ContactConfig
-
             acfg = GraspAnalysisConfig(contacts=ContactConfig(threshold=self.cfg.contact_threshold), hulls_3d=False)
             sh, th, sm, tm = [], [], [], []
             self.progress("contacts and wrench hulls")
@@ -363,18 +353,12 @@ class _Inputs:
 
 def metric_names(cfg: EvalConfig) -> list[str]:
     """The metrics to compute: cfg.metrics, or every registered metric class (g2g.eval.metrics.Metric)."""
-    from g2g import registry
-    from g2g.eval.metrics import Metric
-
     return list(cfg.metrics) or [e.name for e in registry.entries("metric")
                                  if isinstance(e.cls, type) and issubclass(e.cls, Metric)]
 
 
 def build_metric(name: str, cfg: EvalConfig) -> Any:
     """A registered metric with its eval.options applied."""
-    from g2g import registry
-    from g2g.config import from_dict
-
     entry = registry.get("metric", name, where="eval.metrics")
     mcfg = from_dict(entry.config_cls, dict(cfg.options.get(name, {})), "eval.options", name) if entry.config_cls else None
     if mcfg is not None and hasattr(mcfg, "name"):
@@ -406,8 +390,6 @@ def _pair_kept(a: Any, b: Any, kind: str) -> bool:
 def evaluate(cfg: EvalConfig, physics_cfg: PhysicsTestConfig, source_hand: Any, target_hand: Any, objects: Any,
              items: list[ObjectTranslations], progress: Callable[[str], None] | None = None) -> EvalResult:
     """Score translations with every requested metric; per-grasp records for the viewer."""
-    from g2g.hands import load_hand
-
     progress = progress or (lambda s: None)
     src = load_hand(source_hand) if isinstance(source_hand, str) else source_hand
     tgt = load_hand(target_hand) if isinstance(target_hand, str) else target_hand

@@ -12,6 +12,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from g2g.data.synth import synthesize
+from g2g.eval.config import EvalConfig
+from g2g.objects import load_object_set
 from g2g.stage_keys import STAGES
 
 if TYPE_CHECKING:
@@ -26,8 +29,6 @@ def _hand_name(hand: Any) -> str:
 
 def data_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Synthesise (or finish: synthesis resumes per pair) this hand's grasps in cfg.data.root."""
-    from g2g.data.synth import synthesize
-
     hand = _hand_name(inputs["stage"]["hand"])
     root = Path(getattr(cfg.data, "root", "") or Path(stage_dir) / "data")
     summary = synthesize(cfg.data, root, [hand], resume=True, objects=cfg.objects, physics_config=cfg.physics)
@@ -37,15 +38,12 @@ def data_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[st
 
 
 def _eval_cfg(cfg: ExperimentConfig) -> Any:
-    from g2g.eval.config import EvalConfig
-
     return getattr(cfg, "eval", None) or EvalConfig()
 
 
 def eval_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Score the translate stage's translations; metrics.json + records.jsonl in the stage folder."""
-    from g2g.eval.evaluate import evaluate, read_translations, write_outputs
-    from g2g.objects import load_object_set
+    from g2g.eval.evaluate import evaluate, read_translations, write_outputs  # late: tests patch g2g.eval.evaluate.evaluate
 
     ecfg = _eval_cfg(cfg)
     items, src, tgt = read_translations(inputs["translations"]["translations"])
@@ -55,8 +53,7 @@ def eval_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[st
 
 def oracle_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Score the target hand's own dataset grasps on the evaluation objects, the same way."""
-    from g2g.eval.evaluate import evaluate, evaluation_objects, oracle_translations, write_outputs
-    from g2g.objects import load_object_set
+    from g2g.eval.evaluate import evaluate, evaluation_objects, oracle_translations, write_outputs  # late: tests patch g2g.eval.evaluate.evaluate
 
     ecfg = _eval_cfg(cfg)
     objects = load_object_set(cfg.objects)

@@ -22,6 +22,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from g2g.atomic import atomic_path, atomic_write_text
+from g2g.experiments.sweep import parse_sweep
+
 __all__ = ["paper_numbers", "TableData", "load_table", "render_markdown", "render_csv", "render_png", "report_command"]
 
 LOWER_IS_BETTER = {"contact_alignment", "seconds_per_grasp", "vae_param_l2"}
@@ -104,8 +108,7 @@ def load_table(source: str | Path, smoke: bool = False, root: str | Path | None 
     source = Path(source)
     papers = paper_numbers()
     if source.is_file():
-        from g2g.experiments.runner import default_root, sweep_dir
-        from g2g.experiments.sweep import parse_sweep
+        from g2g.experiments.runner import default_root, sweep_dir  # heavy: torch
 
         sweep = parse_sweep(source, smoke=smoke)
         table = sweep.paper or source.stem
@@ -221,7 +224,6 @@ def render_png(td: TableData, path: str | Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     cols = td.column_keys
     rows = td.all_rows()
@@ -248,7 +250,6 @@ def render_png(td: TableData, path: str | Path) -> Path:
     fig.tight_layout(rect=(0, 0.12 + 0.04 * (len(labels) // 5), 1, 0.95))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    from g2g.atomic import atomic_path
 
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
@@ -259,14 +260,11 @@ def render_png(td: TableData, path: str | Path) -> Path:
 def report_command(source: str | Path, out: str | Path | None = None, smoke: bool = False,
                    root: str | Path | None = None) -> int:
     """Write <table>.md/.csv/.png and print the markdown."""
-    from g2g.atomic import atomic_write_text
-
     td = load_table(source, smoke=smoke, root=root)
     source = Path(source)
     if out is None:
         if source.is_file():
-            from g2g.experiments.runner import default_root, sweep_dir
-            from g2g.experiments.sweep import parse_sweep
+            from g2g.experiments.runner import default_root, sweep_dir  # heavy: torch
 
             out = sweep_dir(parse_sweep(source, smoke=smoke), Path(root) if root else default_root()) / "report"
         else:

@@ -18,7 +18,10 @@ runner (PR_SET_PDEATHSIG), so killing the sweep kills its workers.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
+import multiprocessing
+import multiprocessing as mp
 import os
 import signal
 import sys
@@ -30,10 +33,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+import torch
+
 from g2g.atomic import atomic_write_text
 from g2g.config import save_config, to_dict
 from g2g.experiments.stages import STAGES, StageFn, StageNode, load_stage_modules, run_graph
 from g2g.experiments.sweep import Run, Sweep, SweepError, resolve_run
+from g2g.runtime import cpu_count, die_with_parent
 
 __all__ = ["PlannedRun", "plan_sweep", "run_sweep", "format_plan", "DONE", "sweep_dir"]
 
@@ -144,10 +150,6 @@ def _init_worker(parent: int | None = None, threads: int = 1) -> None:
     finds its runner already gone exits at once (g2g.runtime.die_with_parent, with SIGKILL). Torch gets this
     worker's share of the CPUs, ``threads``, and so does everything that asks g2g.runtime.cpu_count (``$G2G_CPUS``:
     an eval stage's physics pool): N workers with every CPU each would oversubscribe the machine N times."""
-    import torch
-
-    from g2g.runtime import die_with_parent
-
     die_with_parent(parent, signal.SIGKILL)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the runner's (_stop_on_sigterm): a stage handles its own
     os.environ["G2G_CPUS"] = str(threads)
@@ -167,8 +169,6 @@ def _stop_workers(pool: ProcessPoolExecutor, grace: float = STOP_GRACE_S) -> Non
     stages and send each live worker SIGTERM once a second (a training stage checkpoints and stops, as under
     `g2g train`, and ignores the repeats; an idle worker or another stage ends at once), for up to ``grace``
     seconds; then kill what is left."""
-    import multiprocessing
-
     workers = multiprocessing.active_children()
     pool.shutdown(wait=False, cancel_futures=True)
     deadline = time.time() + grace
@@ -319,14 +319,11 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
             except Exception as err:  # noqa: BLE001 - recorded (traceback in its log.txt), the other runs go on
                 finish(i, err, None)
     else:
-        import multiprocessing as mp
-
         ctx = mp.get_context("fork")
         _ACTIVE.clear()
         _ACTIVE.update(stages)
         todo = list(pending)
         running: dict[Any, str] = {}
-        from g2g.runtime import cpu_count
 
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
                                    initargs=(os.getpid(), max(1, cpu_count() // workers)))
@@ -367,8 +364,6 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
 
 def _under(cfg: Any, data_base: Path | str | None) -> Any:
     """``cfg`` with a relative data.root taken under ``data_base`` (unchanged without one)."""
-    import dataclasses
-
     root = Path(cfg.data.root)
     if data_base is None or root.is_absolute():
         return cfg

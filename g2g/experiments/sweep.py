@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from g2g.config import ConfigError, _toml_scalar, apply_overrides, from_dict, read_preset, read_toml, to_dict
+from g2g.config import ConfigError, _merge, _toml_scalar, apply_overrides, from_dict, read_preset, read_toml, to_dict
 
 __all__ = ["SweepError", "Run", "Sweep", "parse_sweep", "validate_sweep", "resolve_run", "flatten"]
 
@@ -333,8 +333,6 @@ def resolve_run(run: Run, sweep_path: Path | str = "<sweep>", cls: type | None =
     try:
         base = to_dict(cls())
         if run.preset is not None:
-            from g2g.config import _merge
-
             file_data = read_preset(run.preset)
             from_dict(cls, file_data, str(run.preset))
             base = _merge(base, file_data)

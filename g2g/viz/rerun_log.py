@@ -145,7 +145,7 @@ def log_translations(translations: str | Path, out: str | Path, objects: Any = N
     ``records``: a records.jsonl from g2g eval (default: metrics.records.jsonl beside the folder) for the
     verdicts. Only the first ``max_sources`` sources and ``max_samples`` samples per object are logged.
     """
-    from g2g.eval.evaluate import read_translations
+    from g2g.eval.evaluate import read_translations  # heavy: torch, trimesh
     from g2g.hands import load_hand
 
     translations = Path(translations)
@@ -173,7 +173,7 @@ def log_translations(translations: str | Path, out: str | Path, objects: Any = N
                 if contacts:
                     import torch
 
-                    from g2g.grasp.contacts import compute_contacts
+                    from g2g.grasp.contacts import compute_contacts  # heavy: torch
 
                     c = compute_contacts(tgt, obj, torch.as_tensor(it.target_g[s, k][None], dtype=torch.float32))
                     log_contacts(rec, c.contacts(0)[0].numpy(), c.anchors[0][c.anchor_valid[0]].numpy(), ent)
@@ -207,7 +207,7 @@ RRD_MAGIC = b"RRF"
 
 def _check_rrd(path: Path) -> None:
     """A Rerun recording, or ValueError naming the file (the viewer would open an empty window on anything else)."""
-    from g2g.eval.evaluate import EvalError
+    from g2g.eval.evaluate import EvalError  # heavy: torch, trimesh
 
     if path.is_dir():
         raise EvalError(f"g2g view: {path} is a folder, not a .rrd recording")

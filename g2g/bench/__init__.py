@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import importlib
 import json
 import os
 import platform
@@ -30,6 +31,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
+
+import g2g
 
 __all__ = ["Benchmark", "BENCHMARKS", "benchmark", "machine_info", "run_benchmark", "compare", "load_builtin"]
 
@@ -63,7 +66,6 @@ def benchmark(name: str, help: str = "") -> Callable[[Callable[[list[str]], dict
 def load_builtin() -> dict[str, Benchmark]:
     """Import every module of this package (except ``cli`` and ``_private`` ones): their decorated
     functions are the built-in benchmarks, so a new one is just a decorated function in a new file."""
-    import importlib
     import pkgutil
 
     for mod in pkgutil.iter_modules(__path__):
@@ -100,8 +102,7 @@ def machine_info() -> dict[str, Any]:
     import numpy
     import torch
 
-    import g2g
-    from g2g.runtime import cpu_count
+    from g2g.runtime import cpu_count  # light: g2g --help loads this module
 
     info: dict[str, Any] = {
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),

@@ -8,6 +8,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from g2g.bench.costs import near_object_grasps
+
 DEFAULT_ROOT = "data/g2g-default"
 
 
@@ -15,7 +17,7 @@ def dataset_or_heuristic_grasps(hand_name: str, object_id: str, n: int, root: st
                                 seed: int = 0) -> tuple[Any, Any, torch.Tensor, str]:
     """(hand, object, (n', 9+dof) grasps, where they came from): the first n successful grasps of the data
     root's (hand, object) file, else n heuristic palm-toward-object poses (g2g.bench.costs.near_object_grasps)."""
-    from g2g.hands import load_hand
+    from g2g.hands import load_hand  # light: g2g bench imports every benchmark module to list them
     from g2g.objects import load_object_set
 
     hand = load_hand(hand_name)
@@ -27,6 +29,5 @@ def dataset_or_heuristic_grasps(hand_name: str, object_id: str, n: int, root: st
         rs = load_grasps(path)
         rows = np.nonzero(rs.success)[0][:n]
         return hand, obj, torch.as_tensor(rs.g[rows], dtype=torch.float32), f"{path} (successful grasps)"
-    from g2g.bench.costs import near_object_grasps
 
     return hand, obj, near_object_grasps(hand, obj, n, seed), "heuristic poses near the object (no dataset found)"

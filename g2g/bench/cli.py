@@ -7,6 +7,10 @@ import json
 import sys
 from pathlib import Path
 
+from g2g.atomic import atomic_write_text
+from g2g.bench import compare
+from g2g.outputs import OutputPathError, check_output
+
 EXIT_USAGE = 2
 
 
@@ -26,8 +30,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _print_compare(old: Path, new: Path) -> int:
-    from g2g.bench import compare
-
     try:
         a, b = json.loads(old.read_text()), json.loads(new.read_text())
     except (OSError, json.JSONDecodeError) as err:
@@ -44,8 +46,7 @@ def _print_compare(old: Path, new: Path) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from g2g.atomic import atomic_write_text
-    from g2g.bench import BENCHMARKS, load_builtin, run_benchmark
+    from g2g.bench import BENCHMARKS, load_builtin, run_benchmark  # late: tests patch g2g.bench.run_benchmark
 
     load_builtin()
     if args.compare:
@@ -73,8 +74,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if rest[:1] == ["--"]:
         rest = rest[1:]
     if out is not None:  # before the benchmark runs (minutes): a result that cannot be written is lost
-        from g2g.outputs import OutputPathError, check_output
-
         try:
             check_output(out, "--out")
         except OutputPathError as err:

@@ -28,7 +28,9 @@ from g2g import registry
 from g2g.bench import benchmark
 from g2g.config import make_component_config
 from g2g.costs import GraspBatch
-from g2g.geometry import matrix_to_rot6d, random_rotations
+from g2g.geometry import g_from_pose, make_transform, matrix_to_rot6d, random_rotations
+from g2g.grasp.contacts import GraspContacts, farthest_point_sampling
+from g2g.grasp.iou import hull_bounds, pairwise_iou_loop
 
 
 def synthetic_grasps(n: int, seed: int, radius: float = 0.05, num_object_points: int = 2048, dof: int = 16,
@@ -38,8 +40,6 @@ def synthetic_grasps(n: int, seed: int, radius: float = 0.05, num_object_points:
     The hand-side contacts (for gwh) are up to ``max_contacts`` farthest-point picks of the map, with the
     sphere's outward normals; g, latent (768-d) and manipulability m are random.
     """
-    from g2g.grasp.contacts import GraspContacts, farthest_point_sampling
-
     rng = np.random.default_rng(seed)
     u = np.random.default_rng(1234).normal(size=(num_object_points, 3))  # the object's samples (same for all)
     u /= np.linalg.norm(u, axis=1, keepdims=True)
@@ -70,8 +70,6 @@ def near_object_grasps(hand, obj, n: int, seed: int, offset: float = 0.005) -> t
     direction, palm centre ``offset`` outside the object's bounding sphere radius (size / 2), random twist
     about z, joints at 20-70 % of their range. Not physically validated: they only give real contact
     geometry (some grasps touch nothing, which exercises the 'valid' flags)."""
-    from g2g.geometry import g_from_pose, make_transform
-
     gen = torch.Generator().manual_seed(seed)
     d = torch.nn.functional.normalize(torch.randn(n, 3, generator=gen), dim=-1)
     z = -d
@@ -84,7 +82,7 @@ def near_object_grasps(hand, obj, n: int, seed: int, offset: float = 0.005) -> t
 
 
 def real_grasps(hand_name: str, object_id: str, n: int, seed: int, latent_dim: int = 768) -> tuple[GraspBatch, str]:
-    from g2g.hands import load_hand
+    from g2g.hands import load_hand  # light: g2g bench imports every benchmark module to list them
     from g2g.objects import load_object_set
 
     hand = load_hand(hand_name)
@@ -94,7 +92,7 @@ def real_grasps(hand_name: str, object_id: str, n: int, seed: int, latent_dim: i
     gen = torch.Generator().manual_seed(seed + 99)
     note = ""
     try:
-        from g2g.grasp.jacobian import manipulability
+        from g2g.grasp.jacobian import manipulability  # guarded: its except is the fallback
 
         t = time.perf_counter()
         m = manipulability(hand, obj, g).float()
@@ -183,8 +181,7 @@ def run(argv: list[str] | None = None) -> dict:
             print(f"{'  (dense)':<10} {'':>26} {t_dense:>16.4f}   same matrix to {err:.1e} (relative)")
 
     # ------------------------------------------------------------------ gwh: batched vs per-pair loop
-    from g2g.costs.gwh import unpack_bits
-    from g2g.grasp.iou import hull_bounds, pairwise_iou_loop
+    from g2g.costs.gwh import unpack_bits  # light: g2g bench imports every benchmark module to list them
 
     gwh = costs["gwh"]
     hs, ht = gwh.hulls(src), gwh.hulls(tgt)
@@ -277,8 +274,6 @@ def run(argv: list[str] | None = None) -> dict:
 
 def device_matrices(costs: dict, descs: dict, device: str, reps: int = 10) -> dict:
     """Matrix times with the descriptors moved to ``device`` (CUDA: synchronised; gwh checked sync-free)."""
-    import torch
-
     out = {}
     dev = torch.device(device)
     for name, cost in costs.items():

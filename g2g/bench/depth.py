@@ -8,20 +8,20 @@ segmentation, resampling, anchors) per grasp for each ray engine, on a data root
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
+import numpy as np
+import torch
+
 from g2g.bench import benchmark
+from g2g.bench._data import DEFAULT_ROOT, dataset_or_heuristic_grasps
 
 
 @benchmark("depth", "depth observations: ms per grasp for each ray engine (embree, pure-Python trimesh, torch)")
 def run(argv: list[str] | None = None) -> dict:
     """Per (hand, engine) CPU ms per grasp (see the module docstring)."""
-    import dataclasses
-
-    import numpy as np
-
-    from g2g.bench._data import DEFAULT_ROOT, dataset_or_heuristic_grasps
-    from g2g.data.config import ObservationConfig
+    from g2g.data.config import ObservationConfig  # light: g2g bench imports every benchmark module to list them
     from g2g.data.observe import depth_view, observe, posed_hand_mesh, random_camera
 
     ap = argparse.ArgumentParser(prog="g2g bench depth", description=__doc__.splitlines()[0])
@@ -35,8 +35,6 @@ def run(argv: list[str] | None = None) -> dict:
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = leave)")
     args = ap.parse_args(argv)
     if args.threads:
-        import torch
-
         torch.set_num_threads(args.threads)
     out: dict = {"object": args.object, "image_size": args.image_size, "hands": {}}
     for h in args.hands:

@@ -14,12 +14,15 @@ import math
 import statistics
 import time
 
+import torch
+
 from g2g.bench import benchmark
+from g2g.bench._data import DEFAULT_ROOT, dataset_or_heuristic_grasps
+from g2g.costs import GraspBatch
+from g2g.grasp.iou import iou_uniform
 
 
 def _sync(device) -> None:
-    import torch
-
     if torch.device(device).type == "cuda":
         torch.cuda.synchronize()
 
@@ -27,12 +30,7 @@ def _sync(device) -> None:
 @benchmark("iou6", "6-D GWH IoU metric: seconds per real hull pair, adaptive estimator (and --old for the fixed one)")
 def run(argv: list[str] | None = None) -> dict:
     """Per-pair figures and their summary (see the module docstring)."""
-    import torch
-
-    from g2g.bench._data import DEFAULT_ROOT, dataset_or_heuristic_grasps
-    from g2g.costs.gwh import GWHCost, GWHCostConfig
-    from g2g.costs import GraspBatch
-    from g2g.grasp.iou import iou_uniform
+    from g2g.costs.gwh import GWHCost, GWHCostConfig  # light: g2g bench imports every benchmark module to list them
     from g2g.grasp.iou6 import IoU6Config, iou6
 
     ap = argparse.ArgumentParser(prog="g2g bench iou6", description=__doc__.splitlines()[0])

@@ -18,7 +18,9 @@ from typing import Any
 
 import torch
 
+from g2g import registry
 from g2g.bench import benchmark
+from g2g.config import load_config, make_component_config
 
 
 def _sync() -> None:
@@ -42,8 +44,7 @@ def preset_sizes(path: str | None) -> NetSizes:
     """The bridge sizes of a config file (e.g. conf/tiny.toml); the paper's without one."""
     if path is None:
         return NetSizes()
-    from g2g.config import load_config
-    from g2g.experiment import ExperimentConfig
+    from g2g.experiment import ExperimentConfig  # light: g2g bench imports every benchmark module to list them
 
     cfg = load_config(ExperimentConfig, path)
     return NetSizes(latent=cfg.vae.latent_dim, global_dim=cfg.object_encoder.global_dim,
@@ -71,8 +72,6 @@ def sizes_from_args(args: argparse.Namespace, backbones: list[str]) -> NetSizes:
     if args.dim is not None:
         fields["heads"] = max(1, args.dim // 64)
     if fields:
-        from g2g.config import make_component_config
-
         base = sizes.backbone if sizes.backbone is not None and hasattr(sizes.backbone, "depth") else \
             make_component_config("bridge_net", backbones[0])
         sizes = dataclasses.replace(sizes, backbone=dataclasses.replace(base, **fields))
@@ -80,8 +79,7 @@ def sizes_from_args(args: argparse.Namespace, backbones: list[str]) -> NetSizes:
 
 
 def paper_nets(device: torch.device, sizes: NetSizes = NetSizes(), backbone: str = "uvit"):
-    from g2g.config import make_component_config
-    from g2g.method.bridge_stage import BridgeNets
+    from g2g.method.bridge_stage import BridgeNets  # light: g2g bench imports every benchmark module to list them
 
     cfg = make_component_config("bridge_net", backbone)  # defaults are the paper's sizes
     if sizes.backbone is not None:  # the preset's sizes, carried over to the named backbone where the field exists
@@ -96,7 +94,7 @@ def paper_nets(device: torch.device, sizes: NetSizes = NetSizes(), backbone: str
 def condition(n: int, device: torch.device, sizes: NetSizes = NetSizes(), objects: int = 1):
     """n samples' conditions over ``objects`` objects (n / objects grasps each, one after another, each object's
     tokens expanded over its grasps as the loader builds them), anchors per sample."""
-    from g2g.models.condition import BridgeCondition
+    from g2g.models.condition import BridgeCondition  # light: g2g bench imports every benchmark module to list them
 
     if objects < 1 or n % objects:
         raise ValueError(f"--objects must divide the batch {n}, got {objects}")
@@ -124,9 +122,6 @@ def _compile_nets(nets: torch.nn.Module) -> None:
 @torch.no_grad()
 def bench_inference(batches: list[int], steps: int, device: torch.device, repeats: int = 3,
                     backbone: str = "uvit", compile: bool = False, sizes: NetSizes = NetSizes()) -> dict:
-    from g2g import registry
-    from g2g.config import make_component_config
-
     nets, _ = paper_nets(device, sizes, backbone)
     nets.eval()
     if compile:
@@ -169,8 +164,7 @@ def bench_inference(batches: list[int], steps: int, device: torch.device, repeat
 def bench_train_step(batch: int, device: torch.device, repeats: int = 5, backbone: str = "uvit",
                      sizes: NetSizes = NetSizes(), objects: int = 1, checkpoint: bool = False,
                      compile: bool = False) -> dict:
-    from g2g.bridge.sf2m import sf2m_loss, sf2m_targets
-    from g2g.config import make_component_config
+    from g2g.bridge.sf2m import sf2m_loss, sf2m_targets  # light: g2g bench imports every benchmark module to list them
     from g2g.costs.pose import PoseCost
     from g2g.ot import OTPlanner
 

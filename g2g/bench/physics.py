@@ -21,6 +21,7 @@ import argparse
 import dataclasses
 import collections
 import math
+import os
 import sys
 import tempfile
 import time
@@ -93,7 +94,7 @@ def bench_objects(names: list[str] | None, tmp: Path) -> list:
     """Objects of the procedural set (default: cylinder, box, capsule, torus -- analytic SDFs, so the
     grasp generation is quick; the torus has several convex parts), else a primitive cylinder."""
     try:
-        from g2g.objects import load_object_set
+        from g2g.objects import load_object_set  # guarded: its except is the fallback
 
         objs = load_object_set("procedural")
         return [objs.get(i) for i in (names or ["cylinder_000", "box_000", "capsule_000", "torus_000"])]
@@ -104,8 +105,6 @@ def bench_objects(names: list[str] | None, tmp: Path) -> list:
 
 def _cached_grasps(hand, obj, n: int, seed: int) -> torch.Tensor:
     """make_grasps, cached under $G2G_CACHE/bench_physics (generation is slower than the test)."""
-    import os
-
     d = Path(os.environ.get("G2G_CACHE", Path.home() / ".cache" / "g2g")) / "bench_physics"
     f = d / f"{hand.name}-{obj.id}-{n}-{seed}-v2.pt"
     if f.exists():
@@ -145,7 +144,7 @@ def run(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     torch.set_num_threads(1)  # small ops; more threads only spin against the workers on few cores
 
-    from g2g.hands import load_hand, registered_spec_paths
+    from g2g.hands import load_hand, registered_spec_paths  # light: g2g bench imports every benchmark module to list them
 
     names = args.hands or sorted(registered_spec_paths())
     cfg = PhysicsTestConfig(workers=args.workers)

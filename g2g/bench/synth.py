@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from g2g.bench import benchmark
+from g2g.config import load_config
 
 
 @benchmark("synth", "grasp synthesis per (hand, object): optimiser and physics seconds, yield, dataset projection")
@@ -37,8 +38,7 @@ def run(argv: list[str] | None = None) -> dict:
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
 
-    from g2g.config import load_config
-    from g2g.data.stats import pair_stats
+    from g2g.data.stats import pair_stats  # light: g2g bench imports every benchmark module to list them
     from g2g.experiment import ExperimentConfig
     from g2g.data.synth import synthesize_pair
     from g2g.hands import load_hand

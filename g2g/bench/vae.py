@@ -19,6 +19,8 @@ import numpy as np
 import torch
 
 from g2g.bench import benchmark
+from g2g.config import load_config
+from g2g.runtime import resolve_device
 
 
 def _sync(device: torch.device) -> None:
@@ -29,7 +31,7 @@ def _sync(device: torch.device) -> None:
 def bench_vae_step(cfg, hand_name: str, batch: int, points: int, device: torch.device, repeats: int,
                    precision: str, rotate: bool, cpu_observe: bool = False) -> dict:
     """Median seconds of the draw, the observation and the network step over ``repeats`` steps (after a warm-up)."""
-    from g2g.hands import load_hand
+    from g2g.hands import load_hand  # light: g2g bench imports every benchmark module to list them
     from g2g.method.grasp_pool import observe_surface, random_rotations, rotate_grasps, surface_subset
     from g2g.method.pretrained import probe_observations
     from g2g.models.vae import HandVAE
@@ -86,8 +88,7 @@ def bench_vae_step(cfg, hand_name: str, batch: int, points: int, device: torch.d
 @benchmark("vae_step", "VAE training step of one hand at a preset's sizes: CPU observation draw vs network step")
 def vae_step(argv: list[str] | None = None) -> dict:
     """Seconds per VAE training step, the CPU draw and the device's network step apart."""
-    from g2g.config import load_config
-    from g2g.experiment import ExperimentConfig
+    from g2g.experiment import ExperimentConfig  # light: g2g bench imports every benchmark module to list them
 
     ap = argparse.ArgumentParser(prog="g2g bench vae_step", description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="conf/gpu.toml", help="config whose [vae] sizes and batch are timed")
@@ -109,7 +110,6 @@ def vae_step(argv: list[str] | None = None) -> dict:
         cfg = load_config(ExperimentConfig, args.preset)
     except (OSError, ValueError) as err:
         ap.error(f"--preset {args.preset}: {str(err).splitlines()[0]}")
-    from g2g.runtime import resolve_device
 
     device = resolve_device(args.device)
     batch = args.batch or cfg.train.vae_batch_size

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any, Sequence
 
 import g2g
 from g2g import registry
+from g2g.bench.cli import add_parser as add_bench_parser
 from g2g.config import ConfigError, field_docs, load_config, save_config, to_toml
 from g2g.outputs import OutputPathError, beside, check_output
 
@@ -34,7 +37,7 @@ def _add_config_args(parser: argparse.ArgumentParser) -> None:
 
 
 def _experiment_config(args: argparse.Namespace, extra: Sequence[str] = ()) -> Any:
-    from g2g.experiment import ExperimentConfig
+    from g2g.experiment import ExperimentConfig  # lazy CLI
 
     return load_config(ExperimentConfig, args.config, list(extra) + list(args.overrides))
 
@@ -83,7 +86,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_hands_show(args: argparse.Namespace) -> int:
-    from g2g.hands import load_hand
+    from g2g.hands import load_hand  # lazy CLI
 
     registry.get("hand", args.name, where="g2g hands show NAME")
     info = load_hand(args.name).describe()
@@ -109,7 +112,7 @@ def cmd_hands_show(args: argparse.Namespace) -> int:
 
 
 def cmd_hands_init(args: argparse.Namespace) -> int:
-    from g2g.hands.init import format_link_frames, write_draft
+    from g2g.hands.init import format_link_frames, write_draft  # lazy CLI
 
     from g2g.hands.init import parse_closing, parse_palm_frame
 
@@ -124,7 +127,7 @@ def cmd_hands_init(args: argparse.Namespace) -> int:
 
 
 def cmd_hands_check(args: argparse.Namespace) -> int:
-    from g2g.hands.check import check_hand, format_results
+    from g2g.hands.check import check_hand, format_results  # lazy CLI
 
     results = check_hand(args.spec)
     if args.json:
@@ -137,7 +140,7 @@ def cmd_hands_check(args: argparse.Namespace) -> int:
 
 
 def cmd_objects_show(args: argparse.Namespace) -> int:
-    from g2g.objects import load_object_set
+    from g2g.objects import load_object_set  # lazy CLI
 
     cfg = _experiment_config(args, [f"objects.name={args.set_name}"] if args.set_name else [])
     if _maybe_print_config(args, cfg):
@@ -173,7 +176,7 @@ def cmd_objects_show(args: argparse.Namespace) -> int:
 
 
 def cmd_physics_test(args: argparse.Namespace) -> int:
-    from g2g.physics.cli import physics_test_command
+    from g2g.physics.cli import physics_test_command  # lazy CLI
 
     cfg = _experiment_config(args, [f"objects.name={args.objects}"] if args.objects else [])
     if _maybe_print_config(args, cfg):
@@ -187,7 +190,7 @@ def cmd_physics_test(args: argparse.Namespace) -> int:
 
 
 def cmd_physics_rejudge(args: argparse.Namespace) -> int:
-    from g2g.data.rejudge import rejudge_command
+    from g2g.data.rejudge import rejudge_command  # lazy CLI
 
     cfg = _experiment_config(args)
     if _maybe_print_config(args, cfg):
@@ -198,7 +201,7 @@ def cmd_physics_rejudge(args: argparse.Namespace) -> int:
 
 
 def cmd_data_synth(args: argparse.Namespace) -> int:
-    from g2g.data.cli import synth_command
+    from g2g.data.cli import synth_command  # lazy CLI
 
     from g2g.data.lock import parse_shard
 
@@ -222,13 +225,13 @@ def cmd_data_synth(args: argparse.Namespace) -> int:
 
 
 def cmd_data_show(args: argparse.Namespace) -> int:
-    from g2g.data.cli import data_show_command
+    from g2g.data.cli import data_show_command  # lazy CLI
 
     return data_show_command(args.path, hand=args.hand)
 
 
 def cmd_config(args: argparse.Namespace) -> int:
-    from g2g.experiment import ExperimentConfig
+    from g2g.experiment import ExperimentConfig  # lazy CLI
 
     cfg = _experiment_config(args)
     if args.explain:  # documents the config as loaded (--config/--set pick the components)
@@ -239,7 +242,7 @@ def cmd_config(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from g2g.method.cli import train_command
+    from g2g.method.cli import train_command  # lazy CLI
     from g2g.train.trainer import TrainingInterrupted
 
     cfg = _experiment_config(args)
@@ -255,7 +258,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_translate(args: argparse.Namespace) -> int:
-    from g2g.method.cli import TranslateError, translate_command
+    from g2g.method.cli import TranslateError, translate_command  # lazy CLI
     from g2g.method.pretrained import PretrainedError
     from g2g.method.runs import RunError
 
@@ -283,7 +286,7 @@ def cmd_translate(args: argparse.Namespace) -> int:
 
 
 def cmd_pretrained_list(args: argparse.Namespace) -> int:
-    from g2g.method.pretrained import PretrainedError, list_command
+    from g2g.method.pretrained import PretrainedError, list_command  # lazy CLI
 
     try:
         return list_command(args.dir, json_out=args.json)
@@ -292,7 +295,7 @@ def cmd_pretrained_list(args: argparse.Namespace) -> int:
 
 
 def cmd_pretrained_export(args: argparse.Namespace) -> int:
-    from g2g.method.pretrained import PretrainedError, export_run
+    from g2g.method.pretrained import PretrainedError, export_run  # lazy CLI
     from g2g.method.runs import RunError
 
     if args.dir is not None:
@@ -306,7 +309,7 @@ def cmd_pretrained_export(args: argparse.Namespace) -> int:
 
 
 def cmd_pretrained_build(args: argparse.Namespace) -> int:
-    from g2g.experiments.pretrained import build_command
+    from g2g.experiments.pretrained import build_command  # lazy CLI
     from g2g.method.pretrained import PretrainedError
     from g2g.method.runs import RunError
 
@@ -317,7 +320,7 @@ def cmd_pretrained_build(args: argparse.Namespace) -> int:
 
 
 def cmd_pretrained_check(args: argparse.Namespace) -> int:
-    from g2g.method.pretrained import PretrainedError, check_command
+    from g2g.method.pretrained import PretrainedError, check_command  # lazy CLI
 
     if args.physics_workers is not None and args.physics_workers < 1:
         raise CLIError(f"g2g pretrained check: --physics-workers must be >= 1, got {args.physics_workers}")
@@ -329,7 +332,7 @@ def cmd_pretrained_check(args: argparse.Namespace) -> int:
 
 
 def cmd_data_observe(args: argparse.Namespace) -> int:
-    from g2g.method.cli import TranslateError, observe_command
+    from g2g.method.cli import TranslateError, observe_command  # lazy CLI
 
     cfg = _experiment_config(args)
     if _maybe_print_config(args, cfg):
@@ -346,7 +349,7 @@ def cmd_data_observe(args: argparse.Namespace) -> int:
     except (TranslateError, PretrainedError) as err:
         raise CLIError(str(err)) from None
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from g2g.experiments.runner import default_root, format_plan, plan_sweep, run_sweep
+    from g2g.experiments.runner import default_root, format_plan, plan_sweep, run_sweep  # lazy CLI
     from g2g.experiments.sweep import parse_sweep
 
     sweep = parse_sweep(args.file, smoke=args.smoke, base_preset=args.preset, extra=args.set)
@@ -367,7 +370,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """The whole pipeline of a sweep-format file (conf/quickstart.toml): run it, print its table, write an .rrd."""
-    from g2g.experiments.report import report_command
+    from g2g.experiments.report import report_command  # lazy CLI
     from g2g.experiments.runner import default_root, run_sweep
     from g2g.experiments.sweep import parse_sweep
 
@@ -397,7 +400,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _translations_of(root: Path, sweep: Any, run_name: str) -> Path | None:
     """The translations folder of a finished run (its translate stage's, from stages.json), or None."""
-    from g2g.experiments.runner import sweep_dir
+    from g2g.experiments.runner import sweep_dir  # lazy CLI
 
     stages = sweep_dir(sweep, Path(root)) / run_name / "stages.json"
     if not stages.exists():
@@ -408,7 +411,7 @@ def _translations_of(root: Path, sweep: Any, run_name: str) -> Path | None:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from g2g.eval.cli import eval_command
+    from g2g.eval.cli import eval_command  # lazy CLI
 
     extra = []
     if args.run and args.config is None and (Path(args.run) / "config.toml").exists():
@@ -422,13 +425,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _rerun_logger() -> Any:
-    from g2g.viz.rerun_log import log_translations
+    from g2g.viz.rerun_log import log_translations  # lazy CLI
 
     return log_translations
 
 
 def cmd_refine(args: argparse.Namespace) -> int:
-    from g2g.method.refine import RefineError, refine_command
+    from g2g.method.refine import RefineError, refine_command  # lazy CLI
 
     if args.config is None and (Path(args.source) / "config.toml").exists():
         args.config = Path(args.source) / "config.toml"
@@ -443,7 +446,7 @@ def cmd_refine(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from g2g.experiments.report import report_command
+    from g2g.experiments.report import report_command  # lazy CLI
 
     if args.out is not None:
         check_output(args.out, "--out", folder=True)
@@ -451,7 +454,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from g2g.viz.rerun_log import view_command
+    from g2g.viz.rerun_log import view_command  # lazy CLI
 
     if args.out is not None:
         check_output(args.out, "--out")
@@ -674,7 +677,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=9090, help="web viewer port with --serve")
     p.add_argument("--log-only", action="store_true", help="write the .rrd and exit without opening a viewer")
     p.set_defaults(func=cmd_view)
-    from g2g.bench.cli import add_parser as add_bench_parser
 
     add_bench_parser(sub)
     return parser
@@ -685,7 +687,7 @@ EXIT_INTERRUPTED = 130
 
 def _user_errors() -> tuple[type[BaseException], ...]:
     """Errors that mean bad input (a file, key or argument): one line, exit 2."""
-    from g2g.data.storage import DatasetError
+    from g2g.data.storage import DatasetError  # lazy CLI
     from g2g.eval.evaluate import EvalError
     from g2g.hands.spec import HandSpecError
     from g2g.method.cli import TranslateError
@@ -729,15 +731,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _is_stdout_error(err: OSError) -> bool:
     """An error writing to stdout (no file name: a file the command writes would be named)."""
-    import errno
-
     return err.filename is None and err.errno in (errno.ENOSPC, errno.EIO, errno.EBADF, errno.EDQUOT)
 
 
 def _silence_stdout() -> None:
     """Point stdout at /dev/null, so that the flush at interpreter exit cannot fail again."""
-    import os
-
     try:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     except (OSError, ValueError):  # stdout replaced by an object without a file descriptor (tests)
@@ -756,8 +754,6 @@ def _main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except BrokenPipeError:  # output piped into `head` and closed: not an error
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except KeyboardInterrupt:

@@ -21,9 +21,13 @@ tree, and loading that file gives back an equal config.
 from __future__ import annotations
 
 import ast
+import copy
 import dataclasses
 import inspect
+import math
+import operator
 import os
+import re
 import textwrap
 import tomllib
 import types
@@ -75,10 +79,6 @@ def check_ranges(cfg: Any, **rules: str) -> None:
     A rule is ``">0"``, ``">=0"``, ``"<=1"`` ... or an interval ``"[0,1]"``, ``"(0,1]"``, ``"[0,180)"``;
     on a tuple field it applies to every item. Every float field must also be finite (no nan/inf).
     """
-    import math
-    import operator
-    import re
-
     ops = {">": operator.gt, ">=": operator.ge, "<": operator.lt, "<=": operator.le}
     for fld in dataclasses.fields(cfg):
         value = getattr(cfg, fld.name)
@@ -466,8 +466,6 @@ def parse_override(text: str) -> tuple[list[str], Any]:
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
     """Set dotted keys in a config dict (a copy); the result is validated when the config is built."""
-    import copy
-
     out = copy.deepcopy(data)
     for text in overrides:
         parts, value = parse_override(text)

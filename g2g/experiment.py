@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from g2g.bridge.diffusion import DiffusionConfig
-from g2g.config import component
+from g2g.config import ConfigError, check_ranges, component
 from g2g.data.config import LoaderConfig, SynthConfig
 from g2g.models.object_encoder import ObjectEncoderConfig
 from g2g.models.vae import VAEConfig
@@ -40,8 +40,6 @@ class RefineConfig:
     """Contact candidates per grasp pulled onto the surface: the ones nearest it at the start."""
 
     def __post_init__(self) -> None:
-        from g2g.config import check_ranges
-
         check_ranges(self, steps=">=0", step_size=">0", joint_step_scale=">=0", num_contacts=">=1")
 
 
@@ -58,8 +56,6 @@ class GuidanceConfig:
     """Contact candidates per grasp in the contact-distance energy: those nearest the surface."""
 
     def __post_init__(self) -> None:
-        from g2g.config import check_ranges
-
         check_ranges(self, steps=">=0", scale=">=0", num_contacts=">=1")
 
 
@@ -175,11 +171,9 @@ class ExperimentConfig:
         """Add the hand_path folders before the hand names in the config are looked up."""
         folders = data.get("hand_path", [])
         if not isinstance(folders, list) or not all(isinstance(f, str) for f in folders):
-            from g2g.config import ConfigError
-
             raise ConfigError(f"wrong type for 'hand_path' in {source}: expected a list of folder paths, got {folders!r}")
         if folders:
-            from g2g.hands import add_hand_folder
+            from g2g.hands import add_hand_folder  # heavy: trimesh
 
             for folder in folders:
                 add_hand_folder(folder)

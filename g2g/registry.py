@@ -15,10 +15,13 @@ the first lookup.
 
 from __future__ import annotations
 
+import ast
 import difflib
 import importlib
+import sys
 from dataclasses import dataclass
 from importlib.metadata import entry_points
+from pathlib import Path
 from typing import Any, Callable
 
 KINDS: tuple[str, ...] = ("hand", "object_set", "cost", "point_encoder", "bridge_net", "sampler", "baseline", "metric",
@@ -131,8 +134,6 @@ def load_plugins() -> None:
         try:
             ep.load()
         except Exception as err:  # noqa: BLE001 - one broken plugin must not break every command
-            import sys
-
             print(f"g2g: warning: plugin {ep.name!r} ({ep.value}) failed to load and was skipped: "
                   f"{type(err).__name__}: {err}", file=sys.stderr)
 
@@ -211,9 +212,6 @@ def describe(kind: str, name: str) -> str:
 
 def _description_in_source(module: str, kind: str, name: str) -> str | None:
     """What ``@register(kind, name, ...)`` in ``module``'s file describes its class with, or None if not found there."""
-    import ast
-    from pathlib import Path
-
     base = Path(__file__).parent.joinpath(*module.split(".")[1:])
     path = base / "__init__.py" if base.is_dir() else base.with_suffix(".py")
     try:

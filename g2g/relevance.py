@@ -37,6 +37,9 @@ from dataclasses import MISSING, dataclass
 from functools import lru_cache
 from typing import Any, Literal
 
+from g2g import registry
+from g2g.config import _plain
+
 __all__ = ["Relevance", "relevant", "relevance_of", "content_tree", "stage_tree", "check_path",
            "field_paths", "RELEVANCE_KEY"]
 
@@ -116,7 +119,6 @@ def _component_class(kind: str, table: Any) -> type | None:
     """The registered Config class a component table (``name = ...``) is an instance of."""
     if not isinstance(table, dict) or not isinstance(table.get("name"), str):
         return None
-    from g2g import registry
 
     try:
         return registry.get(kind, table["name"]).config_cls
@@ -183,8 +185,6 @@ def _field_default(fields: dict[str, dataclasses.Field], dotted: str) -> Any:
 
 
 def _default_value(fld: dataclasses.Field) -> Any:
-    from g2g.config import _plain
-
     value = fld.default if fld.default is not MISSING else fld.default_factory()  # type: ignore[misc]
     return _plain(value)
 
@@ -223,8 +223,6 @@ def field_paths(cls: type, prefix: str = "", _open: tuple[type, ...] = ()) -> di
     """Every leaf and table field of a config class by dotted path, through registered components
     (``bridge.cost[GWHCostConfig].num_samples``: the component's Config class in brackets, g2g's own
     classes only; a component that contains its own kind, such as an object-set union, is walked once)."""
-    from g2g import registry
-
     out: dict[str, dataclasses.Field] = {}
     if cls in _open:
         return out

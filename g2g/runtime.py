@@ -7,7 +7,12 @@ is cheap (no torch import at module level).
 
 from __future__ import annotations
 
+import ctypes
 import os
+import re
+import signal
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,8 +49,6 @@ DEVICE_NAMES = "'auto', 'cpu', 'cuda', 'cuda:N' or 'mps'"
 
 def check_device_name(name: str) -> str:
     """``name`` if it is a device string g2g understands (whatever this machine has), else DeviceError."""
-    import re
-
     if not re.fullmatch(r"auto|cpu|cuda(:\d+)?|mps|", str(name)):
         raise DeviceError(f"bad device {name!r}: expected {DEVICE_NAMES}")
     return name
@@ -106,16 +109,11 @@ def die_with_parent(parent: int | None = None, sig: int | None = None) -> None:
     parent passed in (``initargs=(os.getpid(),)``); without it a worker whose parent died while it was still
     starting would take its new parent (init) for the real one and never exit.
     """
-    import signal
-    import threading
-
     if parent is None:
         parent = os.getppid()
     elif os.getppid() != parent:
         os._exit(1)  # the parent died while this worker was starting
     try:
-        import ctypes
-
         libc = ctypes.CDLL(None, use_errno=True)
         PR_SET_PDEATHSIG = 1
         death = int(signal.SIGTERM if sig is None else sig)
@@ -125,8 +123,6 @@ def die_with_parent(parent: int | None = None, sig: int | None = None) -> None:
         pass
 
     def watch() -> None:
-        import time
-
         while os.getppid() == parent:
             time.sleep(1.0)
         os._exit(1)

@@ -14,6 +14,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from g2g import registry
+from g2g.experiment import ExperimentConfig
+from g2g.relevance import check_path, stage_tree
+
 __all__ = ["StageSpec", "SPECS", "STAGES", "StageFn", "check_specs", "config_view", "get_path", "relevant_tree",
            "stage_hash"]
 
@@ -63,9 +67,6 @@ SPECS: dict[str, StageSpec] = {
 def check_specs(specs: dict[str, StageSpec] | None = None) -> None:
     """Raise ValueError on a SPECS path that names no field of ExperimentConfig (a misspelt path would
     otherwise hash as null, silently)."""
-    from g2g.experiment import ExperimentConfig
-    from g2g.relevance import check_path
-
     for kind, spec in (specs or SPECS).items():
         for path in (*spec.include, *spec.exclude):
             if path == "hand":
@@ -100,9 +101,6 @@ def _drop(tree: dict[str, Any], dotted: str) -> None:
 def relevant_tree(cfg_tree: dict[str, Any]) -> dict[str, Any]:
     """The config tree without the fields declared not to matter to any stage (g2g.relevance): computed once per
     run and shared by its stages' views."""
-    from g2g.experiment import ExperimentConfig
-    from g2g.relevance import stage_tree
-
     return stage_tree(ExperimentConfig, cfg_tree)
 
 
@@ -113,8 +111,6 @@ def config_view(cfg_tree: dict[str, Any], spec: StageSpec, hand: Any = None,
     Fields declared not to matter (g2g.relevance) are left out as if they did not exist, a whole included
     section too; a spec's excluded sub-paths stay as null (what the stage does not read). ``relevant``: the
     tree's :func:`relevant_tree`, when the caller already has it."""
-    from g2g.relevance import stage_tree
-
     tree = relevant if relevant is not None else relevant_tree(cfg_tree)
     hand_tree = stage_tree(_hand_config_class(hand), hand)
     view: dict[str, Any] = {}
@@ -132,7 +128,6 @@ def config_view(cfg_tree: dict[str, Any], spec: StageSpec, hand: Any = None,
 def _hand_config_class(hand: Any) -> type | None:
     if not isinstance(hand, dict) or "name" not in hand:
         return None
-    from g2g import registry
 
     try:
         return registry.get("hand", hand["name"]).config_cls

@@ -75,7 +75,7 @@ class JacobianCost(OTCost):
 
 def _compute_manipulability(grasps: GraspBatch) -> torch.Tensor:
     try:
-        from g2g.grasp import jacobian as jac  # noqa: PLC0415
+        from g2g.grasp import jacobian as jac  # noqa: PLC0415  (guarded: its except names what is missing)
     except ImportError as err:
         raise ValueError("the jacobian cost needs GraspBatch.manipulability (g2g.grasp.jacobian is not available: "
                          f"{err})") from None

@@ -36,8 +36,6 @@ import numpy as np
 import torch
 
 from g2g.config import ComponentConfig
-from g2g.grasp.iou import iou_uniform
-from g2g.grasp.iou6 import IoU6Config, iou6
 from g2g.registry import register
 
 __all__ = [
@@ -217,6 +215,9 @@ class GWHIoU6D(Metric):
     unit = "%"
 
     def compute(self, source_hulls: Sequence[Any], target_hulls: Sequence[Any]) -> MetricResult:  # type: ignore[override]
+        from g2g.grasp.iou import iou_uniform  # light: the config tree (g2g.experiment) imports this module
+        from g2g.grasp.iou6 import IoU6Config, iou6
+
         cfg = self.config
         if len(source_hulls) != len(target_hulls):
             raise ValueError(f"need paired hull lists, got {len(source_hulls)} and {len(target_hulls)}")

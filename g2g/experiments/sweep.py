@@ -329,7 +329,7 @@ def parse_sweep(path: str | Path, smoke: bool = False, base_preset: str | Path |
 def resolve_run(run: Run, sweep_path: Path | str = "<sweep>", cls: type | None = None) -> Any:
     """The run's config (``cls``, default ExperimentConfig); a bad key is a SweepError naming file, entry and key."""
     if cls is None:
-        from g2g.experiment import ExperimentConfig as cls  # noqa: N813
+        from g2g.experiment import ExperimentConfig as cls  # noqa: N813  (heavy: torch; sweep files parse without it)
     try:
         base = to_dict(cls())
         if run.preset is not None:

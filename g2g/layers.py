@@ -4,6 +4,13 @@ A room is ``g2g.<room>`` (a sub-package or a top-level module). ``tests/test_lay
 ``import``/``from`` statement (module level and inside functions) and every module named by a string, and
 fails on an arrow that runs up, unless it is one of the known ones in :data:`KNOWN_UPWARD`, each with the
 reason it is still there. Remove an entry by moving the code it needs down; never add one.
+
+Imports sit at module level. One stays inside a function only for a reason written beside it:
+``# lazy CLI`` (g2g.cli imports a command's module when it runs), ``# heavy: X`` (X is an optional package, or
+torch/trimesh in a module that loads without them: the physics workers, sweep files, g2g view),
+``# light: ...`` (g2g --help, g2g bench's listing or the config tree import the module), ``# late: tests patch X``
+(the call looks X up when it runs), ``# guarded: ...`` (an ``except ImportError`` is its fallback),
+``# cycle: ...`` (none today), or the PEP 562 ``__getattr__`` of a package.
 """
 
 from __future__ import annotations

@@ -215,7 +215,7 @@ class GWHIoU6D(Metric):
     unit = "%"
 
     def compute(self, source_hulls: Sequence[Any], target_hulls: Sequence[Any]) -> MetricResult:  # type: ignore[override]
-        from g2g.grasp.iou import iou_uniform
+        from g2g.grasp.iou import iou_uniform  # light: the config tree (g2g.experiment) imports this module
         from g2g.grasp.iou6 import IoU6Config, iou6
 
         cfg = self.config

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from g2g.config import ConfigError, _toml_scalar, apply_overrides, from_dict, read_preset, read_toml, to_dict
+from g2g.config import ConfigError, _merge, _toml_scalar, apply_overrides, from_dict, read_preset, read_toml, to_dict
 
 __all__ = ["SweepError", "Run", "Sweep", "parse_sweep", "validate_sweep", "resolve_run", "flatten"]
 
@@ -355,12 +355,10 @@ def _refined_rows(refined: Any, rows: list[tuple[str, str, list[str]]],
 def resolve_run(run: Run, sweep_path: Path | str = "<sweep>", cls: type | None = None) -> Any:
     """The run's config (``cls``, default ExperimentConfig); a bad key is a SweepError naming file, entry and key."""
     if cls is None:
-        from g2g.experiment import ExperimentConfig as cls  # noqa: N813
+        from g2g.experiment import ExperimentConfig as cls  # noqa: N813  (heavy: torch; sweep files parse without it)
     try:
         base = to_dict(cls())
         if run.preset is not None:
-            from g2g.config import _merge
-
             file_data = read_preset(run.preset)
             from_dict(cls, file_data, str(run.preset))
             base = _merge(base, file_data)

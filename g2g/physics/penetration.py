@@ -30,6 +30,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from g2g.objects.sdfgrid import GridSDF
+
 __all__ = ["PenetrationProbe", "penetration_probe", "hand_penetration"]
 
 
@@ -178,8 +180,6 @@ def _coarse_sdf(obj: Any, resolution: int, device: torch.device | None = None) -
         return None
     cache = obj.__dict__.setdefault("_penetration_grids", {}) if hasattr(obj, "__dict__") else {}
     if resolution not in cache:
-        from g2g.objects.sdfgrid import GridSDF
-
         cache[resolution] = GridSDF(obj, resolution, margin=0.01)
     device = torch.device("cpu") if device is None else torch.device(device)
     if device.type == "cpu":

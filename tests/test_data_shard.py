@@ -90,6 +90,23 @@ def test_overlapping_runs_refuse_and_disjoint_shards_do_not(tmp_path):
     assert _synth(root)["skipped"] == 2  # released: the whole root now runs (and resumes)
 
 
+def test_runs_over_other_hands_share_a_root_and_overlapping_hands_refuse(tmp_path):
+    """A sweep's data stages, one per hand, write one root at once: a run over other hands' pairs starts beside
+    a holder; a run over any of its hands (or over every hand) refuses."""
+    root = tmp_path / "data"
+    with synth_lock(root, hands=["human"]):
+        assert _synth(root)["pairs"] == 3  # allegro's pairs only: disjoint from the holder's
+        with pytest.raises(DatasetError, match="another g2g data synth is writing the whole root for human"):
+            with synth_lock(root, hands=["human", "shadow"]):
+                pass
+        with pytest.raises(DatasetError, match="overlap"):
+            with synth_lock(root):  # every hand: overlaps
+                pass
+    with synth_lock(root):  # every hand after the holder left
+        with pytest.raises(DatasetError, match="overlap"):
+            _synth(root)
+
+
 def test_second_concurrent_synth_on_one_out_refuses_in_one_line(tmp_path, capsys):
     """A real second process holds the root (as a running `g2g data synth` does); the CLI refuses up front and
     changes nothing; once the holder is killed (SIGKILL: no clean-up ran) the root is free again."""

@@ -19,12 +19,13 @@ import re
 import socket
 import time
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO, Iterable, Iterator
 
 from g2g.data.storage import DatasetError
 
 LOCK_DIR = ".synth-locks"
-_NAME = re.compile(r"shard-(\d+)-of-(\d+)\.lock")
+_NAME = re.compile(r"shard-(\d+)-of-(\d+)(?:\.hands-([^/]+))?\.lock")
+_HAND_SEP = "+"
 
 
 def _try_lock(fh: IO[str]) -> bool:
@@ -57,24 +58,34 @@ def root_lock(root: Path, name: str) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def synth_lock(root: Path, shard: tuple[int, int] | None = None) -> Iterator[None]:
-    """Hold the lock of ``shard`` (index, count; None: the whole root) of ``root`` for the block, or raise
-    DatasetError (one line) when a run over overlapping pairs holds one."""
+def synth_lock(root: Path, shard: tuple[int, int] | None = None,
+               hands: Iterable[str] | None = None) -> Iterator[None]:
+    """Hold the lock of ``shard`` (index, count; None: the whole root) of ``hands`` (None: every hand) of
+    ``root`` for the block, or raise DatasetError (one line) when a run over overlapping pairs holds one.
+    Runs over disjoint hands never overlap: a sweep's data stages (one per hand) share a root."""
     index, count = shard or (0, 1)
+    mine_hands = None if hands is None else sorted(set(hands))
+    if mine_hands is not None and any(_HAND_SEP in h or "/" in h or not h for h in mine_hands):
+        raise ValueError(f"synth_lock: hand names must be non-empty without {_HAND_SEP!r} or '/', got {mine_hands}")
     folder = Path(root) / LOCK_DIR
     folder.mkdir(parents=True, exist_ok=True)
-    mine = folder / f"shard-{index}-of-{count}.lock"
+    tag = "" if mine_hands is None else ".hands-" + _HAND_SEP.join(mine_hands)
+    mine = folder / f"shard-{index}-of-{count}{tag}.lock"
     with root_lock(root, "guard.lock"):  # one run at a time checks and takes its lock
         for other in sorted(folder.glob("shard-*-of-*.lock")):
             m = _NAME.fullmatch(other.name)
             if m is None or other == mine:
                 continue
             i, n = int(m.group(1)), int(m.group(2))
-            if n == count and count > 1:  # another share of the same split: disjoint pairs
+            if n == count and count > 1 and i != index:  # another share of the same split: disjoint pairs
                 continue
+            theirs = None if m.group(3) is None else set(m.group(3).split(_HAND_SEP))
+            if mine_hands is not None and theirs is not None and not theirs & set(mine_hands):
+                continue  # other hands: disjoint pairs
             with open(other, "a") as probe:
                 if not _try_lock(probe):
-                    what = "the whole root" if n == 1 else f"shard {i}/{n}"
+                    what = ("the whole root" if n == 1 else f"shard {i}/{n}") + (
+                        f" for {', '.join(sorted(theirs))}" if theirs is not None else "")
                     raise DatasetError(f"{root}: another g2g data synth is writing {what} ({_holder(other)}), whose pairs "
                                        f"overlap {'these' if shard else 'this run'}'s; wait for it to finish or use another --out")
                 fcntl.flock(probe.fileno(), fcntl.LOCK_UN)

@@ -465,7 +465,7 @@ def synthesize(cfg: SynthConfig, out_dir: str | Path | None = None, hands: list[
         names[h] = load_hand(h).name
     out_dir.mkdir(parents=True, exist_ok=True)
 
-    with synth_lock(out_dir, shard):
+    with synth_lock(out_dir, shard, hands=sorted(set(names.values()))):
         return _synthesize_pairs(cfg, out_dir, hand_args, names, ids, objects, pcfg, resume, show_progress, physics,
                                  on_progress, shard)
 

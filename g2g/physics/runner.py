@@ -163,7 +163,7 @@ def _hand_on(hand: Any, dev: torch.device) -> Any:
     if torch.device(here) == dev:
         return hand
     if dev.type != "cpu":
-        from g2g.data.grasp_step import hand_on_device
+        from g2g.hands.device import hand_on_device  # heavy: the hands package (pytorch_kinematics, trimesh)
 
         return hand_on_device(hand, dev)
     if hasattr(hand, "cpu_copy"):  # the SDFs and the simulator side are CPU; HandModel.to moves in place, so copy

@@ -58,8 +58,12 @@ class GraphedSampler:
                 run()
         torch.cuda.current_stream(z0.device).wait_stream(side)
         graph = torch.cuda.CUDAGraph()
-        with torch.cuda.graph(graph):
-            out = run()
+        try:
+            with torch.cuda.graph(graph):
+                out = run()
+        except RuntimeError as err:  # a data-dependent op (a sync, a dynamic shape) in the nets' step
+            raise ValueError(f"GraphedSampler: this bridge's sampler step cannot be captured in a CUDA graph "
+                             f"({str(err).splitlines()[0]}); use the eager sampler") from None
         return graph, static, out
 
     @torch.no_grad()

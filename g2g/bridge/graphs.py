@@ -9,7 +9,8 @@ distribution as the eager sampler's step-by-step draws, not the same numbers), s
 on the same noise to float rounding (tests/test_cuda_graphs.py, on a GPU).
 
 Unguided sampling only: guidance differentiates through the decoder and picks contacts on the data, which a
-static graph cannot hold. CUDA only. A capture costs about two eager runs (warm-up and capture), so it pays
+static graph cannot hold; so do nets whose step or ``bind`` has a data-dependent shape (``uvit_shared`` groups the
+batch's distinct objects with ``nonzero()``: its capture fails, with a one-line ValueError). CUDA only. A capture costs about two eager runs (warm-up and capture), so it pays
 in a process that translates many observations of one shape (a service, a benchmark), not in one CLI call.
 """
 

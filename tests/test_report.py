@@ -14,6 +14,17 @@ from g2g.experiments.sweep import parse_sweep
 SWEEPS = Path(__file__).resolve().parent.parent / "sweeps"
 
 
+def table2(root: Path) -> Path:
+    """sweeps/table2.toml without its "+ refinement" twins (the sweep key `refined`): the paper's three rows."""
+    folder = root / "sweepfile"
+    if not folder.exists():
+        folder.mkdir(parents=True)
+        (root / "conf").symlink_to(SWEEPS.parent / "conf")  # its base preset, relative to the file's parent
+        text = (SWEEPS / "table2.toml").read_text()
+        (folder / "table2.toml").write_text("".join(ln for ln in text.splitlines(True) if not ln.startswith("refined")))
+    return folder / "table2.toml"
+
+
 def metrics(success: float, div: float, iou: float) -> dict:
     return {"success_rate": {"value": success, "stderr": 1.0, "unit": "%"},
             "diversity": {"value": div, "stderr": None, "unit": "rad"},
@@ -22,7 +33,7 @@ def metrics(success: float, div: float, iou: float) -> dict:
 
 def fixture_runs(root: Path) -> Path:
     """metrics.json for every run of table 2, as the runner writes them (with the oracle)."""
-    sweep = parse_sweep(SWEEPS / "table2.toml")
+    sweep = parse_sweep(table2(root))
     values = {"sigma-0.01": (80.0, 0.25, 17.0), "sigma-0.1": (70.0, 0.30, 15.0), "sigma-1.0": (60.0, 0.40, 14.0)}
     base = sweep_dir(sweep, root)
     for run in sweep.runs:
@@ -36,7 +47,7 @@ def fixture_runs(root: Path) -> Path:
 
 def test_markdown_marks_best_and_second_with_paper_numbers(tmp_path: Path) -> None:
     fixture_runs(tmp_path)
-    td = load_table(SWEEPS / "table2.toml", root=tmp_path)
+    td = load_table(table2(tmp_path), root=tmp_path)
     assert td.found == 3
     md = render_markdown(td)
     lines = {ln.split("|")[1].strip(): ln for ln in md.splitlines() if ln.startswith("| σ") or ln.startswith("| Oracle")}
@@ -54,7 +65,7 @@ def test_caption_says_what_the_table_holds(tmp_path: Path) -> None:
     """The line under the title says what a cell is (ours, the paper's in brackets), what the marks mean and how
     many runs have metrics; it was "Ours (paper). 3/3 runs have metrics", which read like a stray label."""
     fixture_runs(tmp_path)
-    md = render_markdown(load_table(SWEEPS / "table2.toml", root=tmp_path)).splitlines()
+    md = render_markdown(load_table(table2(tmp_path), root=tmp_path)).splitlines()
     assert md[0] == "### Table 2: effect of the diffusion rate σ (H→A)" and md[1] == ""
     assert md[2] == ("Each cell: g2g's measured value, the paper's in brackets where it reports one; **best** and "
                      "<u>second</u> among the methods (the oracle, the target hand's own dataset grasps, is not "
@@ -84,7 +95,7 @@ def test_lower_is_better_and_mean_column(tmp_path: Path) -> None:
 
 def test_report_command_writes_md_csv_png(tmp_path: Path, capsys) -> None:
     fixture_runs(tmp_path)
-    assert report_command(SWEEPS / "table2.toml", out=tmp_path / "rep", root=tmp_path) == 0
+    assert report_command(table2(tmp_path), out=tmp_path / "rep", root=tmp_path) == 0
     assert "**80.00**" in capsys.readouterr().out
     png = tmp_path / "rep" / "table2.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
@@ -92,4 +103,5 @@ def test_report_command_writes_md_csv_png(tmp_path: Path, capsys) -> None:
     # a sweep with no finished runs still gives the layout with the paper's numbers
     assert report_command(SWEEPS / "table1.toml", out=tmp_path / "rep1", root=tmp_path / "none") == 0
     md = (tmp_path / "rep1" / "table1.md").read_text()
-    assert "– (67.45)" in md and "Runs with metrics: 0 of 24; – where a run has no metrics yet." in md
+    assert "– (67.45)" in md and "Runs with metrics: 0 of 48; – where a run has no metrics yet." in md  # 24 + twins
+    assert "| RFP + refinement | – |" in md  # a "+ refinement" twin: no paper number to show

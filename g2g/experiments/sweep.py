@@ -299,10 +299,7 @@ def parse_sweep(path: str | Path, smoke: bool = False, base_preset: str | Path |
             pick = sm.get(key)
             if pick is None:
                 continue
-            names = [n for n, _, _ in items]
-            if not isinstance(pick, list) or any(p not in names for p in pick):
-                bad = pick if not isinstance(pick, list) else [p for p in pick if p not in names]
-                raise SweepError(f"{swhere}: key {key!r}: {bad!r} not among the {key}: {', '.join(names)}")
+            _check_pick(pick, [n for n, _, _ in items], swhere, key)
             kept = [it for it in items if it[0] in pick]
             items[:] = kept
 
@@ -328,6 +325,13 @@ def parse_sweep(path: str | Path, smoke: bool = False, base_preset: str | Path |
     return sweep
 
 
+def _check_pick(pick: Any, names: list[str], where: str, key: str) -> None:
+    """``pick`` must be a list of some of ``names`` (a subset of rows or columns); else one SweepError."""
+    if not isinstance(pick, list) or any(p not in names for p in pick):
+        bad = pick if not isinstance(pick, list) else [p for p in pick if p not in names]
+        raise SweepError(f"{where}: key {key!r}: {bad!r} not among the {key}: {', '.join(names)}")
+
+
 def _refined_rows(refined: Any, rows: list[tuple[str, str, list[str]]],
                   where: str) -> list[tuple[str, str, list[str]]]:
     """The "+ refinement" twins of the (expanded) rows: same row, then ``refine.steps = steps`` (every method,
@@ -342,9 +346,7 @@ def _refined_rows(refined: Any, rows: list[tuple[str, str, list[str]]],
         raise SweepError(f"{where}: key 'steps' must be an integer >= 1 (refinement steps), got {steps!r}")
     names = [n for n, _, _ in rows]
     pick = refined.get("rows", names)
-    if not isinstance(pick, list) or any(p not in names for p in pick):
-        bad = pick if not isinstance(pick, list) else [p for p in pick if p not in names]
-        raise SweepError(f"{where}: key 'rows': {bad!r} not among the rows: {', '.join(names)}")
+    _check_pick(pick, names, where, "rows")
     return [(f"{n}-refined", f"{lab} + refinement", [*sets, f"refine.steps={steps}"])
             for n, lab, sets in rows if n in pick]
 

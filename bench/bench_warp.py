@@ -5,6 +5,7 @@
     python bench/bench_warp.py probes                                             # agreement on the stored probe grasps
     python bench/bench_warp.py check                                              # hand frame = per-grasp scene (CPU)
     python bench/bench_warp.py prepare --unique 256                               # runner.prepare: CPU against the GPU
+    python bench/bench_warp.py stored --data data/g2g-default --worlds 4096 --out results/warp-stored.json
 
 Objects: the procedural set's box_000 (one convex part) and mug_000 (25 parts), ``--objects`` to change.
 Grasps: ``--unique`` synthetic contact grasps per (hand, object): the probe pose of g2g.method.pretrained (palm 6-9 cm from the centre,
@@ -21,6 +22,10 @@ rate), opening the worlds (put_model, buffers, CUDA graph capture), settle and
 pushes; verdict agreement (paper and strict) of the GPU against the CPU pool on the pool's grasps.
 ``prepare``: runner.prepare alone (no Warp needed), ms per grasp on the CPU (one thread, as the judge runs it) and
 on ``--prepare-device``, and how far the device's Prepared fields are from the CPU's.
+``stored``: the stored grasps of a data root (``--data``; its ``--split`` objects, every row, valid or not): per hand,
+the CPU pool judges all of them at once (its rate over the whole set), and the GPU judge each object's grasps
+tiled to each ``--worlds`` W (its rate over the set: all grasps over all time, many-part objects included), with
+paper and strict verdict agreement on the stored grasps themselves.
 ``probes``: the same agreement on the stored grasps of g2g/pretrained/probe-*.npz (64 human and 64 shadow
 grasps on 8 test objects of the tables' object set). Prints a markdown table; ``--out`` writes the numbers
 as JSON.
@@ -71,27 +76,37 @@ def contact_grasps(hand, obj, n: int, seed: int) -> np.ndarray:
 
 
 def _pool_judge(args):
-    hand, oid, g, cfg = args
+    hand, oid, g, cfg, objects = args
     from g2g.objects import load_object_set
     from g2g.physics.mujoco_engine import run_mujoco_test
 
-    if "objects" not in _OBJECTS:
-        _OBJECTS["objects"] = load_object_set("procedural", count=12)
-    return run_mujoco_test(hand, _OBJECTS["objects"].get(oid), g, cfg)
+    key = repr(objects)
+    if key not in _OBJECTS:  # the procedural set's first 12, or a data root's object-set Config
+        _OBJECTS[key] = load_object_set("procedural", count=12) if objects is None else load_object_set(objects)
+    return run_mujoco_test(hand, _OBJECTS[key].get(oid), g, cfg)
 
 
 _OBJECTS: dict = {}
 
 
-def cpu_pool(hand: str, oid: str, grasps: np.ndarray, cfg: PhysicsTestConfig, workers: int, chunk: int = 8):
-    """(records, seconds) of run_mujoco_test over a spawn process pool, chunks of ``chunk`` grasps."""
+def cpu_pool(hand: str, oid: str, grasps: np.ndarray, cfg: PhysicsTestConfig, workers: int, chunk: int = 8,
+             objects=None):
+    """(records, seconds) of run_mujoco_test over a spawn process pool, chunks of ``chunk`` grasps; ``oid`` is one
+    object id, or one per grasp (a list), so that one pool judges a whole stored set."""
     import multiprocessing as mp
 
+    oids = oid if isinstance(oid, list) else [oid] * len(grasps)
+    jobs, s = [], 0
+    while s < len(grasps):  # chunks never straddle two objects
+        e = s + 1
+        while e < len(grasps) and e - s < chunk and oids[e] == oids[s]:
+            e += 1
+        jobs.append((hand, oids[s], grasps[s:e], cfg, objects))
+        s = e
     with concurrent.futures.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-        list(pool.map(_pool_judge, [(hand, oid, grasps[:1], cfg)] * workers))  # start + import
+        list(pool.map(_pool_judge, [(hand, oids[0], grasps[:1], cfg, objects)] * workers))  # start + import
         t = time.perf_counter()
-        parts = list(pool.map(_pool_judge, [(hand, oid, grasps[s:s + chunk], cfg)
-                                            for s in range(0, len(grasps), chunk)]))
+        parts = list(pool.map(_pool_judge, jobs))
         dt = time.perf_counter() - t
     return [r for p in parts for r in p], dt
 
@@ -187,7 +202,11 @@ def _agreement(a, b) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("mode", choices=["warm", "time", "check", "probes", "prepare"])
+    ap.add_argument("mode", choices=["warm", "time", "check", "probes", "prepare", "stored"])
+    ap.add_argument("--data", type=Path, default=Path("data/g2g-default"), help="stored: the data root")
+    ap.add_argument("--split", default="test", help="stored: which split's objects (train, test or all)")
+    ap.add_argument("--max-objects", type=int, default=0, help="stored: at most this many objects a hand (0 = all)")
+    ap.add_argument("--max-grasps", type=int, default=0, help="stored: at most this many grasps an object (0 = all)")
     ap.add_argument("--hands", nargs="+", default=["allegro", "human", "shadow"])
     ap.add_argument("--objects", nargs="+", default=["box_000", "mug_000"])
     ap.add_argument("--worlds", nargs="+", type=int, default=[1024, 4096, 16384])
@@ -214,8 +233,10 @@ def main() -> None:
     det = not args.nondeterministic
     if args.mode == "probes":
         return _probes(cfg, MujocoWarpConfig(worlds=1024, device=args.device, deterministic=det), args.out)
-    objs = load_object_set("procedural", count=12)
     workers = args.pool or (os.cpu_count() or 1)
+    if args.mode == "stored":
+        return _stored(args, cfg, prep_dev, det, workers)
+    objs = load_object_set("procedural", count=12)
     results, rows = [], []
     for h in args.hands:
         hand = load_hand(h)
@@ -267,6 +288,79 @@ def main() -> None:
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(results, indent=1))
+
+
+def _stored(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool, workers: int) -> None:
+    """The ``stored`` mode (see the module docstring): rates and agreement on a data root's stored grasps."""
+    from g2g.data.loader import manifest_objects
+    from g2g.data.storage import load_grasps, read_manifest
+    from g2g.hands import load_hand
+    from g2g.objects import load_object_set
+    from g2g.physics.mujoco_warp_engine import MujocoWarpConfig
+
+    if not (args.data / "manifest.json").is_file():
+        sys.exit(f"bench_warp.py: --data {args.data}: no data root (manifest.json) there")
+    ocfg = manifest_objects(args.data, read_manifest(args.data))
+    objs = load_object_set(ocfg)
+    dev = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no CUDA"
+    summary: dict = dict(device=dev, data=str(args.data), split=args.split, cpu_pool_workers=workers, hands={})
+    for h in args.hands:
+        hand = load_hand(h)
+        sets = []
+        for f in sorted((args.data / "grasps" / h).glob("*.npz")):
+            rs = load_grasps(f)
+            if args.split == "all" or rs.split == args.split:
+                g = np.asarray(rs.g, dtype=np.float32)
+                sets.append((str(rs.object_id), g[:args.max_grasps] if args.max_grasps else g))
+        sets = sets[:args.max_objects] if args.max_objects else sets
+        if not sets:
+            sys.exit(f"bench_warp.py: --data {args.data}: no {h} grasps of split {args.split!r}")
+        g_all = np.concatenate([g for _, g in sets])
+        oid_all = [o for o, g in sets for _ in range(len(g))]
+        cpu, t_pool = cpu_pool(h, oid_all, g_all, cfg, workers, objects=ocfg)
+        per_w = {W: dict(sim_s=0.0, grasps=0) for W in args.worlds}
+        gpu, t_prep, rows = [], 0.0, []
+        for oid, g in sets:
+            obj = objs.get(oid)
+            prep, per = timed_prepare(hand, obj, g, cfg, prep_dev) if len(g) >= 64 else (None, 0.0)
+            if prep is None:  # too few grasps for timed_prepare's warm-up: untimed
+                from g2g.physics.runner import prepare
+
+                prep = prepare(hand, obj, g, cfg, device=prep_dev)
+            t_prep += per * len(g)
+            for W in args.worlds:
+                recs, tm = gpu_judge(hand, obj, prep, max(W, len(g)), cfg,
+                                     MujocoWarpConfig(worlds=max(W, len(g)), device=args.device, deterministic=det))
+                per_w[W]["sim_s"] += tm["total_sim_s"]
+                per_w[W]["grasps"] += max(W, len(g))
+            gpu += recs[:len(g)]
+            rows.append(dict(object=oid, **_agreement(cpu[len(gpu) - len(g):len(gpu)], recs[:len(g)])))
+            print(h, json.dumps(rows[-1]), flush=True)
+        agree = _agreement(cpu, gpu)
+        prep_per_grasp = t_prep / len(g_all)
+        res = dict(grasps=len(g_all), objects=len(sets), cpu_pool_grasps_per_s=len(cpu) / t_pool,
+                   prepare_ms_per_grasp=1e3 * prep_per_grasp, prepare_device=prep_dev, agreement=agree, per_object=rows,
+                   worlds={W: dict(sim_grasps_per_s=v["grasps"] / v["sim_s"],
+                                   end_to_end_grasps_per_s=1.0 / (v["sim_s"] / v["grasps"] + prep_per_grasp))
+                           for W, v in per_w.items()},
+                   disagreements=[(a.object_id, a.index, a.reason, b.reason) for a, b in zip(cpu, gpu)
+                                  if (a.success, a.strict_success) != (b.success, b.strict_success)])
+        summary["hands"][h] = res
+        print(h, json.dumps({k: v for k, v in res.items() if k not in ("per_object", "disagreements")}), flush=True)
+        if args.out:  # after every hand: a call stopped at its time limit keeps what it measured
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(json.dumps(summary, indent=1))
+    print(f"\n{dev}; {args.data} split {args.split}; CPU pool: run_mujoco_test in {workers} processes; prepare on {prep_dev}")
+    print("| hand | objects | grasps | worlds | GPU sim grasps/s | GPU end to end | CPU pool grasps/s | sim / pool "
+          "| agreement paper / strict | success CPU / GPU |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for h, r in summary["hands"].items():
+        a = r["agreement"]
+        for W, v in r["worlds"].items():
+            print(f"| {h} | {r['objects']} | {r['grasps']} | {W} | {v['sim_grasps_per_s']:.0f} | "
+                  f"{v['end_to_end_grasps_per_s']:.0f} | {r['cpu_pool_grasps_per_s']:.0f} | "
+                  f"{v['sim_grasps_per_s'] / r['cpu_pool_grasps_per_s']:.1f}x | {100 * a['paper']:.1f} / "
+                  f"{100 * a['strict']:.1f} % | {100 * a['success_cpu']:.1f} / {100 * a['success_gpu']:.1f} % |")
 
 
 def _probes(cfg: PhysicsTestConfig, ecfg, out: Path | None) -> None:

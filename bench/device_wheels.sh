@@ -9,11 +9,13 @@
 #   bash bench/device_wheels.sh [DST]        # default .whl-slim (what bench/device_env.sh reads)
 #   bash bench/device_wheels.sh --warp [DST] # default .whl-warp: the MuJoCo Warp judge's wheels for bench/device_warp.sh:
 #       DST/base (13 MB: mujoco-core, mujoco-warp and its small dependencies, MANIFEST) and DST/p1 .. DST/pN, the
-#       warp-lang wheel cut in parts of at most PART_BYTES (default 38000000) so that one part and the working tree
-#       (22 MB) fit in a call's 64 MiB; MANIFEST names the wheel, its sha256 and the number of parts.
+#       warp-lang package unpacked without warp-clang.so, xz -9e, cut in a first part of FIRST_BYTES (17 MB: it
+#       travels with the working tree, .whl-lite and base) and parts of PART_BYTES (40 MB: with the working tree,
+#       22 MB, in a call's 64 MiB); MANIFEST names the tarball, its sha256 and the number of parts.
+#   bash bench/device_wheels.sh --lite [DST] # default .whl-lite: .whl-slim without SAPIEN and CoACD (the warp benches)
 set -eu
 if [ "${1:-}" = "--warp" ]; then
-  DST=${2:-.whl-warp}; PART_BYTES=${PART_BYTES:-38000000}
+  DST=${2:-.whl-warp}; FIRST_BYTES=${FIRST_BYTES:-17000000}; PART_BYTES=${PART_BYTES:-40000000}
   raw=$(mktemp -d); trap 'rm -rf "$raw"' EXIT
   # warp-lang and mujoco-core at the versions installed here (the judge's numbers must be the same releases);
   # mujoco-warp at mujoco's version (its releases track MuJoCo's); its small dependencies at the pins below
@@ -30,12 +32,27 @@ print(f"warp-lang=={w} mujoco-core=={c} mujoco-warp=={c}")')" \
   rm -rf "$DST"; mkdir -p "$DST/base"
   wheel=$(cd "$raw" && ls warp_lang-*.whl)
   mv "$raw"/*.whl "$DST/base/"; mv "$DST/base/$wheel" "$raw/"
-  (cd "$raw" && split -b "$PART_BYTES" -d -a 2 "$wheel" "$wheel.part")
+  # warp-lang unpacked, without warp-clang.so (Warp's CPU-kernel compiler, 69 MB: the GPU judge compiles CUDA
+  # kernels with the NVRTC inside warp.so, and Warp runs without it, CPU device off), then xz -9e: about 80 MB
+  # instead of the wheel's 150 MB, so three calls carry it instead of five
+  mkdir "$raw/tree" && python3 -m zipfile -e "$raw/$wheel" "$raw/tree"
+  rm -f "$raw"/tree/warp/bin/warp-clang.so
+  tarball=${wheel%.whl}.no-clang.tar.xz
+  (cd "$raw/tree" && tar cf - . | xz -9e -T0 > "$raw/$tarball")
+  (cd "$raw" && head -c "$FIRST_BYTES" "$tarball" > "$tarball.part00" && tail -c +"$((FIRST_BYTES + 1))" "$tarball" \
+    | split -b "$PART_BYTES" -d -a 2 --numeric-suffixes=1 - "$tarball.part")
   n=0
-  for f in "$raw/$wheel".part*; do n=$((n + 1)); mkdir -p "$DST/p$n"; mv "$f" "$DST/p$n/"; done
-  printf 'wheel=%s\nsha256=%s\nparts=%s\n' "$wheel" "$(sha256sum "$raw/$wheel" | cut -d' ' -f1)" "$n" > "$DST/base/MANIFEST"
+  for f in "$raw/$tarball".part*; do n=$((n + 1)); mkdir -p "$DST/p$n"; mv "$f" "$DST/p$n/"; done
+  printf 'tarball=%s\nsha256=%s\nparts=%s\n' "$tarball" "$(sha256sum "$raw/$tarball" | cut -d' ' -f1)" "$n" > "$DST/base/MANIFEST"
   for d in "$DST"/p*; do cp "$DST/base/MANIFEST" "$d/"; done
   du -sh "$DST"/*; cat "$DST/base/MANIFEST"; exit 0
+fi
+if [ "${1:-}" = "--lite" ]; then
+  # the GPU judge's benches need g2g's plain wheels but not SAPIEN or CoACD: about 9 MB, so that the first warp
+  # call also carries part 1 of warp-lang (bench/device_warp.sh)
+  DST=${2:-.whl-lite}; rm -rf "$DST"; mkdir -p "$DST"
+  src=${WHEELS:-.whl-slim}; [ -d "$src" ] || { echo "device_wheels.sh --lite: make $src first (bash bench/device_wheels.sh)" >&2; exit 1; }
+  cp "$src"/*.whl "$DST"/ && rm -f "$DST"/coacd-*.whl && du -sh "$DST" && exit 0
 fi
 DST=${1:-.whl-slim}
 here=$(cd "$(dirname "$0")" && pwd)

@@ -60,9 +60,9 @@ def test_every_sweep_run_config_is_unchanged(sweep: str, smoke: bool, tmp_path: 
     old_path.write_text(_before(f"sweeps/{sweep}"))
     new_path = ROOT / "sweeps" / sweep
     old, new = parse_sweep(old_path, smoke=smoke), parse_sweep(new_path, smoke=smoke)
-    twins = [r for r in new.runs if r.row.endswith("-refined")]  # added since (the sweep key `refined`)
-    kept = [r for r in new.runs if not r.row.endswith("-refined")]
+    twins = [r for r in new.runs if r.row.endswith(("-refined", "-guided"))]  # added since (keys `refined`, `guided`)
+    kept = [r for r in new.runs if not r.row.endswith(("-refined", "-guided"))]
     assert [r.name for r in kept] == [r.name for r in old.runs]
-    assert all(r.overrides[-1].startswith("refine.steps=") or smoke for r in twins)
+    assert all(r.overrides[-1].startswith(("refine.steps=", "guidance.steps=")) or smoke for r in twins)
     for a, b in zip(kept, old.runs):
         assert resolve_run(a, new_path) == resolve_run(b, old_path), a.name

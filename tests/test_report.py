@@ -15,13 +15,14 @@ SWEEPS = Path(__file__).resolve().parent.parent / "sweeps"
 
 
 def table2(root: Path) -> Path:
-    """sweeps/table2.toml without its "+ refinement" twins (the sweep key `refined`): the paper's three rows."""
+    """sweeps/table2.toml without its "+ refinement" and "+ guidance" twins (keys `refined`, `guided`): the paper's
+    three rows."""
     folder = root / "sweepfile"
     if not folder.exists():
         folder.mkdir(parents=True)
         (root / "conf").symlink_to(SWEEPS.parent / "conf")  # its base preset, relative to the file's parent
         text = (SWEEPS / "table2.toml").read_text()
-        (folder / "table2.toml").write_text("".join(ln for ln in text.splitlines(True) if not ln.startswith("refined")))
+        (folder / "table2.toml").write_text("".join(ln for ln in text.splitlines(True) if not ln.startswith(("refined", "guided"))))
     return folder / "table2.toml"
 
 
@@ -103,5 +104,6 @@ def test_report_command_writes_md_csv_png(tmp_path: Path, capsys) -> None:
     # a sweep with no finished runs still gives the layout with the paper's numbers
     assert report_command(SWEEPS / "table1.toml", out=tmp_path / "rep1", root=tmp_path / "none") == 0
     md = (tmp_path / "rep1" / "table1.md").read_text()
-    assert "– (67.45)" in md and "Runs with metrics: 0 of 48; – where a run has no metrics yet." in md  # 24 + twins
+    assert "– (67.45)" in md and "Runs with metrics: 0 of 60; – where a run has no metrics yet." in md  # 24 + 24 refined + 12 guided
     assert "| RFP + refinement | – |" in md  # a "+ refinement" twin: no paper number to show
+    assert "| Ours (pose) + guidance | – |" in md  # a "+ guidance" twin of a bridge row

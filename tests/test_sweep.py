@@ -137,6 +137,30 @@ def test_refined_rows_are_each_rows_twin_with_refinement_on(tmp_path: Path) -> N
             parse_sweep(write(tmp_path, bad + "\n" + SWEEP))
 
 
+def test_guided_rows_are_the_named_bridge_rows_twins_with_guidance_on(tmp_path: Path) -> None:
+    """`guided = { steps = K, rows = [...] }`: the named rows again as "<row>-guided" with guidance.steps = K and
+    nothing else changed, beside the refined twins of the plain rows only; `rows` is required; a guided row whose
+    method is not the bridge is refused when the sweep is validated, before any stage runs."""
+    text = 'refined = { steps = 30, rows = ["k8"] }\nguided = { steps = 20, rows = ["k8"] }\n' + SWEEP
+    s = parse_sweep(write(tmp_path, text))
+    assert [r for r, _ in s.rows] == ["sigma-0.01", "sigma-0.1", "k8", "k8-refined", "k8-guided"]
+    cfgs = dict((r.name, c) for r, c in validate_sweep_runs(s))
+    twin, plain = cfgs["k8-guided.HA"], cfgs["k8.HA"]
+    assert twin.guidance.steps == 20 and plain.guidance.steps == 0 and twin.refine.steps == 0
+    assert twin.eval.samples_per_grasp == 8 and twin.bridge.cost.name == plain.bridge.cost.name == "contact"
+    assert dict(s.rows)["k8-guided"] == dict(s.rows)["k8"] + " + guidance"
+    for bad, match in (("guided = { steps = 5 }", "key 'rows' missing"),
+                       ('guided = { steps = 0, rows = ["k8"] }', "'steps' must be an integer >= 1 \\(guided"),
+                       ('guided = { steps = 5, rows = ["nope"] }', "'rows': \\['nope'\\] not among the rows")):
+        with pytest.raises(SweepError, match=match):
+            parse_sweep(write(tmp_path, bad + "\n" + SWEEP))
+    baseline = SWEEP.replace('set = { eval.samples_per_grasp = 8 }', 'set = { method = "baseline", baseline.name = "rfp" }')
+    s = parse_sweep(write(tmp_path, 'guided = { steps = 5, rows = ["k8"] }\n' + baseline))
+    with pytest.raises(SweepError, match="run 'k8-guided.HA': guidance.steps = 5 guides the bridge's sampler; "
+                                         "method is 'baseline'"):
+        validate_sweep_runs(s)
+
+
 def test_cli_preset_and_set_replace_the_base_and_go_last(tmp_path: Path) -> None:
     """`g2g sweep FILE --preset P --set K=V`: the same table at another scale (conf/cpu.toml)."""
     preset = tmp_path / "small.toml"

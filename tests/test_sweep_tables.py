@@ -28,12 +28,16 @@ EXPECTED = {  # table: (rows, columns, metrics)
 
 REFINED = {1, 2, 3, 5, 7, 8, 9}
 """Tables of translation quality: each paper row also runs "+ refinement" (30 steps, baselines alike)."""
+GUIDED = {1: [r for r in MAIN_ROWS if r.startswith("ours")], 2: EXPECTED[2][0], 5: ["ours-contact", "ours-gwh"],
+          7: ["ours-contact", "ours-gwh"], 8: ["ours-contact", "ours-gwh"], 9: ["ours-contact", "ours-gwh"]}
+"""...and each bridge row "+ guidance" (the last 20 of 100 sampler steps guided; Table 3's columns mix methods)."""
 
 
 @pytest.mark.parametrize("table", sorted(EXPECTED))
 def test_table_rows_columns_and_smoke(table: int) -> None:
     paper_rows, columns, metrics = EXPECTED[table]
     rows = paper_rows + [f"{r}-refined" for r in paper_rows] if table in REFINED else paper_rows
+    rows = rows + [f"{r}-guided" for r in GUIDED.get(table, [])]
     s = parse_sweep(SWEEPS / f"table{table}.toml")
     assert [r for r, _ in s.rows] == rows and [c for c, _ in s.columns] == columns and s.metrics == metrics
     assert len(s.runs) == len(rows) * max(1, len(columns)) and s.paper == f"table{table}"

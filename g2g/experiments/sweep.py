@@ -24,6 +24,8 @@ then the base overrides, then the column's, then the row's (then, for ``--smoke`
 
     refined = { steps = 30 }               # optional: each row again as "<row>-refined", "<label> + refinement",
                                            # with refine.steps = 30 (rows = [...] picks a subset; beyond the paper)
+    guided = { steps = 20, rows = ["ours"] }   # optional: those bridge rows again as "<row>-guided",
+                                           # "<label> + guidance", with guidance.steps = 20 (beyond the paper)
 
     [smoke]                                # the CI variant (g2g sweep FILE --smoke)
     rows = ["sigma-0.01"]                  # subset of the (expanded) row names; default all
@@ -49,7 +51,7 @@ __all__ = ["SweepError", "Run", "Sweep", "parse_sweep", "validate_sweep", "resol
 
 _NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
 _TOP_KEYS = {"title", "paper", "metrics", "target", "mean_column", "base", "columns", "rows", "smoke", "out",
-             "refined"}
+             "refined", "guided"}
 
 
 class SweepError(ConfigError):
@@ -273,7 +275,9 @@ def parse_sweep(path: str | Path, smoke: bool = False, base_preset: str | Path |
     rows: list[tuple[str, str, list[str]]] = []
     for i, row in enumerate(rows_list):
         rows.extend(_expand_row(row, f"{where} [[rows]] entry {i}"))
-    rows.extend(_refined_rows(data.get("refined"), rows, f"{where} [refined]"))
+    plain = list(rows)
+    rows.extend(_twin_rows(data.get("refined"), plain, f"{where} [refined]", "refined"))
+    rows.extend(_twin_rows(data.get("guided"), plain, f"{where} [guided]", "guided"))
     seen: set[str] = set()
     for name, _, _ in rows:
         if name in seen:
@@ -332,23 +336,35 @@ def _check_pick(pick: Any, names: list[str], where: str, key: str) -> None:
         raise SweepError(f"{where}: key {key!r}: {bad!r} not among the {key}: {', '.join(names)}")
 
 
-def _refined_rows(refined: Any, rows: list[tuple[str, str, list[str]]],
-                  where: str) -> list[tuple[str, str, list[str]]]:
-    """The "+ refinement" twins of the (expanded) rows: same row, then ``refine.steps = steps`` (every method,
-    baselines included, refined alike: g2g.method.refine)."""
-    if refined is None:
+_TWINS = {  # sweep key -> (row suffix, label suffix, the setting it adds, what steps counts, rows required)
+    "refined": ("refined", "refinement", "refine.steps", "refinement steps", False),
+    "guided": ("guided", "guidance", "guidance.steps", "guided sampler steps", True),
+}
+
+
+def _twin_rows(spec: Any, rows: list[tuple[str, str, list[str]]], where: str,
+               key: str) -> list[tuple[str, str, list[str]]]:
+    """The twins of the (expanded) plain rows that one sweep key asks for: same row, then one setting.
+    ``refined``: "+ refinement" (``refine.steps``; every method, baselines included, refined alike:
+    g2g.method.refine), all rows unless ``rows`` picks some. ``guided``: "+ guidance" (``guidance.steps``, the
+    last steps of the bridge's sampler), only the ``rows`` it names, since guidance exists for bridges alone
+    (validate_sweep refuses any other method)."""
+    if spec is None:
         return []
-    if not isinstance(refined, dict):
-        raise SweepError(f"{where}: expected a table such as {{ steps = 30 }}, got {refined!r}")
-    _check_keys(refined, {"steps", "rows"}, where)
-    steps = refined.get("steps")
+    suffix, label, setting, what, rows_required = _TWINS[key]
+    example = "{ steps = 20, rows = [\"ours\"] }" if rows_required else "{ steps = 30 }"
+    if not isinstance(spec, dict):
+        raise SweepError(f"{where}: expected a table such as {example}, got {spec!r}")
+    _check_keys(spec, {"steps", "rows"}, where)
+    steps = spec.get("steps")
     if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
-        raise SweepError(f"{where}: key 'steps' must be an integer >= 1 (refinement steps), got {steps!r}")
+        raise SweepError(f"{where}: key 'steps' must be an integer >= 1 ({what}), got {steps!r}")
     names = [n for n, _, _ in rows]
-    pick = refined.get("rows", names)
+    if rows_required and "rows" not in spec:
+        raise SweepError(f"{where}: key 'rows' missing: name the bridge rows to guide, e.g. {example}")
+    pick = spec.get("rows", names)
     _check_pick(pick, names, where, "rows")
-    return [(f"{n}-refined", f"{lab} + refinement", [*sets, f"refine.steps={steps}"])
-            for n, lab, sets in rows if n in pick]
+    return [(f"{n}-{suffix}", f"{lab} + {label}", [*sets, f"{setting}={steps}"]) for n, lab, sets in rows if n in pick]
 
 
 # ----------------------------------------------------------------------------- resolve + validate
@@ -364,7 +380,7 @@ def resolve_run(run: Run, sweep_path: Path | str = "<sweep>", cls: type | None =
             file_data = read_preset(run.preset)
             from_dict(cls, file_data, str(run.preset))
             base = _merge(base, file_data)
-        return from_dict(cls, apply_overrides(base, run.overrides), f"{sweep_path} run {run.name!r}")
+        cfg = from_dict(cls, apply_overrides(base, run.overrides), f"{sweep_path} run {run.name!r}")
     except SweepError:
         raise
     except ConfigError as err:
@@ -372,6 +388,11 @@ def resolve_run(run: Run, sweep_path: Path | str = "<sweep>", cls: type | None =
         if str(sweep_path) not in msg:
             msg = f"{sweep_path}: run {run.name!r}: {msg}"
         raise SweepError(msg) from None
+    guidance = getattr(cfg, "guidance", None)  # before any stage runs, not in the middle of the sweep
+    if guidance is not None and guidance.steps > 0 and getattr(cfg, "method", "bridge") != "bridge":
+        raise SweepError(f"{sweep_path}: run {run.name!r}: guidance.steps = {guidance.steps} guides the bridge's "
+                         f"sampler; method is {cfg.method!r}")
+    return cfg
 
 
 def validate_sweep(path: str | Path, smoke: bool = False, cls: type | None = None) -> list[tuple[Run, Any]]:

@@ -6,6 +6,7 @@
     python bench/bench_warp.py check                                              # hand frame = per-grasp scene (CPU)
     python bench/bench_warp.py prepare --unique 256                               # runner.prepare: CPU against the GPU
     python bench/bench_warp.py stored --data data/g2g-default --worlds 4096 --out results/warp-stored.json
+    python bench/bench_warp.py ladder --data data/g2g-default --substeps 2 4 8 16                # converged protocol
 
 Objects: the procedural set's box_000 (one convex part) and mug_000 (25 parts), ``--objects`` to change.
 Grasps: ``--unique`` synthetic contact grasps per (hand, object): the probe pose of g2g.method.pretrained (palm 6-9 cm from the centre,
@@ -26,6 +27,8 @@ on ``--prepare-device``, and how far the device's Prepared fields are from the C
 the CPU pool judges all of them at once (its rate over the whole set), and the GPU judge each object's grasps
 tiled to each ``--worlds`` W (its rate over the set: all grasps over all time, many-part objects included), with
 paper and strict verdict agreement on the stored grasps themselves.
+``ladder``: the stored grasps judged by the GPU engine at each ``--substeps`` and the verdict flips between each
+level and the next finer (the converged protocol: the coarsest level within ``--max-flips`` per 100 grasps).
 ``probes``: the same agreement on the stored grasps of g2g/pretrained/probe-*.npz (64 human and 64 shadow
 grasps on 8 test objects of the tables' object set). Prints a markdown table; ``--out`` writes the numbers
 as JSON.
@@ -202,11 +205,13 @@ def _agreement(a, b) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("mode", choices=["warm", "time", "check", "probes", "prepare", "stored"])
+    ap.add_argument("mode", choices=["warm", "time", "check", "probes", "prepare", "stored", "ladder"])
     ap.add_argument("--data", type=Path, default=Path("data/g2g-default"), help="stored: the data root")
     ap.add_argument("--split", default="test", help="stored: which split's objects (train, test or all)")
     ap.add_argument("--max-objects", type=int, default=0, help="stored: at most this many objects a hand (0 = all)")
     ap.add_argument("--max-grasps", type=int, default=0, help="stored: at most this many grasps an object (0 = all)")
+    ap.add_argument("--substeps", nargs="+", type=int, default=[2, 4, 8, 16], help="ladder: the substeps levels")
+    ap.add_argument("--max-flips", type=float, default=2.0, help="ladder: flips per 100 grasps that count as converged")
     ap.add_argument("--hands", nargs="+", default=["allegro", "human", "shadow"])
     ap.add_argument("--objects", nargs="+", default=["box_000", "mug_000"])
     ap.add_argument("--worlds", nargs="+", type=int, default=[1024, 4096, 16384])
@@ -236,6 +241,8 @@ def main() -> None:
     workers = args.pool or (os.cpu_count() or 1)
     if args.mode == "stored":
         return _stored(args, cfg, prep_dev, det, workers)
+    if args.mode == "ladder":
+        return _ladder(args, cfg, prep_dev, det)
     objs = load_object_set("procedural", count=12)
     results, rows = [], []
     for h in args.hands:
@@ -290,10 +297,84 @@ def main() -> None:
         args.out.write_text(json.dumps(results, indent=1))
 
 
+def _stored_sets(args, h: str) -> list[tuple[str, np.ndarray]]:
+    """[(object_id, grasps)] of hand ``h`` in the data root ``--data``: its ``--split``, capped as asked."""
+    from g2g.data.storage import load_grasps
+
+    sets = []
+    for f in sorted((args.data / "grasps" / h).glob("*.npz")):
+        rs = load_grasps(f)
+        if args.split == "all" or rs.split == args.split:
+            g = np.asarray(rs.g, dtype=np.float32)
+            sets.append((str(rs.object_id), g[:args.max_grasps] if args.max_grasps else g))
+    sets = sets[:args.max_objects] if args.max_objects else sets
+    if not sets:
+        sys.exit(f"bench_warp.py: --data {args.data}: no {h} grasps of split {args.split!r}")
+    return sets
+
+
+def _ladder(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool) -> None:
+    """The ``ladder`` mode: the stored grasps judged by the GPU engine at each ``--substeps`` (the physics step is
+    timestep / substeps; MuJoCo's solref is in physics steps, so it follows), and the verdicts that flip between
+    one level and the next finer, per 100 grasps. The converged protocol is the coarsest level within
+    ``--max-flips`` (issue 31: 2 per 100) of the next finer on both verdicts."""
+    import dataclasses
+
+    from g2g.data.loader import manifest_objects
+    from g2g.data.storage import read_manifest
+    from g2g.hands import load_hand
+    from g2g.objects import load_object_set
+    from g2g.physics.mujoco_warp_engine import MujocoWarpConfig, run_mujoco_warp_test
+
+    if not (args.data / "manifest.json").is_file():
+        sys.exit(f"bench_warp.py: --data {args.data}: no data root (manifest.json) there")
+    objs = load_object_set(manifest_objects(args.data, read_manifest(args.data)))
+    dev = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no CUDA"
+    levels = sorted(set(args.substeps))
+    out: dict = dict(device=dev, data=str(args.data), split=args.split, substeps=levels, hands={})
+    lines = []
+    for h in args.hands:
+        hand, sets = load_hand(h), _stored_sets(args, h)
+        verdicts, seconds = {}, {}
+        for k in levels:
+            c = dataclasses.replace(cfg, substeps=k)
+            t, recs = time.perf_counter(), []
+            for oid, g in sets:
+                ecfg = MujocoWarpConfig(worlds=max(64, len(g)), device=args.device, deterministic=det,
+                                        prepare_device=prep_dev)
+                recs += run_mujoco_warp_test(hand, objs.get(oid), g, c, ecfg)
+            seconds[k] = time.perf_counter() - t
+            verdicts[k] = (np.array([r.success for r in recs]), np.array([r.strict_success for r in recs]))
+            print(f"{h} substeps {k}: success {100 * verdicts[k][0].mean():.1f} %, strict "
+                  f"{100 * verdicts[k][1].mean():.1f} %, {seconds[k]:.1f} s ({len(recs)} grasps)", flush=True)
+        rows = []
+        for a, b in zip(levels, levels[1:]):
+            n = len(verdicts[a][0])
+            fp, fs = int((verdicts[a][0] != verdicts[b][0]).sum()), int((verdicts[a][1] != verdicts[b][1]).sum())
+            rows.append(dict(substeps=a, finer=b, grasps=n, flips_paper_per_100=100 * fp / n,
+                             flips_strict_per_100=100 * fs / n, success=float(verdicts[a][0].mean()),
+                             strict=float(verdicts[a][1].mean()), seconds=seconds[a]))
+            lines.append(f"| {h} | {a} -> {b} | {n} | {rows[-1]['flips_paper_per_100']:.1f} | "
+                         f"{rows[-1]['flips_strict_per_100']:.1f} | {100 * rows[-1]['success']:.1f} / "
+                         f"{100 * rows[-1]['strict']:.1f} % | {seconds[a]:.1f} s |")
+        ok = [r["substeps"] for r in rows if max(r["flips_paper_per_100"], r["flips_strict_per_100"]) <= args.max_flips]
+        out["hands"][h] = dict(rows=rows, converged_substeps=ok[0] if ok else None,
+                               finest=dict(substeps=levels[-1], success=float(verdicts[levels[-1]][0].mean()),
+                                           strict=float(verdicts[levels[-1]][1].mean()), seconds=seconds[levels[-1]]))
+        print(h, json.dumps(out["hands"][h]), flush=True)
+        if args.out:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(json.dumps(out, indent=1))
+    print(f"\n{dev}; {args.data} split {args.split}; GPU engine (MuJoCo Warp), timestep {cfg.timestep:.4f} s")
+    print("| hand | substeps -> finer | grasps | flips paper / 100 | flips strict / 100 | success / strict | time |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print("\n".join(lines))
+
+
 def _stored(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool, workers: int) -> None:
     """The ``stored`` mode (see the module docstring): rates and agreement on a data root's stored grasps."""
     from g2g.data.loader import manifest_objects
-    from g2g.data.storage import load_grasps, read_manifest
+    from g2g.data.storage import read_manifest
     from g2g.hands import load_hand
     from g2g.objects import load_object_set
     from g2g.physics.mujoco_warp_engine import MujocoWarpConfig
@@ -306,15 +387,7 @@ def _stored(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool, workers: int
     summary: dict = dict(device=dev, data=str(args.data), split=args.split, cpu_pool_workers=workers, hands={})
     for h in args.hands:
         hand = load_hand(h)
-        sets = []
-        for f in sorted((args.data / "grasps" / h).glob("*.npz")):
-            rs = load_grasps(f)
-            if args.split == "all" or rs.split == args.split:
-                g = np.asarray(rs.g, dtype=np.float32)
-                sets.append((str(rs.object_id), g[:args.max_grasps] if args.max_grasps else g))
-        sets = sets[:args.max_objects] if args.max_objects else sets
-        if not sets:
-            sys.exit(f"bench_warp.py: --data {args.data}: no {h} grasps of split {args.split!r}")
+        sets = _stored_sets(args, h)
         g_all = np.concatenate([g for _, g in sets])
         oid_all = [o for o, g in sets for _ in range(len(g))]
         cpu, t_pool = cpu_pool(h, oid_all, g_all, cfg, workers, objects=ocfg)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import textwrap
 
 import numpy as np
@@ -513,3 +515,14 @@ def test_primitive_contains_matches_trimesh(kind: str, size: tuple) -> None:
     # Tessellation of curved shapes differs from the exact surface only in a thin shell.
     assert (inside == expected).mean() > 0.99
     assert inside.sum() > 100 and (~inside).sum() > 100
+
+
+def test_loading_a_hand_leaves_matplotlib_unloaded_until_used() -> None:
+    """pytorch_kinematics imports pyplot and cm for plotting g2g never calls (0.45 s of a translate call's
+    start-up): building a hand's chain must not load them, and pyplot must still work when someone uses it."""
+    code = ("import sys; from g2g.hands import load_hand; load_hand('allegro'); "
+            "print('matplotlib.figure' in sys.modules, 'matplotlib.backend_bases' in sys.modules); "
+            "import matplotlib; matplotlib.use('Agg'); import matplotlib.pyplot as plt; fig, ax = plt.subplots(); "
+            "ax.plot([0, 1], c=matplotlib.cm.GnBu(0.5)); print(type(fig).__name__, 'matplotlib.figure' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "False", "Figure", "True"]

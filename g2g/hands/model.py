@@ -26,7 +26,9 @@ import contextlib
 import copy
 import dataclasses
 import hashlib
+import importlib.util
 import io
+import sys
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -70,8 +72,32 @@ class HandConfig(ComponentConfig):
     """Fast analytical FK backward; false: plain autograd (for double backward / create_graph)."""
 
 
+def _pytorch_kinematics():
+    """pytorch_kinematics, without loading matplotlib's pyplot and cm: its ``ik`` module imports both at import
+    time (about 0.45 s of a one-grasp ``g2g translate``'s start-up, issue 33) for plotting that g2g never calls.
+    Unless something imported them already, they are registered as lazy modules (importlib.util.LazyLoader):
+    the first attribute anyone reads loads them for real, so pyplot still works wherever it is used."""
+    if "pytorch_kinematics" not in sys.modules:
+        for name in ("matplotlib.pyplot", "matplotlib.cm"):
+            if name in sys.modules:
+                continue
+            spec = importlib.util.find_spec(name)
+            if spec is None or spec.loader is None:
+                continue
+            spec.loader = importlib.util.LazyLoader(spec.loader)
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[name] = module
+            spec.loader.exec_module(module)
+            # on the parent too: ``from matplotlib import pyplot`` then finds it without the import system
+            # reading the lazy module's __spec__, which would load it
+            setattr(sys.modules["matplotlib"], name.rsplit(".", 1)[1], module)
+    import pytorch_kinematics
+
+    return pytorch_kinematics
+
+
 def _quiet_chain(urdf_text: str):
-    import pytorch_kinematics as pk
+    pk = _pytorch_kinematics()
 
     # the parser writes one stderr line per tag it does not know (e.g. LEAP's <joint_properties>)
     with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):

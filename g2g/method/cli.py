@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -51,6 +52,10 @@ if TYPE_CHECKING:
 
 STAGES = ("vae", "objects", "bridge", "diffusion")
 MAX_GRASPS = 1_000_000
+SMALL_CPU_BATCH = 64
+"""At most this many target grasps on the CPU are translated on one torch thread (unless OMP_NUM_THREADS is set):
+the nets are then too small for intra-op threads to pay, and on a loaded machine the threads spin against other
+processes (issue 33: 260-2800 ms a grasp at load 7-11 with two threads, 41-48 ms with one)."""
 """Most target grasps one ``g2g translate`` makes (B x --samples): beyond it the sampler's arrays outgrow memory."""
 
 
@@ -203,6 +208,8 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         raise TranslateError(f"--rerun needs object_id (of the run's object set or the file's object_set) and source_g "
                              f"in {obs_path} (`g2g data observe` writes both)")
     query = TranslationQuery(obs["object_id"], obj, observation, obs.get("source_g"))
+    if dev.type == "cpu" and B * samples <= SMALL_CPU_BATCH and "OMP_NUM_THREADS" not in os.environ:
+        torch.set_num_threads(1)
     gen = torch.Generator(device=dev).manual_seed(seed)
     result = translator.translate(query, num_samples=samples, generator=gen, trajectory=bool(rerun))
     if refine_steps:  # beyond the paper: tighten each grasp on the object (g2g.method.refine); its time counts

@@ -453,6 +453,18 @@ def cmd_report(args: argparse.Namespace) -> int:
     return report_command(args.source, out=args.out, smoke=args.smoke, root=args.root)
 
 
+def cmd_judges(args: argparse.Namespace) -> int:
+    from g2g.experiments.judges import JudgeError, judges_command  # lazy CLI
+    from g2g.experiments.runner import default_root
+
+    try:
+        return judges_command(args.file, args.engine, args.out or default_root(), engine_sets=args.engine_set,
+                              smoke=args.smoke, only=args.only, preset=args.preset, sets=args.set,
+                              workers=args.workers)
+    except JudgeError as err:
+        raise CLIError(str(err)) from None
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     from g2g.viz.rerun_log import view_command  # lazy CLI
 
@@ -668,6 +680,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--smoke", action="store_true", help="the sweep's smoke variant")
     p.add_argument("--root", type=Path, default=None, help="runs root of the sweep (default $G2G_RUNS or ./runs)")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("judges", help="judge a sweep's evaluated translations again with another physics engine; "
+                                      "each run's verdict agreement")
+    p.add_argument("file", type=Path, help="sweep file whose runs were evaluated (g2g sweep FILE)")
+    p.add_argument("--engine", required=True, help="the second judge: a physics_engine (sapien, mujoco, mujoco_warp)")
+    p.add_argument("--engine-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="the second judge's [physics] override, repeatable: --engine-set mujoco.impratio=30")
+    p.add_argument("--only", nargs="+", default=[], metavar="NAME", help="only these runs, rows or columns")
+    p.add_argument("--out", type=Path, default=None, help="runs root of the sweep (default $G2G_RUNS or ./runs)")
+    p.add_argument("--preset", type=Path, default=None, help="the sweep's --preset, if it ran with one")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="the sweep's --set, if it ran with any")
+    p.add_argument("--smoke", action="store_true", help="the file's [smoke] variant")
+    p.add_argument("--workers", type=int, default=None, help="physics processes (default: physics.workers)")
+    p.set_defaults(func=cmd_judges)
 
     p = sub.add_parser("view", help="open a run's Rerun recording (.rrd), or log a translations file into one")
     p.add_argument("target", type=Path, help="run folder, .rrd file, or translations .npz / folder")

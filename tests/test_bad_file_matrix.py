@@ -122,6 +122,7 @@ COMMANDS = {
     "view-rrd": ("rrd", ["view", "{F}", "--log-only"]),
     "sweep": ("sweep", ["sweep", "{F}", "--dry-run", "--out", "{T}/runs"]),
     "report": ("sweep", ["report", "{F}", "--out", "{T}/rep", "--root", "{T}/runs"]),
+    "judges": ("sweep", ["judges", "{F}", "--engine", "mujoco", "--out", "{T}/runs"]),
 }
 
 SKIP = {

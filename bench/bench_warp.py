@@ -212,6 +212,8 @@ def main() -> None:
     ap.add_argument("--max-grasps", type=int, default=0, help="stored: at most this many grasps an object (0 = all)")
     ap.add_argument("--substeps", nargs="+", type=int, default=[2, 4, 8, 16], help="ladder: the substeps levels")
     ap.add_argument("--max-flips", type=float, default=2.0, help="ladder: flips per 100 grasps that count as converged")
+    ap.add_argument("--engine", choices=["mujoco_warp", "mujoco"], default="mujoco_warp",
+                    help="ladder: the GPU engine, or CPU MuJoCo in a --pool of processes (the same verdicts)")
     ap.add_argument("--hands", nargs="+", default=["allegro", "human", "shadow"])
     ap.add_argument("--objects", nargs="+", default=["box_000", "mug_000"])
     ap.add_argument("--worlds", nargs="+", type=int, default=[1024, 4096, 16384])
@@ -232,7 +234,7 @@ def main() -> None:
     cfg = PhysicsTestConfig(workers=1)
     if args.mode == "prepare":
         return _prepare_rows(args, cfg)
-    if args.mode != "check" and available():
+    if args.mode != "check" and not (args.mode == "ladder" and args.engine == "mujoco") and available():
         sys.exit(f"bench_warp.py: {available()}")
     prep_dev = resolve_prepare_device(args.prepare_device, args.device)
     det = not args.nondeterministic
@@ -324,12 +326,15 @@ def _ladder(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool) -> None:
     from g2g.data.storage import read_manifest
     from g2g.hands import load_hand
     from g2g.objects import load_object_set
+    from g2g.physics.judging import judge_many
     from g2g.physics.mujoco_warp_engine import MujocoWarpConfig, run_mujoco_warp_test
 
     if not (args.data / "manifest.json").is_file():
         sys.exit(f"bench_warp.py: --data {args.data}: no data root (manifest.json) there")
     objs = load_object_set(manifest_objects(args.data, read_manifest(args.data)))
     dev = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no CUDA"
+    if args.engine == "mujoco":
+        dev = f"CPU MuJoCo, {args.pool or os.cpu_count()} processes"
     levels = sorted(set(args.substeps))
     out: dict = dict(device=dev, data=str(args.data), split=args.split, substeps=levels, hands={})
     lines = []
@@ -339,7 +344,10 @@ def _ladder(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool) -> None:
         for k in levels:
             c = dataclasses.replace(cfg, substeps=k)
             t, recs = time.perf_counter(), []
-            for oid, g in sets:
+            if args.engine == "mujoco":  # CPU MuJoCo in a process pool: the GPU engine's verdicts, on the CPU
+                c = dataclasses.replace(c, engine="mujoco", workers=args.pool or (os.cpu_count() or 1))
+                recs = [r for rs in judge_many(hand, [(objs.get(o), g) for o, g in sets], c) for r in rs]
+            for oid, g in (sets if args.engine == "mujoco_warp" else []):
                 ecfg = MujocoWarpConfig(worlds=max(64, len(g)), device=args.device, deterministic=det,
                                         prepare_device=prep_dev)
                 recs += run_mujoco_warp_test(hand, objs.get(oid), g, c, ecfg)
@@ -365,7 +373,7 @@ def _ladder(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool) -> None:
         if args.out:
             args.out.parent.mkdir(parents=True, exist_ok=True)
             args.out.write_text(json.dumps(out, indent=1))
-    print(f"\n{dev}; {args.data} split {args.split}; GPU engine (MuJoCo Warp), timestep {cfg.timestep:.4f} s")
+    print(f"\n{dev}; {args.data} split {args.split}; engine {args.engine}, timestep {cfg.timestep:.4f} s")
     print("| hand | substeps -> finer | grasps | flips paper / 100 | flips strict / 100 | success / strict | time |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     print("\n".join(lines))

@@ -409,14 +409,20 @@ def _stored(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool, workers: int
 
                 prep = prepare(hand, obj, g, cfg, device=prep_dev)
             t_prep += per * len(g)
+            t_obj, sim = time.perf_counter(), {}
             for W in args.worlds:
                 recs, tm = gpu_judge(hand, obj, prep, max(W, len(g)), cfg,
                                      MujocoWarpConfig(worlds=max(W, len(g)), device=args.device, deterministic=det))
                 per_w[W]["sim_s"] += tm["total_sim_s"]
                 per_w[W]["grasps"] += max(W, len(g))
+                sim[W] = max(W, len(g)) / tm["total_sim_s"]
             gpu += recs[:len(g)]
-            rows.append(dict(object=oid, **_agreement(cpu[len(gpu) - len(g):len(gpu)], recs[:len(g)])))
+            rows.append(dict(object=oid, **_agreement(cpu[len(gpu) - len(g):len(gpu)], recs[:len(g)]),
+                             sim_grasps_per_s=sim, wall_s=time.perf_counter() - t_obj))  # wall: compiles included
             print(h, json.dumps(rows[-1]), flush=True)
+            if args.out:  # after every object: a call stopped at its time limit (kernel compiles) keeps what it did
+                args.out.parent.mkdir(parents=True, exist_ok=True)
+                args.out.write_text(json.dumps({**summary, "partial": {h: rows}}, indent=1))
         agree = _agreement(cpu, gpu)
         prep_per_grasp = t_prep / len(g_all)
         res = dict(grasps=len(g_all), objects=len(sets), cpu_pool_grasps_per_s=len(cpu) / t_pool,

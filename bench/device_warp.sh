@@ -1,16 +1,22 @@
 #!/usr/bin/env bash
-# The GPU judge on the GPU machine: carry MuJoCo Warp there (warp-lang is 150 MB as a wheel, 80 MB as bench/
-# device_wheels.sh packs it; a call carries 64 MiB with the 22 MB working tree), then time it (bench/bench_warp.py).
+# The GPU judge on the GPU machine: carry MuJoCo Warp there (warp-lang is 150 MB as a wheel, 81 MB as bench/
+# device_wheels.sh packs it; a call carries 64 MiB with the working tree), then time it (bench/bench_warp.py).
 # Make the carry here once per session:
 #   bash bench/device_wheels.sh && bash bench/device_wheels.sh --lite   # .whl-lite (9 MB): g2g's plain wheels
-#   bash bench/device_wheels.sh --warp     # .whl-warp/base (14 MB), .whl-warp/p1 (17 MB), p2, p3 (<= 40 MB)
-# then, on one warm machine (its /tmp and kernel cache live until it is given back; 30 minutes at most), from
-# the repo root, one call per carry (any order; WHEELS=.whl-lite for the plain wheels):
-#   WHEELS=.whl-lite bash bench/device_warp.sh   carry .whl-lite .whl-warp/base .whl-warp/p1 .devcarry/sweep | p2 | p3
+#   bash bench/device_wheels.sh --warp     # .whl-warp/base (14 MB), .whl-warp/p1 (33 MB), .whl-warp/p2 (48 MB)
+# The working tree travels too, 23 MB of it the pretrained weights: set them aside for the two calls
+# (mkdir -p /tmp/pt && mv g2g/pretrained/*.pt /tmp/pt/; afterwards mv /tmp/pt/*.pt g2g/pretrained/), so that
+# the tree is 4 MB. Then, on one warm machine (its /tmp and kernel cache live until it is given back), from the
+# repo root, one call per carry:
+#   WHEELS=.whl-lite bash bench/device_warp.sh   carry .whl-lite .whl-warp/base .whl-warp/p1 .devcarry/sweep .devcarry/warpcache
+#   bash bench/device_warp.sh stored --hands allegro --out $OUT/warp-stored.json    carry .whl-warp/p2
 # Each call copies what it carries of .whl-warp into /tmp/warpparts (outside the working tree, so it stays for
-# the next call); the call that completes the set joins the parts, checks the wheel's sha256 against the
-# MANIFEST and pip installs every wheel into /tmp/site ($WARP_PARTS, $WARP_SITE to change them). Once installed,
-# the arguments run bench/bench_warp.py:
+# the next call); the call that completes the set joins the parts, checks the sha256 against the MANIFEST,
+# installs (the small wheels with pip, warp-lang by unpacking) into /tmp/site ($WARP_PARTS, $WARP_SITE to change
+# them). .devcarry/warpcache/warpcache.tgz, if carried, is a kernel cache (~/.cache/warp, sm_90: H100 and H200)
+# brought back by an earlier call (`tar czf $OUT/warpcache.tgz -C ~/.cache warp`): the first use of a scene
+# compiles MuJoCo Warp's kernels for minutes (2026-12-24: over 400 s for the first three test objects on an H200).
+# Once installed, the arguments run bench/bench_warp.py:
 #   bash bench/device_warp.sh warm --hands allegro human shadow     # compile MuJoCo Warp's kernels (~/.cache/warp)
 #   bash bench/device_warp.sh time --hands allegro --out $OUT/warp-allegro.json
 # (stopped after LIMIT seconds, default 570; the time mode warms each (hand, object) itself, so warm is optional)
@@ -21,6 +27,9 @@ for d in .whl-warp/base .whl-warp/p*; do [ -d "$d" ] && cp -n "$d"/* "$PARTS"/; 
 WHEELS=${WHEELS:-.whl-slim}
 if [ -d "$WHEELS" ]; then . bench/device_env.sh || exit 1; fi
 [ -f .devcarry/sweep/roots.tar.xz ] && [ ! -d data/g2g-default ] && tar xJf .devcarry/sweep/roots.tar.xz
+if [ -f .devcarry/warpcache/warpcache.tgz ] && [ ! -f "$HOME/.cache/.g2g-warpcache" ]; then
+  mkdir -p "$HOME/.cache" && tar xzf .devcarry/warpcache/warpcache.tgz -C "$HOME/.cache" && touch "$HOME/.cache/.g2g-warpcache"
+fi
 export PYTHONPATH=$SITE:$PWD PYTHONUNBUFFERED=1
 if [ ! -f "$SITE/.warp-installed" ]; then
   if [ ! -f "$PARTS/MANIFEST" ]; then echo "device_warp.sh: no MANIFEST yet: carry .whl-warp/base"; exit 0; fi

@@ -9,13 +9,14 @@
 #   bash bench/device_wheels.sh [DST]        # default .whl-slim (what bench/device_env.sh reads)
 #   bash bench/device_wheels.sh --warp [DST] # default .whl-warp: the MuJoCo Warp judge's wheels for bench/device_warp.sh:
 #       DST/base (13 MB: mujoco-core, mujoco-warp and its small dependencies, MANIFEST) and DST/p1 .. DST/pN, the
-#       warp-lang package unpacked without warp-clang.so, xz -9e, cut in a first part of FIRST_BYTES (17 MB: it
-#       travels with the working tree, .whl-lite and base) and parts of PART_BYTES (40 MB: with the working tree,
-#       22 MB, in a call's 64 MiB); MANIFEST names the tarball, its sha256 and the number of parts.
+#       warp-lang package unpacked without warp-clang.so, xz -9e (81 MB), cut in a first part of FIRST_BYTES (33 MB:
+#       it travels with the working tree, .whl-lite, base and the kernel cache) and parts of PART_BYTES (49 MB): two
+#       parts, two calls, when the working tree travels without the pretrained weights (4 MB instead of 23; see
+#       bench/device_warp.sh); MANIFEST names the tarball, its sha256 and the number of parts.
 #   bash bench/device_wheels.sh --lite [DST] # default .whl-lite: .whl-slim without SAPIEN and CoACD (the warp benches)
 set -eu
 if [ "${1:-}" = "--warp" ]; then
-  DST=${2:-.whl-warp}; FIRST_BYTES=${FIRST_BYTES:-17000000}; PART_BYTES=${PART_BYTES:-40000000}
+  DST=${2:-.whl-warp}; FIRST_BYTES=${FIRST_BYTES:-33000000}; PART_BYTES=${PART_BYTES:-49000000}
   raw=$(mktemp -d); trap 'rm -rf "$raw"' EXIT
   # warp-lang and mujoco-core at the versions installed here (the judge's numbers must be the same releases);
   # mujoco-warp at mujoco's version (its releases track MuJoCo's); its small dependencies at the pins below
@@ -48,11 +49,11 @@ print(f"warp-lang=={w} mujoco-core=={c} mujoco-warp=={c}")')" \
   du -sh "$DST"/*; cat "$DST/base/MANIFEST"; exit 0
 fi
 if [ "${1:-}" = "--lite" ]; then
-  # the GPU judge's benches need g2g's plain wheels but not SAPIEN or CoACD: about 9 MB, so that the first warp
-  # call also carries part 1 of warp-lang (bench/device_warp.sh)
+  # the GPU judge's benches need g2g's plain wheels (CoACD too: the procedural bottles and bowls are decomposed on
+  # first use) but not SAPIEN: about 9 MB, so that the first warp call also carries part 1 of warp-lang
   DST=${2:-.whl-lite}; rm -rf "$DST"; mkdir -p "$DST"
   src=${WHEELS:-.whl-slim}; [ -d "$src" ] || { echo "device_wheels.sh --lite: make $src first (bash bench/device_wheels.sh)" >&2; exit 1; }
-  cp "$src"/*.whl "$DST"/ && rm -f "$DST"/coacd-*.whl && du -sh "$DST" && exit 0
+  cp "$src"/*.whl "$DST"/ && du -sh "$DST" && exit 0
 fi
 DST=${1:-.whl-slim}
 here=$(cd "$(dirname "$0")" && pwd)

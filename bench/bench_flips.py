@@ -7,7 +7,7 @@
 
 Takes ``--n`` stored grasps per hand (uniformly at random over the dataset's grasp files, seed
 ``--seed``; passing and failing ones alike), judges them with the base config (the defaults plus
-``--set`` overrides) and with each variant, and counts the grasps whose verdict differs from the
+``--set`` overrides; ``--set engine=mujoco`` judges with CPU MuJoCo) and with each variant, and counts the grasps whose verdict differs from the
 base: the paper's success and the strict success. Variants: twice the substeps; half the control
 step at the same physical time (all step counts doubled); twice the solver position iterations;
 object density x0.5 and x2 (the push is mass x accel, so it scales along). Prints a markdown table
@@ -27,13 +27,14 @@ from pathlib import Path
 
 import numpy as np
 
-from g2g.physics import PhysicsTestConfig, run_physics_tests, start_pool
+from g2g.physics import PhysicsTestConfig, start_pool
+from g2g.physics.judging import judge_many
 from g2g.physics.record import majority_verdict
 
 
 def variants(b: PhysicsTestConfig) -> dict[str, PhysicsTestConfig]:
     rep = dataclasses.replace
-    return {
+    out = {
         "base": b,
         "substeps x2": rep(b, substeps=2 * b.substeps),
         "dt / 2 (same time)": rep(b, timestep=b.timestep / 2, settle_steps=2 * b.settle_steps,
@@ -43,6 +44,9 @@ def variants(b: PhysicsTestConfig) -> dict[str, PhysicsTestConfig]:
         "density x0.5": rep(b, density=0.5 * b.density),
         "density x2": rep(b, density=2.0 * b.density),
     }
+    if b.engine != "sapien":  # PhysX's solver iterations: nothing to vary in another engine
+        del out["iterations x2"]
+    return out
 
 
 def sample(root: Path, hand: str, n: int, seed: int) -> list[tuple[str, np.ndarray]]:
@@ -143,7 +147,7 @@ def main() -> None:
         verdicts = {}
         for name, cfg in variants(base).items():
             w = time.perf_counter()
-            recs = [r for rs in run_physics_tests(hand, jobs, cfg) for r in rs]
+            recs = [r for rs in judge_many(hand, jobs, cfg) for r in rs]  # the engine [physics] engine names
             for k in range(1, args.ensemble + 1, 2):
                 def label(n: str, k: int = k) -> str:
                     return n if args.ensemble == 1 else f"{n} (k={k})"

@@ -299,6 +299,18 @@ def main() -> None:
         args.out.write_text(json.dumps(results, indent=1))
 
 
+def _data_objects(args):
+    """(object-set Config, object set) of the data root ``--data``; exits with one line if it is none."""
+    from g2g.data.loader import manifest_objects
+    from g2g.data.storage import read_manifest
+    from g2g.objects import load_object_set
+
+    if not (args.data / "manifest.json").is_file():
+        sys.exit(f"bench_warp.py: --data {args.data}: no data root (manifest.json) there")
+    ocfg = manifest_objects(args.data, read_manifest(args.data))
+    return ocfg, load_object_set(ocfg)
+
+
 def _stored_sets(args, h: str) -> list[tuple[str, np.ndarray]]:
     """[(object_id, grasps)] of hand ``h`` in the data root ``--data``: its ``--split``, capped as asked."""
     from g2g.data.storage import load_grasps
@@ -322,16 +334,11 @@ def _ladder(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool) -> None:
     ``--max-flips`` (issue 31: 2 per 100) of the next finer on both verdicts."""
     import dataclasses
 
-    from g2g.data.loader import manifest_objects
-    from g2g.data.storage import read_manifest
     from g2g.hands import load_hand
-    from g2g.objects import load_object_set
     from g2g.physics.judging import judge_many
     from g2g.physics.mujoco_warp_engine import MujocoWarpConfig, run_mujoco_warp_test
 
-    if not (args.data / "manifest.json").is_file():
-        sys.exit(f"bench_warp.py: --data {args.data}: no data root (manifest.json) there")
-    objs = load_object_set(manifest_objects(args.data, read_manifest(args.data)))
+    _, objs = _data_objects(args)
     dev = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no CUDA"
     if args.engine == "mujoco":
         dev = f"CPU MuJoCo, {args.pool or os.cpu_count()} processes"
@@ -347,10 +354,11 @@ def _ladder(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool) -> None:
             if args.engine == "mujoco":  # CPU MuJoCo in a process pool: the GPU engine's verdicts, on the CPU
                 c = dataclasses.replace(c, engine="mujoco", workers=args.pool or (os.cpu_count() or 1))
                 recs = [r for rs in judge_many(hand, [(objs.get(o), g) for o, g in sets], c) for r in rs]
-            for oid, g in (sets if args.engine == "mujoco_warp" else []):
-                ecfg = MujocoWarpConfig(worlds=max(64, len(g)), device=args.device, deterministic=det,
-                                        prepare_device=prep_dev)
-                recs += run_mujoco_warp_test(hand, objs.get(oid), g, c, ecfg)
+            else:
+                for oid, g in sets:
+                    ecfg = MujocoWarpConfig(worlds=max(64, len(g)), device=args.device, deterministic=det,
+                                            prepare_device=prep_dev)
+                    recs += run_mujoco_warp_test(hand, objs.get(oid), g, c, ecfg)
             seconds[k] = time.perf_counter() - t
             verdicts[k] = (np.array([r.success for r in recs]), np.array([r.strict_success for r in recs]))
             print(f"{h} substeps {k}: success {100 * verdicts[k][0].mean():.1f} %, strict "
@@ -381,16 +389,10 @@ def _ladder(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool) -> None:
 
 def _stored(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool, workers: int) -> None:
     """The ``stored`` mode (see the module docstring): rates and agreement on a data root's stored grasps."""
-    from g2g.data.loader import manifest_objects
-    from g2g.data.storage import read_manifest
     from g2g.hands import load_hand
-    from g2g.objects import load_object_set
     from g2g.physics.mujoco_warp_engine import MujocoWarpConfig
 
-    if not (args.data / "manifest.json").is_file():
-        sys.exit(f"bench_warp.py: --data {args.data}: no data root (manifest.json) there")
-    ocfg = manifest_objects(args.data, read_manifest(args.data))
-    objs = load_object_set(ocfg)
+    ocfg, objs = _data_objects(args)
     dev = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no CUDA"
     summary: dict = dict(device=dev, data=str(args.data), split=args.split, cpu_pool_workers=workers, hands={})
     for h in args.hands:

@@ -47,6 +47,8 @@ class RunAgreement:
     run: str
     row: str
     column: str
+    first_engine: str
+    """The engine the run's eval stage judged with ([physics] engine)."""
     grasps: int = 0
     success_first: float = float("nan")
     success_second: float = float("nan")
@@ -113,7 +115,7 @@ def second_judge(sweep: Sweep, runs: list[Run], root: Path, engine: str, overrid
     out: list[RunAgreement] = []
     for p in planned:
         ev = p.roles.get("eval")
-        row = RunAgreement(p.run.name, p.run.row, p.run.column)
+        row = RunAgreement(p.run.name, p.run.row, p.run.column, p.cfg.physics.engine)
         out.append(row)
         records = root / "stages" / ev.id / RECORDS if ev is not None else None
         if records is None or not records.is_file():
@@ -172,8 +174,7 @@ def judges_command(sweep_path: Path, engine: str, root: Path, engine_sets: list[
     runs = sweep.only(only or [])
     rows = second_judge(sweep, runs, root, engine, engine_sets, workers)
     done = [r for r in rows if r.grasps]
-    first = "/".join(sorted({p.cfg.physics.engine for p in plan_sweep(sweep, runs, root)}))
-    print(format_agreement(rows, first, engine))
+    print(format_agreement(rows, "/".join(sorted({r.first_engine for r in rows})), engine))
     if not done:
         print(f"g2g judges: none of the {len(rows)} runs is evaluated yet (run `g2g sweep {sweep_path}` first)")
         return 0

@@ -285,6 +285,16 @@ def cmd_translate(args: argparse.Namespace) -> int:
         raise CLIError(str(err)) from None
 
 
+def cmd_serve(args: argparse.Namespace) -> int:
+    from g2g import serve  # lazy CLI
+
+    if args.stop:
+        return serve.stop()
+    if not args.idle_timeout > 0 or args.idle_timeout == float("inf"):
+        raise CLIError(f"g2g serve: --idle-timeout must be a positive number of seconds, got {args.idle_timeout}")
+    return serve.serve(idle_timeout=args.idle_timeout)
+
+
 def cmd_pretrained_list(args: argparse.Namespace) -> int:
     from g2g.method.pretrained import PretrainedError, list_command  # lazy CLI
 
@@ -576,6 +586,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.set_defaults(func=cmd_train)
 
+    p = sub.add_parser("serve", help="keep a warm process that runs g2g translate calls (a call after the first "
+                       "skips start-up)")
+    p.add_argument("--idle-timeout", type=float, default=900.0, metavar="S",
+                   help="exit after S seconds without a call (default 900)")
+    p.add_argument("--stop", action="store_true", help="ask the running g2g serve to exit")
+    p.set_defaults(func=cmd_serve)
+
     p = sub.add_parser("translate", help="translate observed source grasps with a trained run or a pretrained bridge")
     p.add_argument("--run", type=Path, default=None, help="run folder (output_dir holding bridge/, or the stage folder)")
     p.add_argument("--pretrained", action="store_true", help="use the pretrained --source -> --target bridge instead of --run")
@@ -740,6 +757,12 @@ def _relax_required(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    if argv is None:  # the command line (not a call from Python, nor the server's own): a running g2g serve takes it
+        from g2g.serve import forward
+
+        code = forward(sys.argv[1:])
+        if code is not None:
+            return code
     try:
         code = _main(argv)
         sys.stdout.flush()  # a full disk or a closed pipe shows here, not in an interpreter-exit traceback

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
+
+# A developer's running `g2g serve` must not take the suite's `g2g translate` calls (tests/test_serve.py turns it on).
+os.environ["G2G_SERVE"] = "0"
 
 
 @pytest.fixture(scope="module")

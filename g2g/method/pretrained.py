@@ -187,11 +187,42 @@ def _load(path: Path, kind: str) -> dict[str, Any]:
 # ----------------------------------------------------------------------------- loading
 
 
+_KEPT: dict[tuple, Any] | None = None
+"""Loaded pairs and configs kept in memory, or None (the default: a command loads what it uses once)."""
+
+
+def keep_loaded(on: bool = True) -> None:
+    """Keep loaded pairs in memory across calls, for a long-lived process (``g2g serve``) whose calls repeat.
+
+    Entries are keyed by their files' (mtime, size), so a package rewritten on disk is loaded again."""
+    global _KEPT
+    _KEPT = {} if on else None
+
+
+def _stamp(*paths: Path) -> tuple:
+    return tuple((str(p), p.stat().st_mtime_ns, p.stat().st_size) for p in paths)
+
+
+def _kept(key: tuple, make: Any) -> Any:
+    if _KEPT is None:
+        return make()
+    if key not in _KEPT:
+        if len(_KEPT) >= 8:  # a few pairs and devices; beyond that, start again
+            _KEPT.clear()
+        _KEPT[key] = make()
+    return _KEPT[key]
+
+
 def load_parts(source: str, target: str, folder: str | os.PathLike | None = None,
                device: Any = "cpu") -> TrainedParts:
     """What :func:`g2g.method.translators.translator_from_parts` needs, from the package (float32, eval mode)."""
     root = package_dir(folder)
     entry = resolve(source, target, root)
+    return _kept(("parts", source, target, str(device), _stamp(*(root / f for f in _files_of(entry)))),
+                 lambda: _load_parts(root, entry, device))
+
+
+def _load_parts(root: Path, entry: dict[str, Any], device: Any) -> TrainedParts:
     cfg = load_config(ExperimentConfig, root / (entry["bridge"] + ".toml"))
     bridge = _load(root / (entry["bridge"] + ".pt"), "bridge")
     vaes = {}
@@ -228,7 +259,8 @@ def load_pretrained(source: str, target: str, folder: str | os.PathLike | None =
 def pretrained_config(source: str, target: str, folder: str | os.PathLike | None = None) -> Any:
     """The resolved ExperimentConfig the pair was trained with (observation settings, sampler, physics)."""
     root = package_dir(folder)
-    return load_config(ExperimentConfig, root / (resolve(source, target, root)["bridge"] + ".toml"))
+    path = root / (resolve(source, target, root)["bridge"] + ".toml")
+    return _kept(("config", _stamp(path)), lambda: load_config(ExperimentConfig, path))
 
 
 # ----------------------------------------------------------------------------- export

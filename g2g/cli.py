@@ -758,7 +758,7 @@ def _relax_required(parser: argparse.ArgumentParser) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     if argv is None:  # the command line (not a call from Python, nor the server's own): a running g2g serve takes it
-        from g2g.serve import forward
+        from g2g.serve import forward  # light: stdlib only, before any command's imports
 
         code = forward(sys.argv[1:])
         if code is not None:

@@ -32,7 +32,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("baselines", "method"),
     ("experiments",),  # sweeps of stages: the method's, data's, eval's
     ("bench",),
-    ("cli", "__main__"),
+    ("cli", "__main__", "serve"),  # serve runs the command line in a warm process
 )
 
 #: Arrows that run up today: (importing module, imported module) -> why it is still there.

@@ -22,6 +22,7 @@ import json
 import os
 import signal
 import socket
+import stat
 import sys
 import tempfile
 import time
@@ -82,8 +83,6 @@ def _receive(conn: socket.socket) -> dict[str, Any]:
 
 def _owned_socket(path: Path) -> bool:
     """A socket file of this user (a client never talks to another user's server)."""
-    import stat
-
     try:
         st = path.lstat()
     except OSError:
@@ -152,12 +151,12 @@ def stop(path: Path | None = None) -> int:
 
 def _warm_up() -> None:
     """Import what a translation uses, so the first forwarded call does not pay for it."""
-    import torch  # noqa: F401
-    import trimesh  # noqa: F401
+    import torch  # noqa: F401  # heavy: torch/trimesh in a module that loads without them (the client)
+    import trimesh  # noqa: F401  # heavy: as above
 
-    import g2g.method.cli  # noqa: F401
-    from g2g.hands.model import _pytorch_kinematics
-    from g2g.method.pretrained import keep_loaded
+    import g2g.method.cli  # noqa: F401  # heavy: as above
+    from g2g.hands.model import _pytorch_kinematics  # heavy: as above
+    from g2g.method.pretrained import keep_loaded  # heavy: as above
 
     _pytorch_kinematics()
     keep_loaded(True)
@@ -189,7 +188,7 @@ def _run(request: dict[str, Any], fingerprint: str) -> dict[str, Any]:
     if request.get("fingerprint") != fingerprint:
         return {"refused": "the running g2g serve has other g2g code (edited or updated since it started; "
                            "restart it: g2g serve --stop, then g2g serve)"}
-    from g2g.cli import main
+    from g2g.cli import main  # lazy CLI: g2g.cli imports this module's client when it starts
 
     out, err = io.StringIO(), io.StringIO()
     with _request_context(cwd, env), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):

@@ -116,6 +116,18 @@ def test_in_process_interrupt_and_resume(tmp_path: Path, reference: Path, signal
     assert [r["loss"] for r in metric_lines(tmp_path)] == [r["loss"] for r in metric_lines(reference)]
 
 
+def test_an_ignored_sigint_stays_ignored(tmp_path: Path, reference: Path) -> None:
+    """A background job (`g2g sweep ... &`) ignores Ctrl-C; its training must too, not fail while the sweep goes on."""
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        summary = Trainer(TrainerConfig(**CFG), tmp_path).fit(_module({6: [signal.SIGINT]}))
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert summary["step"] == CFG["steps"]
+    assert_same_state(reference, tmp_path)
+
+
 def test_finished_run_resumes_to_nothing_and_extends(tmp_path: Path, reference: Path) -> None:
     cfg = dict(CFG, steps=9)
     Trainer(TrainerConfig(**cfg), tmp_path).fit(_module())

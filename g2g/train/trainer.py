@@ -173,6 +173,8 @@ class _StopRequest:
     def installed(self) -> Iterator["_StopRequest"]:
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
+                if signal.getsignal(sig) is signal.SIG_IGN:  # a background job's (`g2g sweep ... &`) ignored Ctrl-C:
+                    continue  # its stages ignore it too, else a terminal's Ctrl-C failed them while the sweep went on
                 self._previous[sig] = signal.signal(sig, self._handle)
         try:
             yield self

@@ -292,7 +292,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         return serve.stop()
     if not args.idle_timeout > 0 or args.idle_timeout == float("inf"):
         raise CLIError(f"g2g serve: --idle-timeout must be a positive number of seconds, got {args.idle_timeout}")
-    return serve.serve(idle_timeout=args.idle_timeout)
+    return serve.serve(main, idle_timeout=args.idle_timeout)
 
 
 def cmd_pretrained_list(args: argparse.Namespace) -> int:

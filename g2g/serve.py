@@ -28,7 +28,7 @@ import tempfile
 import time
 import traceback
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 __all__ = ["FORWARDED", "socket_path", "code_fingerprint", "forward", "serve", "stop"]
 
@@ -179,7 +179,11 @@ def _request_context(cwd: str, env: dict[str, str]):
         os.environ.update(old_env)
 
 
-def _run(request: dict[str, Any], fingerprint: str) -> dict[str, Any]:
+Command = Callable[[list[str]], int]
+"""Runs one command line in this process and returns its exit code (``g2g.cli.main``, handed in by the CLI)."""
+
+
+def _run(request: dict[str, Any], fingerprint: str, command: Command) -> dict[str, Any]:
     argv, cwd, env = request.get("argv"), request.get("cwd"), request.get("env", {})
     if not (isinstance(argv, list) and argv and all(isinstance(a, str) for a in argv) and argv[0] in FORWARDED):
         return {"refused": f"g2g serve runs only {', '.join(FORWARDED)}"}
@@ -188,12 +192,10 @@ def _run(request: dict[str, Any], fingerprint: str) -> dict[str, Any]:
     if request.get("fingerprint") != fingerprint:
         return {"refused": "the running g2g serve has other g2g code (edited or updated since it started; "
                            "restart it: g2g serve --stop, then g2g serve)"}
-    from g2g.cli import main  # lazy CLI: g2g.cli imports this module's client when it starts
-
     out, err = io.StringIO(), io.StringIO()
     with _request_context(cwd, env), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
-            code = main(argv)
+            code = command(argv)
         except SystemExit as exc:  # argparse on bad arguments
             code = exc.code if isinstance(exc.code, int) else 2
         except Exception:  # noqa: BLE001 - the client shows it, the server keeps serving
@@ -202,8 +204,9 @@ def _run(request: dict[str, Any], fingerprint: str) -> dict[str, Any]:
     return {"code": code, "stdout": out.getvalue(), "stderr": err.getvalue()}
 
 
-def serve(path: Path | None = None, idle_timeout: float = 900.0) -> int:
-    """Listen at ``path`` until ``idle_timeout`` seconds pass without a call, a signal, or ``--stop``."""
+def serve(command: Command, path: Path | None = None, idle_timeout: float = 900.0) -> int:
+    """Run each forwarded call with ``command`` (the CLI's ``main``) until ``idle_timeout`` seconds pass without a
+    call, a signal, or ``--stop``; listen at ``path`` (default :func:`socket_path`)."""
     path = path or socket_path()
     if not path.parent.is_dir():
         print(f"g2g serve: {path}: folder {path.parent} does not exist (set G2G_SERVE_SOCKET)", file=sys.stderr)
@@ -259,7 +262,7 @@ def serve(path: Path | None = None, idle_timeout: float = 900.0) -> int:
                     print(f"g2g serve: stopped after {calls} calls", flush=True)
                     break
                 t = time.perf_counter()
-                reply = _run(request, fingerprint)
+                reply = _run(request, fingerprint, command)
                 calls += 1
                 with contextlib.suppress(OSError):  # the client was interrupted: its answer is dropped
                     _send(conn, reply)

@@ -132,10 +132,10 @@ def test_server_refuses_other_code_and_other_commands(tmp_path):
     fp = serve.code_fingerprint()
     assert fp == serve.code_fingerprint()  # stable while nothing changes
     ok = {"argv": ["translate"], "cwd": str(tmp_path), "env": {}, "fingerprint": fp}
-    assert "other g2g code" in serve._run({**ok, "fingerprint": "0" * 40}, fp)["refused"]
-    assert "runs only translate" in serve._run({**ok, "argv": ["train", "vae"]}, fp)["refused"]
-    assert "not a folder" in serve._run({**ok, "cwd": str(tmp_path / "gone")}, fp)["refused"]
-    reply = serve._run(ok, fp)  # argparse's usage error: exit 2, its message captured, the server alive
+    assert "other g2g code" in serve._run({**ok, "fingerprint": "0" * 40}, fp, main)["refused"]
+    assert "runs only translate" in serve._run({**ok, "argv": ["train", "vae"]}, fp, main)["refused"]
+    assert "not a folder" in serve._run({**ok, "cwd": str(tmp_path / "gone")}, fp, main)["refused"]
+    reply = serve._run(ok, fp, main)  # argparse's usage error: exit 2, its message captured, the server alive
     assert reply["code"] == 2 and "--obs" in reply["stderr"] and os.getcwd() != str(tmp_path)
 
 

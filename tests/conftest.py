@@ -19,3 +19,14 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture
+def terminal_sigint():
+    """SIGINT as in a terminal: a suite run in the background (`nohup pytest &`, CI wrappers) inherits the shell's
+    SIG_IGN, which training rightly keeps (g2g.train.trainer), so tests that send SIGINT install Python's handler."""
+    import signal
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)

@@ -489,7 +489,7 @@ def test_g2g_run_passes_its_out_folder_as_the_data_base(tmp_path, monkeypatch):
     assert got == {"root": tmp_path / "X", "data_base": tmp_path / "X"}
 
 
-def test_resumed_training_logs_the_uninterrupted_metrics(tmp_path):
+def test_resumed_training_logs_the_uninterrupted_metrics(tmp_path, terminal_sigint):
     """Stopped between two log lines (log_every 4, SIGINT in step 6): the window summed before the stop is in the
     checkpoint, so the step-8 line averages steps 5-8 as the uninterrupted run's does."""
     import signal

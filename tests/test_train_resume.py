@@ -99,7 +99,8 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     ],
     ids=["sigint", "sigterm", "double-sigint"],
 )
-def test_in_process_interrupt_and_resume(tmp_path: Path, reference: Path, signals, stopped_at: int) -> None:
+def test_in_process_interrupt_and_resume(tmp_path: Path, reference: Path, signals, stopped_at: int,
+                                      terminal_sigint) -> None:
     handlers = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
     with pytest.raises(TrainingInterrupted) as info:
         Trainer(TrainerConfig(**CFG), tmp_path).fit(_module(signals))

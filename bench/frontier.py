@@ -2,12 +2,14 @@
 (mean over its training seeds ± standard error in both axes), the Pareto-efficient ones marked.
 
     g2g report sweeps/diversity.toml --root runs/device --out /tmp/rep
-    python bench/frontier.py /tmp/rep/diversity.csv docs/results_precision_pairs_h100.csv --column HA \\
-        --only pose sinkhorn_0.02 sinkhorn_0.1 sinkhorn_0.5 sigma_0.03 sigma_0.3 diffusion oracle rfp --png docs/results/frontier.png
+    python bench/frontier.py /tmp/rep/diversity.csv docs/results_precision_pairs_h100.csv@HA \\
+        --only pose sinkhorn_0.02 sinkhorn_0.1 sinkhorn_0.5 sigma_0.3 diffusion oracle rfp --png docs/results/frontier.png
 
 Designs are read as bench/seed_means.py reads them (``<design>_s<K>`` rows are seeds of ``<design>``); a row
 without a seed suffix (``oracle``, ``rfp``) is one point. A design that appears in two CSVs keeps the first CSV's
-values. Prints a markdown table, best y first; ``frontier`` marks points no other point beats in both axes.
+values. ``FILE.csv@COLUMN`` reads that sweep column of that file (a sweep with columns beside one without);
+``--column`` is the rest's. Prints a markdown table, best y first; ``frontier`` marks points no other point beats in
+both axes.
 """
 
 from __future__ import annotations
@@ -23,10 +25,16 @@ from seed_means import _SEEDED, mean_se  # noqa: E402  (a sibling script, not a 
 Point = tuple[float, float, float, float, int]  # x, x stderr, y, y stderr, seeds
 
 
-def read_points(paths: list[Path], column: str, x: str, y: str) -> dict[str, Point]:
-    """design -> (x mean, x se, y mean, y se, n seeds) for one column of the CSVs."""
+def split_column(arg: str, default: str) -> tuple[Path, str]:
+    """``FILE.csv@COLUMN`` -> (FILE.csv, COLUMN); a plain path takes ``default``."""
+    path, sep, column = arg.rpartition("@")
+    return (Path(path), column) if sep and path.endswith(".csv") else (Path(arg), default)
+
+
+def read_points(sources: list[tuple[Path, str]], x: str, y: str) -> dict[str, Point]:
+    """design -> (x mean, x se, y mean, y se, n seeds), each (CSV, sweep column) in turn."""
     points: dict[str, Point] = {}
-    for path in paths:
+    for path, column in sources:
         values: dict[str, dict[str, dict[int, float]]] = {}
         with open(path, newline="") as fh:
             for rec in csv.DictReader(fh):
@@ -75,21 +83,23 @@ def write_png(points: dict[str, Point], front: set[str], x: str, y: str, title: 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("csv", type=Path, nargs="+", help="report CSVs (g2g report ... --out DIR writes DIR/<sweep>.csv)")
+    ap.add_argument("csv", nargs="+", help="report CSVs (g2g report ... --out DIR writes DIR/<sweep>.csv), each "
+                    "optionally FILE.csv@COLUMN")
     ap.add_argument("--column", default="", help="the sweep column (HA, HS, SA); empty for a sweep without columns")
     ap.add_argument("--x", default="diversity", help="metric on the x axis (default diversity)")
     ap.add_argument("--y", default="success_rate", help="metric on the y axis (default success_rate)")
     ap.add_argument("--only", nargs="+", metavar="DESIGN", help="only these designs, in this order")
     ap.add_argument("--png", type=Path, help="also draw the frontier to this PNG")
     args = ap.parse_args(argv)
-    for path in args.csv:
+    sources = [split_column(a, args.column) for a in args.csv]
+    for path, _ in sources:
         if not path.is_file():
             print(f"frontier.py: {path}: no such file (run g2g report first)", file=sys.stderr)
             return 2
     if args.png is not None and not args.png.parent.is_dir():
         print(f"frontier.py: --png {args.png}: folder {args.png.parent} does not exist", file=sys.stderr)
         return 2
-    points = read_points(args.csv, args.column, args.x, args.y)
+    points = read_points(sources, args.x, args.y)
     if args.only:
         missing = [d for d in args.only if d not in points]
         if missing:

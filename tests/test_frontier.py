@@ -56,3 +56,14 @@ def test_frontier_bad_input_is_one_line(tmp_path: Path) -> None:
         bad = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True)
         assert bad.returncode == 2 and needle in bad.stderr and "Traceback" not in bad.stderr, (args, bad.stderr)
         assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_a_file_column_beside_another_files(tmp_path: Path) -> None:
+    """FILE.csv@COLUMN: a sweep with columns (its H→A) beside a sweep without (column '')."""
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    _write(a, [("pose_s0", "diversity", "", 0.1), ("pose_s0", "success_rate", "", 50.0)])
+    _write(b, [("diffusion_s0", "diversity", "HA", 0.2), ("diffusion_s0", "success_rate", "HA", 40.0),
+               ("diffusion_s0", "diversity", "HS", 0.9), ("diffusion_s0", "success_rate", "HS", 90.0)])
+    out = subprocess.run([sys.executable, str(SCRIPT), str(a), f"{b}@HA"], capture_output=True, text=True, check=True).stdout
+    rows = {ln.split("|")[1].strip(): ln for ln in out.splitlines() if ln.startswith("| ") and "---" not in ln}
+    assert "| 40 ± nan | 0.2 ± nan | yes |" in rows["diffusion"] and "| 50 ± nan | 0.1 ± nan | yes |" in rows["pose"]

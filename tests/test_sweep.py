@@ -336,6 +336,28 @@ def test_a_run_folder_is_written_when_its_stages_are_done(tmp_path: Path) -> Non
     assert seen[0] is False and any(seen[1:]), seen
 
 
+def test_in_process_sweep_stops_when_its_training_is_interrupted(tmp_path: Path) -> None:
+    """With one worker the stages run in the runner's process, so a Ctrl-C or `kill` reaches the training stage,
+    which checkpoints and raises TrainingInterrupted: the sweep stops there (it used to record a failed stage and
+    start the next one, so `kill PID` did not stop it)."""
+    from g2g.train.trainer import TrainingInterrupted
+
+    write(tmp_path, SWEEP)
+    sweep = parse_sweep(tmp_path / "s.toml")
+    log = tmp_path / "calls.log"
+    stages = fake_stages(log)
+
+    def interrupted_fit(cfg, stage_dir, inputs):
+        raise TrainingInterrupted(7, Path(stage_dir) / "checkpoints" / "last.pt", "SIGTERM")
+
+    stages["fit_bridge"] = interrupted_fit
+    messages: list[str] = []
+    with pytest.raises(KeyboardInterrupt, match="interrupted by SIGTERM at step 7"):
+        run_sweep(sweep, sweep.runs, tmp_path / "runs", stages=stages, log=messages.append)
+    assert sum("FAIL" in m and "TrainingInterrupted" in m for m in messages) == 1  # the first fit, then nothing
+    assert "eval" not in calls(log) and sum(m.startswith("  start fit_bridge") for m in messages) == 1
+
+
 def test_runner_parallel_workers_and_failures(tmp_path: Path) -> None:
     sweep = parse_sweep(write(tmp_path, SWEEP))
     log = tmp_path / "calls.log"

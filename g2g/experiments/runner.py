@@ -38,6 +38,7 @@ import torch
 from g2g.atomic import atomic_write_text
 from g2g.config import save_config, to_dict
 from g2g.experiments.stages import STAGES, StageFn, StageNode, load_stage_modules, run_graph
+from g2g.train.trainer import TrainingInterrupted
 from g2g.experiments.sweep import Run, Sweep, SweepError, resolve_run
 from g2g.runtime import cpu_count, die_with_parent
 
@@ -310,14 +311,22 @@ def run_sweep(sweep: Sweep, runs: list[Run], root: Path | str = "runs", workers:
         return (n.kind, stages[n.kind], cfg_of[i], str(store / i), inputs_of(i), n.hash, n.view)
 
     if workers <= 1:
-        for i in pending:
-            if blocked(i):
-                continue
-            log(f"  start {i}")
-            try:
-                finish(i, None, _execute(*args_of(i)))
-            except Exception as err:  # noqa: BLE001 - recorded (traceback in its log.txt), the other runs go on
-                finish(i, err, None)
+        previous_term = _stop_on_sigterm()
+        try:
+            for i in pending:
+                if blocked(i):
+                    continue
+                log(f"  start {i}")
+                try:
+                    finish(i, None, _execute(*args_of(i)))
+                except TrainingInterrupted as err:  # the signal was this process's: the sweep stops, not the stage
+                    finish(i, err, None)
+                    raise KeyboardInterrupt(str(err)) from None
+                except Exception as err:  # noqa: BLE001 - recorded (traceback in its log.txt), the other runs go on
+                    finish(i, err, None)
+        finally:
+            if previous_term is not None:
+                signal.signal(signal.SIGTERM, previous_term)
     else:
         ctx = mp.get_context("fork")
         _ACTIVE.clear()

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import sys
 from pathlib import Path
 
@@ -60,8 +61,6 @@ def pareto(points: dict[str, Point]) -> set[str]:
 
 def write_png(points: dict[str, Point], front: set[str], x: str, y: str, title: str, path: Path) -> None:
     """One scatter with error bars, the frontier joined by a line; written atomically."""
-    import math
-
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

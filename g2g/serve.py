@@ -34,7 +34,8 @@ __all__ = ["FORWARDED", "socket_path", "code_fingerprint", "forward", "serve", "
 
 FORWARDED = ("translate",)
 """Subcommands a running server takes over (the ones a user repeats interactively)."""
-MAX_REQUEST = 1 << 20
+MAX_MESSAGE = 64 << 20
+"""The longest JSON line either side reads (a call's printed output included)."""
 CONNECT_TIMEOUT_S = 2.0
 
 
@@ -73,7 +74,7 @@ def _receive(conn: socket.socket) -> dict[str, Any]:
         if not chunk:
             raise ConnectionError("the other side closed the connection")
         buf += chunk
-        if len(buf) > MAX_REQUEST * 64:
+        if len(buf) > MAX_MESSAGE:
             raise ConnectionError("message too long")
     message = json.loads(buf)
     if not isinstance(message, dict):
@@ -238,10 +239,7 @@ def serve(command: Command, path: Path | None = None, idle_timeout: float = 900.
     sock.listen(16)
     sock.settimeout(idle_timeout)
 
-    def _on_signal(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, _on_signal)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # `kill` ends it as Ctrl-C does
     print(f"g2g serve: listening at {path} (warm in {time.perf_counter() - t0:.1f} s; exits after {idle_timeout:g} s "
           f"idle); g2g translate runs here while it does (G2G_SERVE=0 turns that off)", flush=True)
     calls = 0

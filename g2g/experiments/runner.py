@@ -38,9 +38,9 @@ import torch
 from g2g.atomic import atomic_write_text
 from g2g.config import save_config, to_dict
 from g2g.experiments.stages import STAGES, StageFn, StageNode, load_stage_modules, run_graph
-from g2g.train.trainer import TrainingInterrupted
 from g2g.experiments.sweep import Run, Sweep, SweepError, resolve_run
 from g2g.runtime import cpu_count, die_with_parent
+from g2g.train.trainer import TrainingInterrupted
 
 __all__ = ["PlannedRun", "plan_sweep", "run_sweep", "format_plan", "DONE", "sweep_dir"]
 

@@ -200,10 +200,10 @@ def keep_loaded(on: bool = True) -> None:
 
 
 def _stamp(*paths: Path) -> tuple:
-    return tuple((str(p), p.stat().st_mtime_ns, p.stat().st_size) for p in paths)
+    return tuple((str(p), st.st_mtime_ns, st.st_size) for p, st in ((p, p.stat()) for p in paths))
 
 
-def _kept(key: tuple, make: Any) -> Any:
+def _kept(key: tuple, make: Callable[[], Any]) -> Any:
     if _KEPT is None:
         return make()
     if key not in _KEPT:

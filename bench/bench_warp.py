@@ -215,7 +215,10 @@ def main() -> None:
     ap.add_argument("--engine", choices=["mujoco_warp", "mujoco"], default="mujoco_warp",
                     help="ladder: the GPU engine, or CPU MuJoCo in a --pool of processes (the same verdicts)")
     ap.add_argument("--hands", nargs="+", default=["allegro", "human", "shadow"])
-    ap.add_argument("--objects", nargs="+", default=["box_000", "mug_000"])
+    ap.add_argument("--objects", nargs="+", default=None,
+                    help="object ids (default: box_000 mug_000; stored, ladder and warm --data: every one of --split)")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="warm: compile in this many processes at once, one (hand, object) each (NVRTC is one core)")
     ap.add_argument("--worlds", nargs="+", type=int, default=[1024, 4096, 16384])
     ap.add_argument("--unique", type=int, default=512, help="distinct synthetic grasps per (hand, object)")
     ap.add_argument("--pool-grasps", type=int, default=512)
@@ -226,6 +229,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
+    from_data = args.mode in ("stored", "ladder") or (args.mode == "warm" and "--data" in sys.argv)
+    if args.objects is None and not from_data:
+        args.objects = ["box_000", "mug_000"]
 
     from g2g.hands import load_hand
     from g2g.objects import load_object_set
@@ -245,13 +251,20 @@ def main() -> None:
         return _stored(args, cfg, prep_dev, det, workers)
     if args.mode == "ladder":
         return _ladder(args, cfg, prep_dev, det)
-    objs = load_object_set("procedural", count=12)
+    if args.mode == "warm" and args.jobs > 1:
+        return _warm_parallel(args)
+    if from_data:  # warm --data: the stored grasps of the data root's objects
+        _, objs = _data_objects(args)
+    else:
+        objs = load_object_set("procedural", count=12)
     results, rows = [], []
     for h in args.hands:
         hand = load_hand(h)
-        for oid in args.objects:
+        stored = dict(_stored_sets(args, h)) if from_data else {}
+        for oid in (list(stored) if from_data else args.objects):
             obj = objs.get(oid)
-            g = contact_grasps(hand, obj, 64 if args.mode == "warm" else args.unique, args.seed)
+            g = (np.resize(stored[oid], (64, stored[oid].shape[1])) if from_data
+                 else contact_grasps(hand, obj, 64 if args.mode == "warm" else args.unique, args.seed))
             if args.mode == "check":
                 results.append(_check(hand, obj, g[:args.pool_grasps], cfg))
                 print(json.dumps(results[-1]), flush=True)
@@ -299,6 +312,38 @@ def main() -> None:
         args.out.write_text(json.dumps(results, indent=1))
 
 
+def _warm_parallel(args) -> None:
+    """``warm --jobs N``: one process per (hand, object), N at once. MuJoCo Warp compiles a scene's kernels with
+    NVRTC on one core, kernel after kernel, and a GPU machine has 16: in parallel the first use of a test set takes
+    minutes instead of tens of them. They share ~/.cache/warp (Warp writes each module to a temporary folder and
+    renames it into place, so two processes making the same module both finish). Children end with this process."""
+    import subprocess
+
+    from_data = "--data" in sys.argv
+    jobs = []
+    for h in args.hands:
+        oids = [o for o, _ in _stored_sets(args, h)] if from_data else args.objects
+        jobs += [[sys.executable, __file__, "warm", "--hands", h, "--objects", o, "--seed", str(args.seed)]
+                 + (["--data", str(args.data), "--split", args.split] if from_data else [])
+                 + (["--device", args.device] if args.device else []) for o in oids]
+    running: list[subprocess.Popen] = []
+    t0, failed = time.perf_counter(), 0
+    try:
+        while jobs or running:
+            while jobs and len(running) < args.jobs:
+                running.append(subprocess.Popen(jobs.pop(0)))
+            time.sleep(0.5)
+            for p in [p for p in running if p.poll() is not None]:
+                running.remove(p)
+                failed += p.returncode != 0
+    finally:
+        for p in running:
+            p.kill()
+    print(f"warm: {failed} failed; {time.perf_counter() - t0:.0f} s in {args.jobs} processes", flush=True)
+    if failed:
+        sys.exit(1)
+
+
 def _data_objects(args):
     """(object-set Config, object set) of the data root ``--data``; exits with one line if it is none."""
     from g2g.data.loader import manifest_objects
@@ -321,6 +366,8 @@ def _stored_sets(args, h: str) -> list[tuple[str, np.ndarray]]:
         if args.split == "all" or rs.split == args.split:
             g = np.asarray(rs.g, dtype=np.float32)
             sets.append((str(rs.object_id), g[:args.max_grasps] if args.max_grasps else g))
+    if args.objects:
+        sets = [s for s in sets if s[0] in args.objects]
     sets = sets[:args.max_objects] if args.max_objects else sets
     if not sets:
         sys.exit(f"bench_warp.py: --data {args.data}: no {h} grasps of split {args.split!r}")

@@ -18,6 +18,7 @@
 # compiles MuJoCo Warp's kernels for minutes (2026-12-24: over 400 s for the first three test objects on an H200).
 # Once installed, the arguments run bench/bench_warp.py:
 #   bash bench/device_warp.sh warm --hands allegro human shadow     # compile MuJoCo Warp's kernels (~/.cache/warp)
+#   bash bench/device_warp.sh warm --data data/g2g-default --split test --jobs 14   # every test object, 14 at once
 #   bash bench/device_warp.sh time --hands allegro --out $OUT/warp-allegro.json
 # (stopped after LIMIT seconds, default 570; the time mode warms each (hand, object) itself, so warm is optional)
 set -u
@@ -29,6 +30,11 @@ if [ -d "$WHEELS" ]; then . bench/device_env.sh || exit 1; fi
 [ -f .devcarry/sweep/roots.tar.xz ] && [ ! -d data/g2g-default ] && tar xJf .devcarry/sweep/roots.tar.xz
 if [ -f .devcarry/warpcache/warpcache.tgz ] && [ ! -f "$HOME/.cache/.g2g-warpcache" ]; then
   mkdir -p "$HOME/.cache" && tar xzf .devcarry/warpcache/warpcache.tgz -C "$HOME/.cache" && touch "$HOME/.cache/.g2g-warpcache"
+fi
+# .devcarry/g2gcache/g2gcache.tar.xz, if carried: g2g's convex decompositions and physics URDFs (~/.cache/g2g/objects,
+# physics_urdf; keyed by content, so they hit there), so that no process runs CoACD on the GPU machine
+if [ -f .devcarry/g2gcache/g2gcache.tar.xz ] && [ ! -f "$HOME/.cache/.g2g-objcache" ]; then
+  mkdir -p "$HOME/.cache" && tar xJf .devcarry/g2gcache/g2gcache.tar.xz -C "$HOME/.cache" && touch "$HOME/.cache/.g2g-objcache"
 fi
 export PYTHONPATH=$SITE:$PWD PYTHONUNBUFFERED=1
 if [ ! -f "$SITE/.warp-installed" ]; then

@@ -471,7 +471,8 @@ def _stored(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool, workers: int
             print(h, json.dumps(rows[-1]), flush=True)
             if args.out:  # after every object: a call stopped at its time limit (kernel compiles) keeps what it did
                 args.out.parent.mkdir(parents=True, exist_ok=True)
-                args.out.write_text(json.dumps({**summary, "partial": {h: rows}}, indent=1))
+                args.out.write_text(json.dumps({**summary, "partial": {h: rows}, "partial_cpu_pool": dict(
+                    grasps=len(cpu), grasps_per_s=len(cpu) / t_pool, workers=workers)}, indent=1))
         agree = _agreement(cpu, gpu)
         prep_per_grasp = t_prep / len(g_all)
         res = dict(grasps=len(g_all), objects=len(sets), cpu_pool_grasps_per_s=len(cpu) / t_pool,

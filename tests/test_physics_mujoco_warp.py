@@ -53,3 +53,29 @@ def test_mujoco_warp_overflow_is_an_error_or_a_rerun(setup):
         run_mujoco_warp_test(hand, obj, g, CFG, tiny)
     grown = run_mujoco_warp_test(hand, obj, g, CFG, dataclasses.replace(tiny, grow_on_overflow=3))  # 5 -> 40
     assert grown[0].reason == run_mujoco_test(hand, obj, g, CFG)[0].reason == "ok"
+
+
+def test_a_refilled_world_forgets_its_last_occupants_blow_up(setup):
+    """Push trials refill the worlds whose trials ended. MuJoCo Warp flags a world's bad acceleration (BADQACC)
+    and never clears it, so a trial placed in the world of a run that had blown up was judged "unstable_nan"
+    however it went (2026-12-25: 38 of 149 human grasps of lshape_001, CPU MuJoCo 26.8 % success, Warp 1.3 %)."""
+    from mujoco_warp import OverflowType
+
+    from g2g.physics.mujoco_batch import build_scene
+    from g2g.physics.mujoco_warp_engine import WarpWorlds, buffer_sizes
+    from g2g.physics.runner import object_spec, prepare
+
+    hand, obj = setup
+    prep = prepare(hand, obj, GRASPS[:2], CFG)
+    scene = build_scene(hand, object_spec(obj, CFG), CFG)
+    qpos, ctrl = scene.initial_state(prep.root7, prep.q_init, prep.q_target)
+    worlds = WarpWorlds(scene, 2, CFG, ENGINE, *buffer_sizes(scene, ENGINE))
+    worlds.reset(np.arange(2), qpos, ctrl)
+    snap = worlds.snapshot()
+    ov = worlds.d.overflow.numpy()
+    ov[1] |= int(OverflowType.BADQACC)  # world 1's run blew up
+    worlds.d.overflow.assign(ov)
+    assert np.isnan(worlds.object_pose()[1]).all()
+    worlds.restore(np.array([1]), snap, np.array([0]))  # world 1 takes a push trial of run 0
+    pose = worlds.object_pose()
+    assert np.isfinite(pose).all() and np.allclose(pose[1], pose[0])

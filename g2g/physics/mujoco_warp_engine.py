@@ -175,6 +175,11 @@ class WarpWorlds:
             r, s = wp.array(np.asarray(rows, np.int32), dtype=int), wp.array(np.asarray(slots, np.int32), dtype=int)
             for k, src in snap.items():
                 wp.launch(gather, dim=(len(slots), src.shape[1]), inputs=[src, r, s], outputs=[getattr(self.d, k)])
+        # A refilled world starts a new trial: its last occupant's bad acceleration (a per-world flag MuJoCo Warp
+        # never clears) is not this trial's. Buffer overflows stay: they fail the whole batch (mujoco_batch._check).
+        ov = self.d.overflow.numpy()
+        ov[slots] &= ~_overflow_bits()[1]
+        self.d.overflow.assign(ov)
 
     def overflow(self) -> str:
         ov = self.d.overflow.numpy()

@@ -9,7 +9,10 @@
 # the tree is 4 MB. Then, on one warm machine (its /tmp and kernel cache live until it is given back), from the
 # repo root, one call per carry:
 #   WHEELS=.whl-lite bash bench/device_warp.sh   carry .whl-lite .whl-warp/base .whl-warp/p1 .devcarry/sweep .devcarry/warpcache
-#   bash bench/device_warp.sh stored --hands allegro --out $OUT/warp-stored.json    carry .whl-warp/p2
+#   bash bench/device_warp.sh stored --hands allegro --out $OUT/warp-stored.json    carry .whl-warp/p2 .devcarry/sweep .devcarry/g2gcache
+# (2026-12-25, H100: the second call ran `warm --data data/g2g-default --split test --jobs 14` instead, compiling all
+# 36 (hand, test object) scenes in 363 s, and brought the cache back; later calls carry .devcarry/sweep alone. Make
+# .devcarry/g2gcache/g2gcache.tar.xz with `tar cJf ... -C ~/.cache g2g/objects g2g/physics_urdf`.)
 # Each call copies what it carries of .whl-warp into /tmp/warpparts (outside the working tree, so it stays for
 # the next call); the call that completes the set joins the parts, checks the sha256 against the MANIFEST,
 # installs (the small wheels with pip, warp-lang by unpacking) into /tmp/site ($WARP_PARTS, $WARP_SITE to change

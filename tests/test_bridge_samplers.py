@@ -110,3 +110,38 @@ def test_samplers_transport_a_known_gaussian_path(name: str) -> None:
     if name == "euler_maruyama":  # the score term matters: drift v alone with noise σ overshoots the variance
         z_wrong, _ = _sampler(name, steps=200).sample(v, lambda t, z: torch.zeros_like(z), z0, sigma, generator=g)
         assert float(z_wrong.var()) > b * b + 0.1
+
+
+def test_two_rate_grid_integrates_on_its_own_times() -> None:
+    """fine_steps: 4 steps to t = 0.8, then 5 to 1. A left Riemann sum of v = t c on that grid is
+    0.2 (0 + 0.2 + 0.4 + 0.6) + 0.04 (0.8 + 0.84 + 0.88 + 0.92 + 0.96) = 0.416; Heun stays exact (c / 2)."""
+    z0 = torch.zeros(3, 2, dtype=torch.float64)
+    c = torch.tensor([1.0, -2.0], dtype=torch.float64)
+    linear = lambda t, z: t[:, None] * c  # noqa: E731
+    euler = _sampler("ode_euler", steps=4, fine_steps=5, fine_span=0.2)
+    assert euler.total_steps() == 9 and euler.grid(4)[-1] == 1.0
+    z1, traj = euler.sample(linear, None, z0, 0.1, trajectory=True)
+    torch.testing.assert_close(z1, z0 + 0.416 * c)
+    assert traj.shape == (10, 3, 2)
+    torch.testing.assert_close(_sampler("ode_heun", steps=4, fine_steps=5).sample(linear, None, z0, 0.1)[0], z0 + c / 2)
+    uniform = _sampler("ode_euler", steps=7)
+    assert uniform.grid(7) == uniform.times(7) and uniform.total_steps(3) == 3  # fine_steps = 0: the paper's grid
+    with pytest.raises(ValueError, match="fine_span"):
+        SamplerConfig(steps=4, fine_steps=2, fine_span=1.0)
+    with pytest.raises(ValueError, match="fine_steps"):
+        SamplerConfig(steps=4, fine_steps=-1)
+
+
+def test_guidance_on_a_two_rate_grid_takes_the_fine_steps() -> None:
+    """Guiding the last 5 steps of 4 + 5 moves z by scale x (5 x 0.04) against a unit gradient, not scale x 5 x 0.2."""
+    z0 = torch.zeros(2, 3, dtype=torch.float64)
+    zero = lambda t, z: torch.zeros_like(z)  # noqa: E731
+    ones = lambda z: torch.ones_like(z)  # noqa: E731
+    s = _sampler("ode_euler", steps=4, fine_steps=5, fine_span=0.2)
+    z1, _ = s.sample(zero, None, z0, 0.0, guide=ones, guide_steps=5, guide_scale=2.0)
+    torch.testing.assert_close(z1, z0 - 2.0 * 0.2)
+    em = _sampler("euler_maruyama", steps=4, fine_steps=5)
+    noise = torch.zeros(9, 2, 3, dtype=torch.float64)
+    assert em.sample(zero, zero, z0, 0.1, noise=noise)[0].shape == z0.shape
+    with pytest.raises(ValueError, match="noise"):
+        em.sample(zero, zero, z0, 0.1, noise=noise[:4])

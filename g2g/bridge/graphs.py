@@ -45,7 +45,7 @@ class GraphedSampler:
 
     def _capture(self, cond: BridgeCondition, z0: Tensor) -> tuple[torch.cuda.CUDAGraph, dict[str, Any], Tensor]:
         static = {"cond": BridgeCondition(*(getattr(cond, f.name).clone() for f in fields(cond))),
-                  "z0": z0.clone(), "noise": torch.zeros((self.steps, *z0.shape), device=z0.device, dtype=z0.dtype)}
+                  "z0": z0.clone(), "noise": torch.zeros((self.sampler.total_steps(self.steps), *z0.shape), device=z0.device, dtype=z0.dtype)}
 
         def run() -> Tensor:
             v_fn, s_fn = self.nets.drift_fns(static["cond"])
@@ -80,7 +80,7 @@ class GraphedSampler:
         for f in fields(cond):
             getattr(static["cond"], f.name).copy_(getattr(cond, f.name))
         static["z0"].copy_(z0)
-        static["noise"].copy_(draw_noise(self.steps, tuple(z0.shape), generator, z0.device, z0.dtype)
+        static["noise"].copy_(draw_noise(self.sampler.total_steps(self.steps), tuple(z0.shape), generator, z0.device, z0.dtype)
                               if noise is None else noise)
         graph.replay()
         return out.clone()

@@ -8,8 +8,8 @@ over by the caller. ``s_fn`` is the *scaled* score network of :mod:`g2g.bridge.s
 * ``euler_maruyama`` integrates the SDE dz = (v + s) dt + σ dw (the authors' sampler; 200 steps there);
 * ``ode_euler`` / ``ode_heun`` integrate the probability-flow ODE dz = v dt (same marginals, no noise).
 
-All use the uniform grid t_k = k / steps, k = 0..steps. Euler-type steps evaluate the networks at t_0..t_{S-1}
-(never at t = 1); Heun's corrector also evaluates at t_{k+1}, so its last step calls v at t = 1.
+All use the uniform grid t_k = k / steps, k = 0..steps (or, with ``fine_steps``, a two-rate one). Euler-type steps
+evaluate the networks at t_0..t_{S-1} (never at t = 1); Heun's corrector also evaluates at t_{k+1}, so its last step calls v at t = 1.
 ``sample`` runs under ``torch.no_grad()`` and is deterministic given ``generator`` (noise is drawn on the
 generator's device and moved to z's).
 """
@@ -25,6 +25,7 @@ from torch import Tensor
 
 from g2g.config import ComponentConfig
 from g2g.registry import register
+from g2g.relevance import relevant
 
 __all__ = ["SamplerConfig", "EulerMaruyamaConfig", "Sampler", "EulerMaruyama", "ODEEuler", "ODEHeun", "NetFn", "guided_step", "draw_noise"]
 
@@ -38,10 +39,20 @@ class SamplerConfig(ComponentConfig):
 
     steps: int = 100
     """Integration steps on the uniform grid t_k = k/steps (dt = 1/steps); paper Table 3 sweeps 10, 100, 200."""
+    fine_steps: int = relevant(0, neutral=0)
+    """Beyond the paper: a two-rate grid. ``steps`` uniform steps to t = 1 - ``fine_span``, then this many finer ones
+    to 1 (0 = the uniform grid). The bridge loses nothing at 10 steps, but physics guidance needs many small late
+    steps (docs/results/LOG.md, 2026-12-25): e.g. 8 + 10 steps, guiding the last 10."""
+    fine_span: float = relevant(0.2, irrelevant_when={"fine_steps": 0})
+    """The time the ``fine_steps`` cover, at the end of the grid."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.steps, int) or self.steps < 1:
             raise ValueError(f"steps must be an integer >= 1, got {self.steps!r}")
+        if not isinstance(self.fine_steps, int) or self.fine_steps < 0:
+            raise ValueError(f"fine_steps must be an integer >= 0, got {self.fine_steps!r}")
+        if not 0.0 < self.fine_span < 1.0:
+            raise ValueError(f"fine_span must be in (0, 1), got {self.fine_span!r}")
 
 
 @dataclass
@@ -66,6 +77,20 @@ class Sampler:
         """The steps + 1 grid times 0, 1/steps, ..., 1 (python floats: no device syncs in the loop)."""
         return [k / steps for k in range(steps + 1)]
 
+    def total_steps(self, steps: int | None = None) -> int:
+        """Steps of one ``sample`` call: the coarse ``steps`` (``cfg.steps`` unless given) plus ``cfg.fine_steps``."""
+        return (self.cfg.steps if steps is None else steps) + getattr(self.cfg, "fine_steps", 0)
+
+    def grid(self, steps: int) -> list[float]:
+        """The grid of one call with ``steps`` coarse steps: uniform to 1, or (``cfg.fine_steps`` > 0) uniform to
+        1 - ``cfg.fine_span`` and then ``fine_steps`` uniform steps to exactly 1."""
+        fine = getattr(self.cfg, "fine_steps", 0)
+        if not fine:
+            return self.times(steps)
+        split = 1.0 - self.cfg.fine_span
+        return ([split * k / steps for k in range(steps)]
+                + [1.0 if k == fine else split + self.cfg.fine_span * k / fine for k in range(fine + 1)])
+
     @torch.no_grad()
     def sample(self, v_fn: NetFn, s_fn: Optional[NetFn], z0: Tensor, sigma: float,
                generator: torch.Generator | None = None, trajectory: bool = False,
@@ -73,16 +98,18 @@ class Sampler:
                guide_scale: float = 0.0, noise: Tensor | None = None) -> tuple[Tensor, Tensor | None]:
         """Integrate from z0 (B, Z) at t = 0 to t = 1; returns (z1, trajectory (steps+1, B, Z) or None).
 
-        ``steps`` overrides ``cfg.steps`` for one call (e.g. ``g2g translate --steps``). ``sigma`` is the
+        ``steps`` overrides ``cfg.steps`` (the coarse steps of a two-rate grid) for one call (e.g. ``g2g translate
+        --steps``). ``sigma`` is the
         bridge's σ (the experiment's ``bridge.sigma``); the ODE samplers ignore it and ``s_fn``.
         ``guide`` (z -> an energy's gradient, beyond the paper: :mod:`g2g.method.guidance`): after each of the last
         ``guide_steps`` steps, z moves ``guide_scale * dt`` (RMS over dimensions) against it.
-        ``noise`` (steps, B, Z): the standard normal draws of the SDE samplers, given instead of drawn from
+        ``noise`` (total steps, B, Z; :meth:`total_steps`): the standard normal draws of the SDE samplers, given instead of drawn from
         ``generator`` step by step (a CUDA graph of the loop, :mod:`g2g.bridge.graphs`, takes them as an input).
         """
-        n = self.cfg.steps if steps is None else steps
-        if not isinstance(n, int) or n < 1:
-            raise ValueError(f"{type(self).__name__}.sample: steps must be an integer >= 1, got {n!r}")
+        coarse = self.cfg.steps if steps is None else steps
+        if not isinstance(coarse, int) or coarse < 1:
+            raise ValueError(f"{type(self).__name__}.sample: steps must be an integer >= 1, got {coarse!r}")
+        n = self.total_steps(coarse)
         if self.needs_score and s_fn is None:
             raise ValueError(f"{type(self).__name__}.sample needs s_fn (the score network); got None")
         if z0.dim() < 2:
@@ -90,7 +117,7 @@ class Sampler:
         if noise is not None and tuple(noise.shape) != (n, *z0.shape):
             raise ValueError(f"{type(self).__name__}.sample: noise must be (steps, B, Z) = {(n, *z0.shape)}, "
                              f"got {tuple(noise.shape)}")
-        ts = self.times(n)
+        ts = self.grid(coarse)
         z = z0
         traj = [z0] if trajectory else None
         for k in range(n):

@@ -206,7 +206,8 @@ def _agreement(a, b) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("mode", choices=["warm", "time", "check", "probes", "prepare", "stored", "ladder"])
-    ap.add_argument("--data", type=Path, default=Path("data/g2g-default"), help="stored: the data root")
+    ap.add_argument("--data", type=Path, default=None,
+                    help="stored, ladder, warm: the data root (default data/g2g-default; warm uses it only when given)")
     ap.add_argument("--split", default="test", help="stored: which split's objects (train, test or all)")
     ap.add_argument("--max-objects", type=int, default=0, help="stored: at most this many objects a hand (0 = all)")
     ap.add_argument("--max-grasps", type=int, default=0, help="stored: at most this many grasps an object (0 = all)")
@@ -229,8 +230,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
-    from_data = args.mode in ("stored", "ladder") or (args.mode == "warm" and "--data" in sys.argv)
-    if args.objects is None and not from_data:
+    args.from_data = args.mode in ("stored", "ladder") or (args.mode == "warm" and args.data is not None)
+    args.data = args.data or Path("data/g2g-default")
+    if args.objects is None and not args.from_data:
         args.objects = ["box_000", "mug_000"]
 
     from g2g.hands import load_hand
@@ -253,17 +255,17 @@ def main() -> None:
         return _ladder(args, cfg, prep_dev, det)
     if args.mode == "warm" and args.jobs > 1:
         return _warm_parallel(args)
-    if from_data:  # warm --data: the stored grasps of the data root's objects
+    if args.from_data:  # warm --data: the stored grasps of the data root's objects
         _, objs = _data_objects(args)
     else:
         objs = load_object_set("procedural", count=12)
     results, rows = [], []
     for h in args.hands:
         hand = load_hand(h)
-        stored = dict(_stored_sets(args, h)) if from_data else {}
-        for oid in (list(stored) if from_data else args.objects):
+        stored = dict(_stored_sets(args, h)) if args.from_data else {}
+        for oid in (list(stored) if args.from_data else args.objects):
             obj = objs.get(oid)
-            g = (np.resize(stored[oid], (64, stored[oid].shape[1])) if from_data
+            g = (np.resize(stored[oid], (64, stored[oid].shape[1])) if args.from_data
                  else contact_grasps(hand, obj, 64 if args.mode == "warm" else args.unique, args.seed))
             if args.mode == "check":
                 results.append(_check(hand, obj, g[:args.pool_grasps], cfg))
@@ -319,12 +321,11 @@ def _warm_parallel(args) -> None:
     renames it into place, so two processes making the same module both finish). Children end with this process."""
     import subprocess
 
-    from_data = "--data" in sys.argv
     jobs = []
     for h in args.hands:
-        oids = [o for o, _ in _stored_sets(args, h)] if from_data else args.objects
+        oids = [o for o, _ in _stored_sets(args, h)] if args.from_data else args.objects
         jobs += [[sys.executable, __file__, "warm", "--hands", h, "--objects", o, "--seed", str(args.seed)]
-                 + (["--data", str(args.data), "--split", args.split] if from_data else [])
+                 + (["--data", str(args.data), "--split", args.split] if args.from_data else [])
                  + (["--device", args.device] if args.device else []) for o in oids]
     running: list[subprocess.Popen] = []
     t0, failed = time.perf_counter(), 0

@@ -35,6 +35,7 @@ class GraphedSampler:
                  warmup: int = 2) -> None:
         self.nets, self.sampler, self.sigma = nets, sampler, float(sigma)
         self.steps = int(sampler.cfg.steps if steps is None else steps)
+        self.noise_steps = sampler.total_steps(self.steps)  # a two-rate grid adds its fine steps
         self.warmup = int(warmup)
         self._graphs: dict[tuple, tuple[torch.cuda.CUDAGraph, dict[str, Any], Tensor]] = {}
 
@@ -45,7 +46,7 @@ class GraphedSampler:
 
     def _capture(self, cond: BridgeCondition, z0: Tensor) -> tuple[torch.cuda.CUDAGraph, dict[str, Any], Tensor]:
         static = {"cond": BridgeCondition(*(getattr(cond, f.name).clone() for f in fields(cond))),
-                  "z0": z0.clone(), "noise": torch.zeros((self.sampler.total_steps(self.steps), *z0.shape), device=z0.device, dtype=z0.dtype)}
+                  "z0": z0.clone(), "noise": torch.zeros((self.noise_steps, *z0.shape), device=z0.device, dtype=z0.dtype)}
 
         def run() -> Tensor:
             v_fn, s_fn = self.nets.drift_fns(static["cond"])
@@ -80,7 +81,7 @@ class GraphedSampler:
         for f in fields(cond):
             getattr(static["cond"], f.name).copy_(getattr(cond, f.name))
         static["z0"].copy_(z0)
-        static["noise"].copy_(draw_noise(self.sampler.total_steps(self.steps), tuple(z0.shape), generator, z0.device, z0.dtype)
+        static["noise"].copy_(draw_noise(self.noise_steps, tuple(z0.shape), generator, z0.device, z0.dtype)
                               if noise is None else noise)
         graph.replay()
         return out.clone()

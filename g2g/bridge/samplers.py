@@ -79,12 +79,12 @@ class Sampler:
 
     def total_steps(self, steps: int | None = None) -> int:
         """Steps of one ``sample`` call: the coarse ``steps`` (``cfg.steps`` unless given) plus ``cfg.fine_steps``."""
-        return (self.cfg.steps if steps is None else steps) + getattr(self.cfg, "fine_steps", 0)
+        return (self.cfg.steps if steps is None else steps) + self.cfg.fine_steps
 
     def grid(self, steps: int) -> list[float]:
         """The grid of one call with ``steps`` coarse steps: uniform to 1, or (``cfg.fine_steps`` > 0) uniform to
         1 - ``cfg.fine_span`` and then ``fine_steps`` uniform steps to exactly 1."""
-        fine = getattr(self.cfg, "fine_steps", 0)
+        fine = self.cfg.fine_steps
         if not fine:
             return self.times(steps)
         split = 1.0 - self.cfg.fine_span

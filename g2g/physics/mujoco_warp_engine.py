@@ -59,7 +59,7 @@ def buffer_sizes(scene: HandFrameScene, ecfg: MujocoWarpConfig, scale: int = 1) 
 
 @functools.lru_cache(maxsize=None)
 def _kernels() -> Any:
-    """The two Warp kernels of the judge (defined on first use: importing this module needs no Warp)."""
+    """The Warp kernels of the judge (defined on first use: importing this module needs no Warp)."""
     import warp as wp
 
     @wp.kernel
@@ -78,7 +78,13 @@ def _kernels() -> Any:
         i, j = wp.tid()
         dst[slots[i], j] = src[rows[i], j]
 
-    return damp_push, gather
+    @wp.kernel
+    def clear_bits(slots: wp.array(dtype=int), keep: int, flags: wp.array(dtype=int)):
+        """flags[slots[i]] &= keep: forget one world's flags when it takes a new trial."""
+        i = wp.tid()
+        flags[slots[i]] = flags[slots[i]] & keep
+
+    return damp_push, gather, clear_bits
 
 
 _STATE = ("qpos", "qvel", "act", "qacc_warmstart", "ctrl")
@@ -114,7 +120,7 @@ class WarpWorlds:
             self.graph = cap.graph
 
     def _physics_step(self) -> None:
-        damp, _ = _kernels()
+        damp = _kernels()[0]
         self.wp.launch(damp, dim=self.nworld, inputs=[self.d.qvel, self.push, self.scene.obj_dofadr, self._lin, self._ang],
                        outputs=[self.d.qfrc_applied])
         self.mjw.step(self.m, self.d)
@@ -169,17 +175,15 @@ class WarpWorlds:
             return {k: self.wp.clone(getattr(self.d, k)) for k in _STATE if getattr(self.d, k).shape[1] > 0}
 
     def restore(self, slots: np.ndarray, snap: dict[str, Any], rows: np.ndarray) -> None:
-        _, gather = _kernels()
+        _, gather, clear_bits = _kernels()
         wp = self.wp
         with wp.ScopedDevice(self.device):
             r, s = wp.array(np.asarray(rows, np.int32), dtype=int), wp.array(np.asarray(slots, np.int32), dtype=int)
             for k, src in snap.items():
                 wp.launch(gather, dim=(len(slots), src.shape[1]), inputs=[src, r, s], outputs=[getattr(self.d, k)])
-        # A refilled world starts a new trial: its last occupant's bad acceleration (a per-world flag MuJoCo Warp
-        # never clears) is not this trial's. Buffer overflows stay: they fail the whole batch (mujoco_batch._check).
-        ov = self.d.overflow.numpy()
-        ov[slots] &= ~_overflow_bits()[1]
-        self.d.overflow.assign(ov)
+            # A refilled world starts a new trial: its last occupant's bad acceleration (a per-world flag MuJoCo Warp
+            # never clears) is not this trial's. Buffer overflows stay: they fail the whole batch (mujoco_batch._check).
+            wp.launch(clear_bits, dim=len(slots), inputs=[s, ~_overflow_bits()[1]], outputs=[self.d.overflow])
 
     def overflow(self) -> str:
         ov = self.d.overflow.numpy()

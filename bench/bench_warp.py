@@ -7,6 +7,8 @@
     python bench/bench_warp.py prepare --unique 256                               # runner.prepare: CPU against the GPU
     python bench/bench_warp.py stored --data data/g2g-default --worlds 4096 --out results/warp-stored.json
     python bench/bench_warp.py ladder --data data/g2g-default --substeps 2 4 8 16                # converged protocol
+    python bench/bench_warp.py profile --hands allegro --objects box_000 --worlds 16384 \
+        --variants base determinism=all opt.iterations=10 contacts_per_pair=2             # where a step's time goes
 
 Objects: the procedural set's box_000 (one convex part) and mug_000 (25 parts), ``--objects`` to change.
 Grasps: ``--unique`` synthetic contact grasps per (hand, object): the probe pose of g2g.method.pretrained (palm 6-9 cm from the centre,
@@ -29,6 +31,14 @@ tiled to each ``--worlds`` W (its rate over the set: all grasps over all time, m
 paper and strict verdict agreement on the stored grasps themselves.
 ``ladder``: the stored grasps judged by the GPU engine at each ``--substeps`` and the verdict flips between each
 level and the next finer (the converged protocol: the coarsest level within ``--max-flips`` per 100 grasps).
+``profile``: one (hand, object) at ``--worlds`` W, per ``--variants`` entry (``base``, or comma-joined KEY=VALUE
+settings as ``--set`` takes them): the worlds reset to the contact grasps and stepped ``--warm-steps`` control steps
+into contact, then ms per physics step of the captured graph, contacts and constraint rows per world, solver
+iterations per world, and MuJoCo Warp's event trace of one step (its functions' GPU times).
+``--set KEY=VALUE`` (any mode that judges on the GPU): ``opt.KEY`` sets a MuJoCo Warp Option field after put_model
+(the GPU only: ``opt.iterations``, ``opt.ls_iterations``, ``opt.tolerance``, ``opt.broadphase``); a MujocoWarpConfig
+field (``determinism``, ``contacts_per_pair``, ...) or a MujocoEngineConfig field (``iterations``, ``multiccd``, ...:
+the scene both engines build) or a PhysicsTestConfig field (``substeps``) replaces it.
 ``probes``: the same agreement on the stored grasps of g2g/pretrained/probe-*.npz (64 human and 64 shadow
 grasps on 8 test objects of the tables' object set). Prints a markdown table; ``--out`` writes the numbers
 as JSON.
@@ -114,7 +124,7 @@ def cpu_pool(hand: str, oid: str, grasps: np.ndarray, cfg: PhysicsTestConfig, wo
     return [r for p in parts for r in p], dt
 
 
-def gpu_judge(hand, obj, prep, n: int, cfg: PhysicsTestConfig, ecfg) -> tuple[list, dict]:
+def gpu_judge(hand, obj, prep, n: int, cfg: PhysicsTestConfig, ecfg, opt: dict | None = None) -> tuple[list, dict]:
     """The GPU judge on ``n`` grasps: the prepared unique grasps ``prep`` (runner.Prepared) repeated; (records of
     the first min(n, unique) grasps, timings)."""
     from g2g.physics.mujoco_batch import simulate_prepared
@@ -131,11 +141,141 @@ def gpu_judge(hand, obj, prep, n: int, cfg: PhysicsTestConfig, ecfg) -> tuple[li
 
     tiled = type(prep)(**{k: tile(v) for k, v in vars(prep).items()})
     timings: dict = {}
-    opener, grow = warp_opener(cfg, ecfg)
+    opener, grow = warp_opener(cfg, ecfg, opt or OPT)
     t = time.perf_counter()
     recs = simulate_prepared(hand, object_spec(obj, cfg), tiled, cfg, opener, ecfg.worlds, grow, timings)
     timings["total_sim_s"] = time.perf_counter() - t
     return recs[:min(n, m)], timings
+
+
+OPT: dict = {}
+"""MuJoCo Warp Option overrides from ``--set opt.KEY=VALUE`` (main sets it; gpu_judge passes it on)."""
+EKW: dict = {}
+"""MujocoWarpConfig overrides from ``--set KEY=VALUE`` (main sets it; every mode's engine config takes them)."""
+
+
+def apply_settings(items: list[str], cfg: PhysicsTestConfig, ecfg_kw: dict) -> tuple[PhysicsTestConfig, dict, dict]:
+    """(cfg, MujocoWarpConfig keyword overrides, Option overrides) after KEY=VALUE ``items`` (see ``--set``)."""
+    import dataclasses
+
+    from g2g.physics.config import MujocoEngineConfig, MujocoWarpConfig
+
+    def cast(field_type, text: str):
+        t = str(field_type)
+        if "bool" in t:
+            return text.lower() in ("1", "true", "yes")
+        if "int" in t:
+            return int(text)
+        if "float" in t:
+            return float(text)
+        return text
+
+    warp = {f.name: f for f in dataclasses.fields(MujocoWarpConfig)}
+    mj = {f.name: f for f in dataclasses.fields(MujocoEngineConfig)}
+    top = {f.name: f for f in dataclasses.fields(PhysicsTestConfig)}
+    ekw, opt = dict(ecfg_kw), {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep:
+            sys.exit(f"bench_warp.py: --set {item!r}: expected KEY=VALUE")
+        if key.startswith("opt."):
+            opt[key[4:]] = text
+        elif key in warp:
+            ekw[key] = cast(warp[key].type, text)
+        elif key in mj:
+            cfg = dataclasses.replace(cfg, mujoco=dataclasses.replace(cfg.mujoco, **{key: cast(mj[key].type, text)}))
+        elif key in top:
+            cfg = dataclasses.replace(cfg, **{key: cast(top[key].type, text)})
+        else:
+            sys.exit(f"bench_warp.py: --set {key!r}: not opt.KEY, a MujocoWarpConfig, MujocoEngineConfig or "
+                     "PhysicsTestConfig field")
+    return cfg, ekw, opt
+
+
+def _profile(args, cfg: PhysicsTestConfig, prep_dev: str, det: str) -> None:
+    """The ``profile`` mode (see the module docstring)."""
+    import warp as wp
+    from mujoco_warp._src import warp_util
+
+    from g2g.hands import load_hand
+    from g2g.objects import load_object_set
+    from g2g.physics.mujoco_batch import build_scene
+    from g2g.physics.mujoco_warp_engine import MujocoWarpConfig, warp_opener
+    from g2g.physics.runner import object_spec
+
+    objs = load_object_set("procedural", count=12)
+    results = []
+    W = args.worlds[0]
+    for h in args.hands:
+        hand = load_hand(h)
+        for oid in args.objects:
+            obj = objs.get(oid)
+            g = contact_grasps(hand, obj, args.unique, args.seed)
+            for variant in args.variants:
+                items = [] if variant == "base" else variant.split(",")
+                vcfg, ekw, opt = apply_settings(args.set + items, cfg, dict(worlds=W, device=args.device,
+                                                                           determinism=det))
+                ecfg = MujocoWarpConfig(**ekw)
+                prep, _ = timed_prepare(hand, obj, g, vcfg, prep_dev)
+                scene = build_scene(hand, object_spec(obj, vcfg), vcfg)
+                ok = np.nonzero(prep.valid)[0]
+                rows = np.resize(ok, W)
+                qpos, ctrl = scene.initial_state(prep.root7[rows], prep.q_init[rows], prep.q_target[rows])
+                t = time.perf_counter()
+                worlds = warp_opener(vcfg, ecfg, {**OPT, **opt})[0](scene, W)
+                open_s = time.perf_counter() - t
+                slots, live = np.arange(W), np.ones(W, bool)
+                worlds.reset(slots, qpos, ctrl)
+                worlds.step(args.warm_steps, live)
+                wp.synchronize()
+                t = time.perf_counter()
+                worlds.step(args.measure_steps, live)
+                wp.synchronize()
+                dt = time.perf_counter() - t
+                phys = args.measure_steps * vcfg.substeps
+                d = worlds.d
+                nefc, niter = d.nefc.numpy(), d.solver_niter.numpy()
+                ncon = worlds.contacts()
+                trace = {}
+                if worlds.device.is_cuda:  # CUDA events time the kernels: no trace on Warp's CPU device
+                    with wp.ScopedDevice(worlds.device), warp_util.EventTracer(enabled=True) as tracer:
+                        with wp.ScopedCapture() as cap:
+                            worlds.mjw.step(worlds.m, d)
+                        wp.capture_launch(cap.graph)
+                        wp.synchronize()
+                        trace = tracer.trace()
+
+                def flat(tr, prefix="", depth=0):
+                    out = {}
+                    for k, (times, sub) in tr.items():
+                        out[prefix + k] = float(sum(times))
+                        if depth < args.trace_depth - 1:
+                            out.update(flat(sub, prefix + k + ".", depth + 1))
+                    return out
+
+                res = dict(hand=h, object=oid, worlds=W, variant=variant, settings=args.set + items,
+                           ms_per_physics_step=1e3 * dt / phys, world_steps_per_s=W * phys / dt,
+                           grasps_per_s_at_1120_steps=W * phys / dt / 1120, open_s=open_s,
+                           nconmax=worlds.nconmax, njmax=worlds.njmax, nv=int(worlds.m.nv),
+                           is_sparse=bool(getattr(worlds.m, "is_sparse", False)),
+                           contacts_per_world=dict(mean=float(ncon.mean()), max=int(ncon.max())),
+                           nefc=dict(mean=float(nefc.mean()), max=int(nefc.max())),
+                           solver_niter=dict(mean=float(niter.mean()), p50=float(np.median(niter)),
+                                             p99=float(np.percentile(niter, 99)), max=int(niter.max())),
+                           overflow=worlds.overflow(), trace_ms=flat(trace))
+                results.append(res)
+                leaves = {k: v for k, v in res["trace_ms"].items() if not any(o.startswith(k + ".") for o in res["trace_ms"])}
+                top = sorted(((v, k) for k, v in leaves.items()), reverse=True)[:8]
+                print(f"{h} {oid} W={W} {variant}: {res['ms_per_physics_step']:.2f} ms/step "
+                      f"({res['world_steps_per_s'] / 1e6:.2f} M world-steps/s), contacts {ncon.mean():.1f}, "
+                      f"nefc {nefc.mean():.0f}/{nefc.max()}, solver iters {niter.mean():.1f} (p99 "
+                      f"{res['solver_niter']['p99']:.0f}, max {niter.max()}); trace "
+                      + ", ".join(f"{k} {v:.2f}" for v, k in top), flush=True)
+                print(json.dumps(res), flush=True)
+                if args.out:
+                    args.out.parent.mkdir(parents=True, exist_ok=True)
+                    args.out.write_text(json.dumps(results, indent=1))
+                del worlds
 
 
 def resolve_prepare_device(setting: str, warp_device: str) -> str:
@@ -205,7 +345,7 @@ def _agreement(a, b) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("mode", choices=["warm", "time", "check", "probes", "prepare", "stored", "ladder"])
+    ap.add_argument("mode", choices=["warm", "time", "check", "probes", "prepare", "stored", "ladder", "profile"])
     ap.add_argument("--data", type=Path, default=None,
                     help="stored, ladder, warm: the data root (default data/g2g-default; warm uses it only when given)")
     ap.add_argument("--split", default="test", help="stored: which split's objects (train, test or all)")
@@ -226,8 +366,15 @@ def main() -> None:
     ap.add_argument("--pool", type=int, default=0, help="CPU pool workers (0 = all cores)")
     ap.add_argument("--device", default="", help="Warp device (MujocoWarpConfig.device)")
     ap.add_argument("--prepare-device", default="auto", help="torch device of runner.prepare (auto: the engine's choice)")
-    ap.add_argument("--nondeterministic", action="store_true", help="MujocoWarpConfig.deterministic=False")
+    ap.add_argument("--determinism", choices=["all", "contacts", "none"], default=None,
+                    help="MujocoWarpConfig.determinism (default: the config's, \"contacts\")")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="settings of the GPU judge (opt.KEY: MuJoCo Warp Option; see the module docstring)")
+    ap.add_argument("--variants", nargs="+", default=["base"], help="profile: base or comma-joined KEY=VALUE each")
+    ap.add_argument("--warm-steps", type=int, default=100, help="profile: control steps into contact before timing")
+    ap.add_argument("--measure-steps", type=int, default=50, help="profile: control steps timed")
+    ap.add_argument("--trace-depth", type=int, default=3, help="profile: levels of MuJoCo Warp's event trace kept")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     args.from_data = args.mode in ("stored", "ladder") or (args.mode == "warm" and args.data is not None)
@@ -240,19 +387,27 @@ def main() -> None:
     from g2g.physics.mujoco_warp_engine import MujocoWarpConfig, available
 
     cfg = PhysicsTestConfig(workers=1)
+    if args.mode != "profile":  # profile applies --set per variant
+        cfg, ekw, opt = apply_settings(args.set, cfg, {})
+        EKW.update(ekw)
+        OPT.update(opt)
     if args.mode == "prepare":
         return _prepare_rows(args, cfg)
     if args.mode != "check" and not (args.mode == "ladder" and args.engine == "mujoco") and available():
         sys.exit(f"bench_warp.py: {available()}")
     prep_dev = resolve_prepare_device(args.prepare_device, args.device)
-    det = not args.nondeterministic
+    det = args.determinism or EKW.pop("determinism", None) or MujocoWarpConfig().determinism
     if args.mode == "probes":
-        return _probes(cfg, MujocoWarpConfig(worlds=1024, device=args.device, deterministic=det), args.out)
+        return _probes(cfg, MujocoWarpConfig(**{**EKW, "worlds": 1024, "device": args.device, "determinism": det}), args.out)
     workers = args.pool or (os.cpu_count() or 1)
     if args.mode == "stored":
         return _stored(args, cfg, prep_dev, det, workers)
     if args.mode == "ladder":
+        if OPT:
+            sys.exit("bench_warp.py: ladder judges through run_mujoco_warp_test, which takes no opt.KEY settings")
         return _ladder(args, cfg, prep_dev, det)
+    if args.mode == "profile":
+        return _profile(args, cfg, prep_dev, det)
     if args.mode == "warm" and args.jobs > 1:
         return _warm_parallel(args)
     if args.from_data:  # warm --data: the stored grasps of the data root's objects
@@ -273,7 +428,7 @@ def main() -> None:
                 continue
             prep, prep_per_grasp = timed_prepare(hand, obj, g, cfg, prep_dev)
             t = time.perf_counter()  # compiles the kernels of this (hand, object) unless ~/.cache/warp has them
-            gpu_judge(hand, obj, prep, 64, cfg, MujocoWarpConfig(worlds=64, device=args.device, deterministic=det))
+            gpu_judge(hand, obj, prep, 64, cfg, MujocoWarpConfig(**{**EKW, "worlds": 64, "device": args.device, "determinism": det}))
             warm_s = time.perf_counter() - t
             print(f"warm {h} {oid}: {warm_s:.1f} s (64 worlds, compile included)", flush=True)
             if args.mode == "warm":
@@ -281,7 +436,7 @@ def main() -> None:
             cpu, t_pool = cpu_pool(h, oid, g[:args.pool_grasps], cfg, workers)
             pool_rate = len(cpu) / t_pool
             for W in args.worlds:
-                ecfg = MujocoWarpConfig(worlds=W, device=args.device, deterministic=det)
+                ecfg = MujocoWarpConfig(**{**EKW, "worlds": W, "device": args.device, "determinism": det})
                 recs, tm = gpu_judge(hand, obj, prep, W, cfg, ecfg)
                 tm["prepare_s_per_grasp"], tm["prepare_device"], tm["warm_s"] = prep_per_grasp, prep_dev, warm_s
                 sim_rate = W / tm["total_sim_s"]
@@ -290,7 +445,7 @@ def main() -> None:
                 agree = _agreement(cpu[:k], recs[:k])
                 res = dict(hand=h, object=oid, worlds=W, sim_grasps_per_s=sim_rate, end_to_end_grasps_per_s=e2e,
                            cpu_pool_grasps_per_s=pool_rate, cpu_pool_workers=workers, timings=tm, agreement=agree,
-                           deterministic=det)
+                           determinism=det, settings=args.set)
                 results.append(res)
                 print(json.dumps(res), flush=True)
                 if args.out:  # after every row: a call stopped at its time limit keeps what it measured
@@ -375,7 +530,7 @@ def _stored_sets(args, h: str) -> list[tuple[str, np.ndarray]]:
     return sets
 
 
-def _ladder(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool) -> None:
+def _ladder(args, cfg: PhysicsTestConfig, prep_dev: str, det: str) -> None:
     """The ``ladder`` mode: the stored grasps judged by the GPU engine at each ``--substeps`` (the physics step is
     timestep / substeps; MuJoCo's solref is in physics steps, so it follows), and the verdicts that flip between
     one level and the next finer, per 100 grasps. The converged protocol is the coarsest level within
@@ -391,7 +546,7 @@ def _ladder(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool) -> None:
     if args.engine == "mujoco":
         dev = f"CPU MuJoCo, {args.pool or os.cpu_count()} processes"
     levels = sorted(set(args.substeps))
-    out: dict = dict(device=dev, data=str(args.data), split=args.split, substeps=levels, hands={})
+    out: dict = dict(device=dev, data=str(args.data), split=args.split, substeps=levels, settings=args.set, hands={})
     lines = []
     for h in args.hands:
         hand, sets = load_hand(h), _stored_sets(args, h)
@@ -404,7 +559,7 @@ def _ladder(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool) -> None:
                 recs = [r for rs in judge_many(hand, [(objs.get(o), g) for o, g in sets], c) for r in rs]
             else:
                 for oid, g in sets:
-                    ecfg = MujocoWarpConfig(worlds=max(64, len(g)), device=args.device, deterministic=det,
+                    ecfg = MujocoWarpConfig(**{**EKW, "worlds": max(64, len(g)), "device": args.device, "determinism": det},
                                             prepare_device=prep_dev)
                     recs += run_mujoco_warp_test(hand, objs.get(oid), g, c, ecfg)
             seconds[k] = time.perf_counter() - t
@@ -435,14 +590,15 @@ def _ladder(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool) -> None:
     print("\n".join(lines))
 
 
-def _stored(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool, workers: int) -> None:
+def _stored(args, cfg: PhysicsTestConfig, prep_dev: str, det: str, workers: int) -> None:
     """The ``stored`` mode (see the module docstring): rates and agreement on a data root's stored grasps."""
     from g2g.hands import load_hand
     from g2g.physics.mujoco_warp_engine import MujocoWarpConfig
 
     ocfg, objs = _data_objects(args)
     dev = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no CUDA"
-    summary: dict = dict(device=dev, data=str(args.data), split=args.split, cpu_pool_workers=workers, hands={})
+    summary: dict = dict(device=dev, data=str(args.data), split=args.split, cpu_pool_workers=workers, settings=args.set,
+                         hands={})
     for h in args.hands:
         hand = load_hand(h)
         sets = _stored_sets(args, h)
@@ -462,7 +618,7 @@ def _stored(args, cfg: PhysicsTestConfig, prep_dev: str, det: bool, workers: int
             t_obj, sim = time.perf_counter(), {}
             for W in args.worlds:
                 recs, tm = gpu_judge(hand, obj, prep, max(W, len(g)), cfg,
-                                     MujocoWarpConfig(worlds=max(W, len(g)), device=args.device, deterministic=det))
+                                     MujocoWarpConfig(**{**EKW, "worlds": max(W, len(g)), "device": args.device, "determinism": det}))
                 per_w[W]["sim_s"] += tm["total_sim_s"]
                 per_w[W]["grasps"] += max(W, len(g))
                 sim[W] = max(W, len(g)) / tm["total_sim_s"]

@@ -8,8 +8,8 @@
 # (mkdir -p /tmp/pt && mv g2g/pretrained/*.pt /tmp/pt/; afterwards mv /tmp/pt/*.pt g2g/pretrained/), so that
 # the tree is 4 MB. Then, on one warm machine (its /tmp and kernel cache live until it is given back), from the
 # repo root, one call per carry:
-#   WHEELS=.whl-lite bash bench/device_warp.sh   carry .whl-lite .whl-warp/base .whl-warp/p1 .devcarry/sweep .devcarry/warpcache
-#   bash bench/device_warp.sh stored --hands allegro --out $OUT/warp-stored.json    carry .whl-warp/p2 .devcarry/sweep .devcarry/g2gcache
+#   WHEELS=.whl-lite bash bench/device_warp.sh   carry .whl-lite .whl-warp/base .whl-warp/p1
+#   bash bench/device_warp.sh stored --hands allegro --out $OUT/warp-stored.json    carry .whl-warp/p2 .devcarry/sweep .devcarry/g2gcache .devcarry/warpcache
 # (2026-12-25, H100: the second call ran `warm --data data/g2g-default --split test --jobs 14` instead, compiling all
 # 36 (hand, test object) scenes in 363 s, and brought the cache back; later calls carry .devcarry/sweep alone. Make
 # .devcarry/g2gcache/g2gcache.tar.xz with `tar cJf ... -C ~/.cache g2g/objects g2g/physics_urdf`.)
@@ -23,6 +23,9 @@
 #   bash bench/device_warp.sh warm --hands allegro human shadow     # compile MuJoCo Warp's kernels (~/.cache/warp)
 #   bash bench/device_warp.sh warm --data data/g2g-default --split test --jobs 14   # every test object, 14 at once
 #   bash bench/device_warp.sh time --hands allegro --out $OUT/warp-allegro.json
+#   bash bench/device_warp.sh profile --hands allegro --objects box_000 --worlds 16384 --variants base determinism=all
+# (2026-12-25 04:20Z, H200: the kernels of determinism "contacts", the default since, came back in .devcarry/warpcache,
+# now 9.7 MB; with it the first call's carry passed 64 MiB, hence the split above)
 # (stopped after LIMIT seconds, default 570; the time mode warms each (hand, object) itself, so warm is optional)
 set -u
 PARTS=${WARP_PARTS:-/tmp/warpparts}; SITE=${WARP_SITE:-/tmp/site}   # both outside the working tree

@@ -159,3 +159,20 @@ def test_warp_buffers_are_sized_from_the_hand_and_object(setup):
     assert buffer_sizes(scene, MujocoWarpConfig(), scale=2) == (40, 128)
     with pytest.raises(ValueError, match="worlds"):
         MujocoWarpConfig(worlds=0)
+    with pytest.raises(ValueError, match="determinism"):
+        MujocoWarpConfig(determinism="ordered")
+
+
+def test_warp_determinism_is_one_line_errors_from_toml(tmp_path):
+    """physics.mujoco_warp.determinism from a file: a wrong value is one line naming the file, the key and the choices."""
+    import subprocess
+    import sys
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[physics]\nengine = "mujoco_warp"\n[physics.mujoco_warp]\ndeterminism = "ordered"\n')
+    r = subprocess.run([sys.executable, "-m", "g2g", "config", "--config", str(bad)], capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "bad.toml" in r.stderr and "physics.mujoco_warp.determinism" in r.stderr and "'contacts'" in r.stderr
+    ok = subprocess.run([sys.executable, "-m", "g2g", "config", "--set", "physics.mujoco_warp.determinism=all"],
+                        capture_output=True, text=True)
+    assert ok.returncode == 0 and 'determinism = "all"' in ok.stdout

@@ -79,3 +79,27 @@ def test_a_refilled_world_forgets_its_last_occupants_blow_up(setup):
     worlds.restore(np.array([1]), snap, np.array([0]))  # world 1 takes a push trial of run 0
     pose = worlds.object_pose()
     assert np.isfinite(pose).all() and np.allclose(pose[1], pose[0])
+
+
+@pytest.mark.parametrize("determinism", ["all", "none"])
+def test_each_determinism_sets_mujoco_warps_mask_and_keeps_the_verdicts(setup, determinism):
+    """MujocoWarpConfig.determinism reaches MuJoCo Warp's opt.deterministic, and the verdicts do not depend on it
+    (the default, "contacts", is the first test's)."""
+    import mujoco_warp as mjw
+
+    from g2g.physics.mujoco_batch import build_scene
+    from g2g.physics.mujoco_warp_engine import WarpWorlds, buffer_sizes
+    from g2g.physics.runner import object_spec
+
+    hand, obj = setup
+    ecfg = dataclasses.replace(ENGINE, determinism=determinism)
+    scene = build_scene(hand, object_spec(obj, CFG), CFG)
+    worlds = WarpWorlds(scene, 2, CFG, ecfg, *buffer_sizes(scene, ecfg))
+    want = {"all": mjw.DeterminismType.ALL, "none": mjw.DeterminismType.NONE}[determinism]
+    assert worlds.m.opt.deterministic == int(want)
+    assert int(WarpWorlds(scene, 2, CFG, ENGINE, *buffer_sizes(scene, ENGINE)).m.opt.deterministic) == int(
+        mjw.DeterminismType.CONTACTS)
+    g = GRASPS[:4]
+    cpu = run_mujoco_test(hand, obj, g, CFG)
+    gpu = run_mujoco_warp_test(hand, obj, g, CFG, ecfg)
+    assert [(r.reason, r.success, r.strict_success) for r in gpu] == [(r.reason, r.success, r.strict_success) for r in cpu]

@@ -125,7 +125,7 @@ def _compile_nets(nets: torch.nn.Module) -> None:
 @torch.no_grad()
 def bench_inference(batches: list[int], steps: int, device: torch.device, repeats: int = 3,
                     backbone: str = "uvit", compile: bool = False, sizes: NetSizes = NetSizes(),
-                    graphs: bool = False) -> dict:
+                    graphs: bool = False, fine_steps: int = 0) -> dict:
     from g2g import registry
     from g2g.config import make_component_config
 
@@ -135,9 +135,10 @@ def bench_inference(batches: list[int], steps: int, device: torch.device, repeat
         _compile_nets(nets)
     scfg = make_component_config("sampler", "euler_maruyama")
     scfg.steps = steps
+    scfg.fine_steps = fine_steps  # the two-rate grid: `steps` to 1 - fine_span, then this many (0: uniform)
     sampler = registry.build("sampler", scfg)
     out = {"backbone": backbone, "compiled": compile, "cuda_graphs": graphs, "params_per_net": sum(p.numel() for p in nets.parameters()) // 2,
-           "steps": steps, "rows": []}
+           "steps": steps, "fine_steps": fine_steps, "rows": []}
     for B in batches:
         cond = condition(B, device, sizes)
         z0 = torch.randn(B, sizes.latent, device=device)
@@ -253,6 +254,8 @@ def inference(argv: list[str] | None = None) -> dict:
     ap.add_argument("--compile", action="store_true", help="also time torch.compile'd nets")
     ap.add_argument("--graphs", action="store_true",
                     help="also time the whole sampler loop as one CUDA graph (g2g.bridge.graphs; CUDA only)")
+    ap.add_argument("--fine-steps", type=int, default=0,
+                    help="bridge.sampler.fine_steps: the two-rate grid, --steps to t = 1 - fine_span, then this many (0: uniform)")
     add_size_args(ap)
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = leave)")
     args = ap.parse_args(argv)
@@ -262,7 +265,7 @@ def inference(argv: list[str] | None = None) -> dict:
     device = _device()
     if args.graphs and device.type != "cuda":
         raise SystemExit("g2g bench inference: --graphs needs a CUDA GPU (this machine has none)")
-    runs = [bench_inference(args.batches, s, device, args.repeats, b, c, sizes, gr)
+    runs = [bench_inference(args.batches, s, device, args.repeats, b, c, sizes, gr, args.fine_steps)
             for b in args.backbones for c in ((False, True) if args.compile else (False,))
             for gr in ((False, True) if args.graphs else (False,)) for s in args.steps]
     return {"device": str(device), "preset": args.preset, "runs": runs}

@@ -115,12 +115,19 @@ class MujocoWarpConfig:
     cuda_graph: bool = relevant(True, speed=True)
     """Replay one control step (damping + substeps) as a captured CUDA graph (CUDA devices; ignored on the CPU)."""
 
-    deterministic: bool = True
-    """MuJoCo Warp's deterministic mode (sorted contacts, canonical constraint rows, ordered atomics): a record then depends only on its grasp, as on the CPU; False is faster and lets float32 contact order vary run to run."""
+    determinism: Literal["all", "contacts", "none"] = relevant("contacts")
+    """MuJoCo Warp's determinism (opt.deterministic): "all" sorts contacts, orders constraint rows canonically and makes
+    float atomics order-invariant, so a record depends only on its grasp, bit for bit, as on the CPU; "contacts" sorts
+    contacts alone (sums of float atomics may round differently run to run); "none" neither. On an H200 at 16384 worlds
+    (allegro, box_000) one physics step took 17.5 ms with "all", 4.9 with "contacts", 4.8 with "none": the ordered
+    atomics are the cost. With "contacts" the stored test grasps agree with CPU MuJoCo on 99.6-99.9 % of paper verdicts
+    (docs/PERFORMANCE.md, P3)."""
 
     def __post_init__(self) -> None:
         check_ranges(self, worlds=">=1", contacts_per_pair=">=1", parts_per_geom=">=1", rows_per_contact=">=1",
                      grow_on_overflow=">=0")
+        if self.determinism not in ("all", "contacts", "none"):
+            raise ValueError(f"'determinism' must be \"all\", \"contacts\" or \"none\", got {self.determinism!r}")
         if self.prepare_device != "auto":
             import torch
 

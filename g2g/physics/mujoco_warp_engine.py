@@ -87,6 +87,9 @@ def _kernels() -> Any:
     return damp_push, gather, clear_bits
 
 
+_DETERMINISM = {"all": lambda D: D.ALL, "contacts": lambda D: D.CONTACTS, "none": lambda D: D.NONE}
+"""MujocoWarpConfig.determinism -> MuJoCo Warp's DeterminismType (looked up on use: importing this needs no Warp)."""
+
 _STATE = ("qpos", "qvel", "act", "qacc_warmstart", "ctrl")
 """What mj_setState(mjSTATE_INTEGRATION) restores and the protocol uses (no mocap, plugins or equality toggles)."""
 
@@ -95,7 +98,8 @@ class WarpWorlds:
     """Worlds on MuJoCo Warp: one Model, one Data of ``nworld`` worlds, stepped by one launch per kernel."""
 
     def __init__(self, scene: HandFrameScene, nworld: int, cfg: PhysicsTestConfig, ecfg: MujocoWarpConfig,
-                 nconmax: int, njmax: int):
+                 nconmax: int, njmax: int, opt: dict[str, Any] | None = None):
+        """``opt``: MuJoCo Warp Option fields to set after put_model (benchmarks: bench/bench_warp.py --set opt.KEY=V)."""
         import mujoco
         import mujoco_warp as mjw
         import warp as wp
@@ -107,7 +111,9 @@ class WarpWorlds:
         mjm = mujoco.MjModel.from_xml_string(scene.xml)
         with wp.ScopedDevice(self.device):
             self.m = mjw.put_model(mjm)
-            self.m.opt.deterministic = int(mjw.DeterminismType.ALL if ecfg.deterministic else mjw.DeterminismType.NONE)
+            self.m.opt.deterministic = int(_DETERMINISM[ecfg.determinism](mjw.DeterminismType))
+            for key, value in (opt or {}).items():
+                _set_option(self.m.opt, key, value)
             self.d = mjw.make_data(mjm, nworld=nworld, nconmax=nconmax, njmax=njmax)
             self.push = wp.zeros((nworld, 3), dtype=float)
         self._lin = float(cfg.object_linear_damping * scene.mass)
@@ -194,13 +200,29 @@ class WarpWorlds:
         return f"MuJoCo Warp buffers overflowed: {what} (nconmax {self.nconmax}, njmax {self.njmax} per world)"
 
 
-def warp_opener(cfg: PhysicsTestConfig, ecfg: MujocoWarpConfig) -> tuple[Any, Any]:
-    """(open_worlds, on_overflow) for mujoco_batch: WarpWorlds sized by buffer_sizes, doubled per overflow."""
+def _set_option(opt: Any, key: str, value: Any) -> None:
+    """opt.KEY = value on a MuJoCo Warp Option: per-world arrays (tolerances) filled, ints and bools cast."""
+    if not hasattr(opt, key):
+        raise ValueError(f"MuJoCo Warp's Option has no field {key!r}")
+    cur = getattr(opt, key)
+    if hasattr(cur, "fill_"):
+        cur.fill_(float(value))
+    elif isinstance(cur, bool):
+        setattr(opt, key, bool(int(value)))
+    elif isinstance(cur, int):  # ints and IntEnums (broadphase)
+        setattr(opt, key, type(cur)(int(value)))
+    else:
+        setattr(opt, key, value)
+
+
+def warp_opener(cfg: PhysicsTestConfig, ecfg: MujocoWarpConfig, opt: dict[str, Any] | None = None) -> tuple[Any, Any]:
+    """(open_worlds, on_overflow) for mujoco_batch: WarpWorlds sized by buffer_sizes, doubled per overflow; ``opt``
+    as WarpWorlds'."""
     scale = [1]
 
     def open_worlds(scene: HandFrameScene, nworld: int) -> WarpWorlds:
         nconmax, njmax = buffer_sizes(scene, ecfg, scale[0])
-        return WarpWorlds(scene, nworld, cfg, ecfg, nconmax, njmax)
+        return WarpWorlds(scene, nworld, cfg, ecfg, nconmax, njmax, opt)
 
     def on_overflow(err: BufferOverflow, attempt: int) -> Any:
         if attempt > ecfg.grow_on_overflow:

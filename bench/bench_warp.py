@@ -27,7 +27,8 @@ pushes; verdict agreement (paper and strict) of the GPU against the CPU pool on 
 on ``--prepare-device``, and how far the device's Prepared fields are from the CPU's.
 ``stored``: the stored grasps of a data root (``--data``; its ``--split`` objects, every row, valid or not): per hand,
 the CPU pool judges all of them at once (its rate over the whole set), and the GPU judge each object's grasps
-tiled to each ``--worlds`` W (its rate over the set: all grasps over all time, many-part objects included), with
+tiled to each ``--worlds`` W after an untimed 64-world run that compiles or loads the scene's kernels (its rate
+over the set: all grasps over all simulation time, many-part objects included), with
 paper and strict verdict agreement on the stored grasps themselves.
 ``ladder``: the stored grasps judged by the GPU engine at each ``--substeps`` and the verdict flips between each
 level and the next finer (the converged protocol: the coarsest level within ``--max-flips`` per 100 grasps).
@@ -616,6 +617,10 @@ def _stored(args, cfg: PhysicsTestConfig, prep_dev: str, det: str, workers: int)
                 prep = prepare(hand, obj, g, cfg, device=prep_dev)
             t_prep += per * len(g)
             t_obj, sim = time.perf_counter(), {}
+            # untimed 64-world run first: a scene's first batch compiles (or loads) its kernels, which is no rate
+            gpu_judge(hand, obj, prep, 64, cfg, MujocoWarpConfig(**{**EKW, "worlds": 64, "device": args.device,
+                                                                    "determinism": det}))
+            warm_s = time.perf_counter() - t_obj
             for W in args.worlds:
                 recs, tm = gpu_judge(hand, obj, prep, max(W, len(g)), cfg,
                                      MujocoWarpConfig(**{**EKW, "worlds": max(W, len(g)), "device": args.device, "determinism": det}))
@@ -624,7 +629,8 @@ def _stored(args, cfg: PhysicsTestConfig, prep_dev: str, det: str, workers: int)
                 sim[W] = max(W, len(g)) / tm["total_sim_s"]
             gpu += recs[:len(g)]
             rows.append(dict(object=oid, **_agreement(cpu[len(gpu) - len(g):len(gpu)], recs[:len(g)]),
-                             sim_grasps_per_s=sim, wall_s=time.perf_counter() - t_obj))  # wall: compiles included
+                             sim_grasps_per_s=sim, warm_s=warm_s,
+                             wall_s=time.perf_counter() - t_obj))  # wall: compiles included
             print(h, json.dumps(rows[-1]), flush=True)
             if args.out:  # after every object: a call stopped at its time limit (kernel compiles) keeps what it did
                 args.out.parent.mkdir(parents=True, exist_ok=True)

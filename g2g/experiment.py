@@ -59,11 +59,15 @@ class GuidanceConfig:
     w_fc: float = relevant(0.0, neutral=0.0)
     """Weight of synthesis' force-closure term (the squared net wrench of unit normals at those contacts) in the
     guided energy; 0 = contact and penetration only (synthesis itself uses [data] w_fc = 1)."""
+    candidates: int = relevant(1, neutral=1)
+    """Best-of-K selection (g2g.method.select): draw this many candidates for every requested sample and keep the one
+    whose grasp has the lowest contact energy (this table's, with the [data] weights); 1 = off. Any method; with or
+    without guided steps."""
 
     def __post_init__(self) -> None:
         from g2g.config import check_ranges
 
-        check_ranges(self, steps=">=0", scale=">=0", num_contacts=">=1", w_fc=">=0")
+        check_ranges(self, steps=">=0", scale=">=0", num_contacts=">=1", w_fc=">=0", candidates=">=1")
 
 
 @dataclass
@@ -169,7 +173,7 @@ class ExperimentConfig:
     """Evaluation: test split, source grasps and samples per object, metrics, the oracle."""
     refine: RefineConfig = relevant(default_factory=RefineConfig, irrelevant_when={"refine.steps": 0})
     """Test-time refinement of the translated grasps on the object (off by default; beyond the paper)."""
-    guidance: GuidanceConfig = relevant(default_factory=GuidanceConfig, irrelevant_when={"guidance.steps": 0})
+    guidance: GuidanceConfig = relevant(default_factory=GuidanceConfig, irrelevant_when={"guidance.steps": 0, "guidance.candidates": 1})
     """Physics-guided sampling: the bridge's last sampler steps follow the object-contact energy (off by default;
     beyond the paper)."""
 

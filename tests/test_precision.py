@@ -288,3 +288,41 @@ def test_translate_guidance_steps_on_a_pretrained_pair(tmp_path):
     assert not torch.equal(outs[0], outs[10]) and e[10] < e[0], e
     with pytest.raises(TranslateError, match="--guidance-steps must be >= 0"):
         translate_command(None, path, tmp_path / "bad.npz", pretrained=("human", "allegro"), guidance_steps=-1)
+
+
+def test_best_of_k_keeps_each_samples_lowest_energy_candidate_and_its_trajectory(hand, scene):
+    """select_candidates on (B, n * k) grasps: for every (grasp, sample) the candidate of lowest contact energy,
+    each energy computed here one grasp at a time; the trajectory follows the choice; a NaN grasp is never chosen
+    over a finite one; k = 1 changes nothing."""
+    from g2g.data.config import SynthConfig
+    from g2g.experiment import GuidanceConfig
+    from g2g.method.object_energy import ContactEnergy
+    from g2g.method.select import select_candidates
+    from g2g.translator import TranslationResult
+
+    obj, g4 = scene
+    synth, gcfg = SynthConfig(), GuidanceConfig()
+    B, n, k = 2, 2, 3
+    P = g4.shape[-1]
+    gen = torch.Generator().manual_seed(3)
+    cand = g4[torch.randint(0, 4, (B * n * k,), generator=gen)].clone()
+    cand[:, :3] += 0.01 * torch.randn(B * n * k, 3, generator=gen)  # other distances to the box
+    cand[1, 0] = float("nan")
+    g = cand.reshape(B, n * k, P)
+    traj = torch.arange(B * n * k, dtype=torch.float32)[:, None, None].expand(-1, 5, P).reshape(B, n * k, 5, P)
+    res = select_candidates(TranslationResult(g=g, seconds=1.0, trajectory=traj), k, hand, obj, gcfg, synth)
+    energy = ContactEnergy(hand, synth, synth.w_pen, synth.w_dis, gcfg.num_contacts)
+    with torch.no_grad():
+        e = torch.stack([energy.terms(obj, c[None])["total"][0] for c in cand]).reshape(B, n, k)
+    e = torch.where(torch.isfinite(e), e, torch.full_like(e, float("inf")))
+    assert res.g.shape == (B, n, P) and res.trajectory.shape == (B, n, 5, P) and res.seconds >= 1.0
+    for b in range(B):
+        for s in range(n):
+            j = int(e[b, s].argmin())
+            assert torch.equal(res.g[b, s], g[b, s * k + j])
+            assert float(res.trajectory[b, s, 0, 0]) == (b * n + s) * k + j  # the chosen candidate's own trajectory
+    assert torch.isfinite(res.g).all()  # the NaN candidate lost
+    one = select_candidates(TranslationResult(g=g, seconds=0.0), 1, hand, obj, gcfg, synth)
+    assert torch.equal(one.g.nan_to_num(7.0), g.nan_to_num(7.0))  # the NaN candidate included
+    with pytest.raises(ValueError, match="multiple"):
+        select_candidates(TranslationResult(g=g, seconds=0.0), 4, hand, obj, gcfg, synth)

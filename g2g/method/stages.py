@@ -19,6 +19,7 @@ from g2g.data.observe import observe
 from g2g.eval.evaluate import ObjectTranslations, evaluation_objects, select_source_grasps, write_translations
 from g2g.method.refine import refine_translation
 from g2g.method.runs import build_hand, read_summary, train_latent_stage, train_objects, train_vae
+from g2g.method.select import select_candidates
 from g2g.objects import load_object_set
 from g2g.runtime import resolve_device
 from g2g.stage_keys import STAGES
@@ -117,8 +118,12 @@ def translate_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, di
         g = torch.as_tensor(g_src)
         obs = observe(tr.source_hand, objects.get(oid), g, cfg.loader.observation, seed=ecfg.seed)
         gen = torch.Generator().manual_seed(ecfg.seed)
-        res = tr.translate(TranslationQuery(oid, objects.get(oid), obs, g), num_samples=ecfg.samples_per_grasp,
+        k = cfg.guidance.candidates  # beyond the paper: best of k draws by contact energy (g2g.method.select)
+        res = tr.translate(TranslationQuery(oid, objects.get(oid), obs, g), num_samples=ecfg.samples_per_grasp * k,
                            generator=gen, trajectory=cfg.method in ("bridge", "diffusion"))
+        if k > 1:
+            res = select_candidates(res, k, tr.target_hand, objects.get(oid), cfg.guidance, cfg.data,
+                                    getattr(tr, "device", "cpu"))
         if cfg.refine.steps > 0:  # beyond the paper: the grasps tightened on the object (its time counts too)
             res = refine_translation(res, tr.target_hand, objects.get(oid), cfg.refine, cfg.data,
                                      getattr(tr, "device", "cpu"))

@@ -235,6 +235,9 @@ def from_dict(cls: type[T], data: dict[str, Any], source: str = "<dict>", sectio
     moved = getattr(cls, "MOVED_KEYS", None)
     if moved:
         data = _move_keys(data, moved, source, section)
+    renamed = getattr(cls, "RENAMED_KEYS", None)
+    if renamed:
+        data = _rename_keys(data, renamed, source, section)
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     kwargs: dict[str, Any] = {}
@@ -271,6 +274,23 @@ def _move_keys(data: dict[str, Any], moved: dict[str, tuple[str, str]], source: 
             raise ConfigError(f"expected a table at {_where(source, f'{section}.{table}' if section else table)}, "
                               f"got {type(sub).__name__}")
         data[table] = {**sub, key: data.pop(old)}
+    return data
+
+
+def _rename_keys(data: dict[str, Any], renamed: dict[str, tuple[str, Any]], source: str, section: str) -> dict[str, Any]:
+    """A table with keys that were renamed (``cls.RENAMED_KEYS``: old key -> (new key, old value -> new value), the
+    function raising ValueError on a bad old value) given their new names, so that files written before the rename
+    still load. Given both, the old key wins, as in :func:`_move_keys`."""
+    if not any(k in data for k in renamed):
+        return data
+    data = dict(data)
+    for old, (new, convert) in renamed.items():
+        if old in data:
+            value = data.pop(old)
+            try:
+                data[new] = convert(value)
+            except ValueError as err:
+                raise ConfigError(f"bad value {value!r} for {old!r} in {_where(source, section)} (now {new!r}): {err}") from None
     return data
 
 

@@ -176,3 +176,19 @@ def test_warp_determinism_is_one_line_errors_from_toml(tmp_path):
     ok = subprocess.run([sys.executable, "-m", "g2g", "config", "--set", "physics.mujoco_warp.determinism=all"],
                         capture_output=True, text=True)
     assert ok.returncode == 0 and 'determinism = "all"' in ok.stdout
+
+
+@pytest.mark.parametrize("old, new", [("true", "all"), ("false", "none")])
+def test_files_from_before_the_rename_load_with_what_deterministic_meant(tmp_path, old, new):
+    """Stage configs and data roots written before 2026-12-25 hold [physics.mujoco_warp] deterministic = true (then
+    MuJoCo Warp's DeterminismType.ALL); they load as determinism = "all" (false: "none"); a non-bool is one line."""
+    from g2g.config import ConfigError, load_config
+    from g2g.experiment import ExperimentConfig
+
+    f = tmp_path / "old.toml"
+    f.write_text(f"[physics.mujoco_warp]\ndeterministic = {old}\nworlds = 64\n")
+    cfg = load_config(ExperimentConfig, f, [])
+    assert (cfg.physics.mujoco_warp.determinism, cfg.physics.mujoco_warp.worlds) == (new, 64)
+    f.write_text("[physics.mujoco_warp]\ndeterministic = 3\n")
+    with pytest.raises(ConfigError, match="'deterministic' in .*old.toml.*expected true or false"):
+        load_config(ExperimentConfig, f, [])

@@ -84,6 +84,13 @@ class MujocoEngineConfig:
             raise ValueError(f"'solimp' must be (dmin, dmax, width) with 0 < dmin <= dmax < 1 and width > 0, got {self.solimp!r}")
 
 
+def _old_deterministic(value: object) -> str:
+    """The determinism that ``deterministic = true / false`` (before 2026-12-25) meant: "all" / "none"."""
+    if not isinstance(value, bool):
+        raise ValueError("expected true or false")
+    return "all" if value else "none"
+
+
 @dataclass
 class MujocoWarpConfig:
     """MuJoCo Warp judge settings ([physics.mujoco_warp]); the protocol itself is [physics]'s."""
@@ -122,6 +129,10 @@ class MujocoWarpConfig:
     (allegro, box_000) one physics step took 17.5 ms with "all", 4.9 with "contacts", 4.8 with "none": the ordered
     atomics are the cost. With "contacts" the stored test grasps agree with CPU MuJoCo on 99.6-99.9 % of paper verdicts
     (docs/PERFORMANCE.md, P3)."""
+
+    #: Keys renamed since files were written (stage configs and data roots before 2026-12-25 hold
+    #: ``deterministic = true``): old key -> (new key, old value -> new value).
+    RENAMED_KEYS = {"deterministic": ("determinism", _old_deterministic)}
 
     def __post_init__(self) -> None:
         check_ranges(self, worlds=">=1", contacts_per_pair=">=1", parts_per_geom=">=1", rows_per_contact=">=1",

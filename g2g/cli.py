@@ -280,7 +280,7 @@ def cmd_translate(args: argparse.Namespace) -> int:
                                  physics=args.physics, device=args.device, seed=args.seed, rerun=args.rerun,
                                  pretrained=(args.source, args.target) if args.pretrained else None,
                                  pretrained_dir=args.pretrained_dir, refine_steps=args.refine_steps,
-                                 guidance_steps=args.guidance_steps)
+                                 guidance_steps=args.guidance_steps, candidates=args.candidates)
     except (TranslateError, RunError, PretrainedError) as err:
         raise CLIError(str(err)) from None
 
@@ -608,6 +608,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--guidance-steps", type=int, default=0, metavar="K",
                    help="physics-guided sampling (beyond the paper): the last K sampler steps follow the penetration "
                         "and contact-distance energy through the decoder (needs the object; default 0 = off)")
+    p.add_argument("--candidates", type=int, default=1, metavar="K",
+                   help="best of K (beyond the paper): draw K candidates per sample and keep the one of lowest "
+                        "contact energy (needs the object; default 1 = off)")
     p.add_argument("--refine-steps", type=int, default=0, metavar="N",
                    help="tighten each translated grasp on the object with N gradient steps (beyond the paper; "
                         "needs object_id in the file; default 0: off)")

@@ -290,6 +290,46 @@ def test_translate_guidance_steps_on_a_pretrained_pair(tmp_path):
         translate_command(None, path, tmp_path / "bad.npz", pretrained=("human", "allegro"), guidance_steps=-1)
 
 
+def test_translate_candidates_keeps_the_lowest_energy_of_the_same_draws(tmp_path):
+    """`g2g translate --pretrained --candidates 4` on the shipped H->A pair: each grasp is the lowest-energy one of
+    the 4 that `--samples 4` draws with the same seed (energies computed here); bad values are one line."""
+    import json
+
+    import numpy as np
+
+    from g2g.data.observe import observe
+    from g2g.method import pretrained as pt
+    from g2g.method.cli import TranslateError, translate_command
+    from g2g.method.object_energy import ContactEnergy
+    from g2g.objects import load_object_set, object_set_from_table
+
+    if ("human", "allegro") not in pt.available_pairs():
+        pytest.skip("no committed human -> allegro package")
+    cfg = pt.pretrained_config("human", "allegro")
+    probe = np.load(pt.package_dir() / pt.resolve("human", "allegro")["probe"])
+    table = json.loads(str(probe["object_set"]))
+    objects = load_object_set(object_set_from_table(table))
+    oid = str(probe["object_id"][0])
+    g = torch.as_tensor(probe["g"][probe["object_id"] == oid])
+    obs = observe(H.load_hand("human"), objects.get(oid), g, cfg.loader.observation, seed=0)
+    path = tmp_path / "obs.npz"
+    np.savez(path, hand_points=obs.hand_points.numpy(), object_points=obs.object_points.numpy(),
+             source_hand=np.array("human"), object_id=np.array(oid), object_set=np.array(json.dumps(table)))
+    assert translate_command(None, path, tmp_path / "all.npz", pretrained=("human", "allegro"), samples=4, device="cpu") == 0
+    assert translate_command(None, path, tmp_path / "best.npz", pretrained=("human", "allegro"), candidates=4,
+                             device="cpu") == 0
+    drawn = torch.as_tensor(np.load(tmp_path / "all.npz")["g"])  # (B, 4, P)
+    best = torch.as_tensor(np.load(tmp_path / "best.npz")["g"])  # (B, 1, P)
+    energy = ContactEnergy(H.load_hand("allegro"), cfg.data, cfg.data.w_pen, cfg.data.w_dis, cfg.guidance.num_contacts)
+    with torch.no_grad():
+        e = energy.terms(objects.get(oid), drawn.reshape(-1, drawn.shape[-1]))["total"].reshape(len(g), 4)
+    assert best.shape == (len(g), 1, drawn.shape[-1])
+    assert torch.allclose(best[:, 0], drawn[torch.arange(len(g)), e.argmin(1)], atol=1e-6)
+    assert len(set(e.argmin(1).tolist())) > 1 or len(g) < 3  # not always the first draw
+    with pytest.raises(TranslateError, match="--candidates must be >= 1"):
+        translate_command(None, path, tmp_path / "bad.npz", pretrained=("human", "allegro"), candidates=0)
+
+
 def test_best_of_k_keeps_each_samples_lowest_energy_candidate_and_its_trajectory(hand, scene):
     """select_candidates on (B, n * k) grasps: for every (grasp, sample) the candidate of lowest contact energy,
     each energy computed here one grasp at a time; the trajectory follows the choice; a NaN grasp is never chosen

@@ -40,6 +40,7 @@ from g2g.hands import load_hand
 from g2g.method import runs
 from g2g.method.pretrained import load_pretrained, pretrained_config
 from g2g.method.refine import refine_translation
+from g2g.method.select import select_candidates
 from g2g.method.runs import read_run_config
 from g2g.method.translators import BridgeTranslator
 from g2g.objects import ObjectSetError, load_object_set, object_set_from_table, object_set_table
@@ -152,7 +153,8 @@ def read_observation(path: str | Path, cfg: ExperimentConfig, source_hand: str) 
 def translate_command(run: str | Path | None, obs_path: str | Path, out: str | Path, samples: int = 1,
                       steps: int | None = None, physics: bool = False, device: str = "auto", seed: int = 0,
                       rerun: str | Path | None = None, pretrained: tuple[str | None, str] | None = None,
-                      pretrained_dir: str | Path | None = None, refine_steps: int = 0, guidance_steps: int = 0) -> int:
+                      pretrained_dir: str | Path | None = None, refine_steps: int = 0, guidance_steps: int = 0,
+                      candidates: int = 1) -> int:
     """Translate the grasps of an observation file; write (B, K, 9 + dof) target grasps and, optionally, physics.
 
     The model is a trained run folder (``run``) or a pretrained pair ``(source or None, target)`` (source
@@ -166,6 +168,8 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         raise TranslateError(f"--refine-steps must be >= 0, got {refine_steps}")
     if guidance_steps < 0:
         raise TranslateError(f"--guidance-steps must be >= 0, got {guidance_steps}")
+    if candidates < 1:
+        raise TranslateError(f"--candidates must be >= 1, got {candidates}")
     if (run is None) == (pretrained is None):
         raise TranslateError("give either --run RUN or --pretrained --target HAND")
     dev = resolve_device(device)
@@ -183,15 +187,16 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         obs = read_observation(obs_path, cfg, src_name)
         translator = load_translator(stage, dev, steps=steps)
     B = obs["hand_points"].shape[0]
-    if B * samples > MAX_GRASPS:
-        raise TranslateError(f"--samples {samples}: {B} observed grasps x {samples} = {B * samples} target grasps, "
-                             f"more than {MAX_GRASPS} in one call; split the observation or ask for fewer samples")
+    if B * samples * candidates > MAX_GRASPS:
+        raise TranslateError(f"--samples {samples} --candidates {candidates}: {B} observed grasps x {samples * candidates} "
+                             f"= {B * samples * candidates} drawn grasps, more than {MAX_GRASPS} in one call; split the "
+                             "observation or ask for fewer")
     objp = obs["object_points"].expand(B, -1, -1) if obs["object_points"].shape[0] == 1 else obs["object_points"]
     ocfg = cfg.loader.observation
     anchors, counts = contact_anchors(objp, obs["hand_points"], ocfg.anchor_threshold, ocfg.num_anchors)
     observation = Observation(obs["hand_points"], obs["object_points"], anchors, counts)
     objects, obj = _observed_object(obs, cfg, obs_path, needed=physics or bool(rerun) or bool(refine_steps)
-                                    or bool(guidance_steps))
+                                    or bool(guidance_steps) or candidates > 1)
     if guidance_steps:  # beyond the paper: physics-guided sampling (g2g.method.guidance)
         if obj is None:
             raise TranslateError(f"--guidance-steps needs an object_id of the run's object set (or of the file's "
@@ -200,6 +205,8 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         if not isinstance(translator, BridgeTranslator):
             raise TranslateError("--guidance-steps guides a bridge's sampler; this run is not a bridge")
         translator.configure_guidance(dataclasses.replace(cfg.guidance, steps=guidance_steps), cfg.data)
+    if candidates > 1 and obj is None:
+        raise TranslateError(f"--candidates needs an object_id of the run's object set (or of the file's object_set) in {obs_path}")
     if refine_steps and obj is None:
         raise TranslateError(f"--refine-steps needs an object_id of the run's object set (or of the file's object_set) in {obs_path}")
     if physics and obj is None:
@@ -211,7 +218,9 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
     if dev.type == "cpu" and B * samples <= SMALL_CPU_BATCH and "OMP_NUM_THREADS" not in os.environ:
         torch.set_num_threads(1)
     gen = torch.Generator(device=dev).manual_seed(seed)
-    result = translator.translate(query, num_samples=samples, generator=gen, trajectory=bool(rerun))
+    result = translator.translate(query, num_samples=samples * candidates, generator=gen, trajectory=bool(rerun))
+    if candidates > 1:  # beyond the paper: best of K by contact energy (g2g.method.select); its time counts
+        result = select_candidates(result, candidates, translator.target_hand, obj, cfg.guidance, cfg.data, dev)
     if refine_steps:  # beyond the paper: tighten each grasp on the object (g2g.method.refine); its time counts
         result = refine_translation(result, translator.target_hand, obj,
                                     dataclasses.replace(cfg.refine, steps=refine_steps), cfg.data, dev)

@@ -193,6 +193,16 @@ def apply_settings(items: list[str], cfg: PhysicsTestConfig, ecfg_kw: dict) -> t
     return cfg, ekw, opt
 
 
+def _flat_trace(trace: dict, depth: int, prefix: str = "") -> dict[str, float]:
+    """MuJoCo Warp's event trace ({name: (times, sub-trace)}) as {"a.b.c": seconds summed}, ``depth`` levels deep."""
+    out = {}
+    for k, (times, sub) in trace.items():
+        out[prefix + k] = float(sum(times))
+        if depth > 1:
+            out.update(_flat_trace(sub, depth - 1, prefix + k + "."))
+    return out
+
+
 def _profile(args, cfg: PhysicsTestConfig, prep_dev: str, det: str) -> None:
     """The ``profile`` mode (see the module docstring)."""
     import warp as wp
@@ -246,14 +256,6 @@ def _profile(args, cfg: PhysicsTestConfig, prep_dev: str, det: str) -> None:
                         wp.synchronize()
                         trace = tracer.trace()
 
-                def flat(tr, prefix="", depth=0):
-                    out = {}
-                    for k, (times, sub) in tr.items():
-                        out[prefix + k] = float(sum(times))
-                        if depth < args.trace_depth - 1:
-                            out.update(flat(sub, prefix + k + ".", depth + 1))
-                    return out
-
                 res = dict(hand=h, object=oid, worlds=W, variant=variant, settings=args.set + items,
                            ms_per_physics_step=1e3 * dt / phys, world_steps_per_s=W * phys / dt,
                            grasps_per_s_at_1120_steps=W * phys / dt / 1120, open_s=open_s,
@@ -263,7 +265,7 @@ def _profile(args, cfg: PhysicsTestConfig, prep_dev: str, det: str) -> None:
                            nefc=dict(mean=float(nefc.mean()), max=int(nefc.max())),
                            solver_niter=dict(mean=float(niter.mean()), p50=float(np.median(niter)),
                                              p99=float(np.percentile(niter, 99)), max=int(niter.max())),
-                           overflow=worlds.overflow(), trace_ms=flat(trace))
+                           overflow=worlds.overflow(), trace_ms=_flat_trace(trace, args.trace_depth))
                 results.append(res)
                 leaves = {k: v for k, v in res["trace_ms"].items() if not any(o.startswith(k + ".") for o in res["trace_ms"])}
                 top = sorted(((v, k) for k, v in leaves.items()), reverse=True)[:8]

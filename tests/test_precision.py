@@ -252,17 +252,15 @@ def test_all_three_options_train_and_translate_end_to_end(tmp_path):
     assert bool(tr.target_hand.joints_within_limits(flat).all())
 
 
-def test_translate_guidance_steps_on_a_pretrained_pair(tmp_path):
-    """`g2g translate --pretrained --guidance-steps K` guides the shipped bridge (no retraining): same seed, other
-    grasps than unguided, lower mean contact energy; a bad value is one line."""
+def _pretrained_probe_observation(tmp_path):
+    """(config, object set, object id, source grasps, observation file) of the shipped H->A pair's first probe
+    object, the file as `g2g data observe` writes it; a skip without the package."""
     import json
 
     import numpy as np
 
     from g2g.data.observe import observe
     from g2g.method import pretrained as pt
-    from g2g.method.cli import TranslateError, translate_command
-    from g2g.method.object_energy import ContactEnergy
     from g2g.objects import load_object_set, object_set_from_table
 
     if ("human", "allegro") not in pt.available_pairs():
@@ -277,6 +275,18 @@ def test_translate_guidance_steps_on_a_pretrained_pair(tmp_path):
     path = tmp_path / "obs.npz"
     np.savez(path, hand_points=obs.hand_points.numpy(), object_points=obs.object_points.numpy(),
              source_hand=np.array("human"), object_id=np.array(oid), object_set=np.array(json.dumps(table)))
+    return cfg, objects, oid, g, path
+
+
+def test_translate_guidance_steps_on_a_pretrained_pair(tmp_path):
+    """`g2g translate --pretrained --guidance-steps K` guides the shipped bridge (no retraining): same seed, other
+    grasps than unguided, lower mean contact energy; a bad value is one line."""
+    import numpy as np
+
+    from g2g.method.cli import TranslateError, translate_command
+    from g2g.method.object_energy import ContactEnergy
+
+    cfg, objects, oid, g, path = _pretrained_probe_observation(tmp_path)
     outs = {}
     for k in (0, 10):
         assert translate_command(None, path, tmp_path / f"out{k}.npz", pretrained=("human", "allegro"),
@@ -293,28 +303,12 @@ def test_translate_guidance_steps_on_a_pretrained_pair(tmp_path):
 def test_translate_candidates_keeps_the_lowest_energy_of_the_same_draws(tmp_path):
     """`g2g translate --pretrained --candidates 4` on the shipped H->A pair: each grasp is the lowest-energy one of
     the 4 that `--samples 4` draws with the same seed (energies computed here); bad values are one line."""
-    import json
-
     import numpy as np
 
-    from g2g.data.observe import observe
-    from g2g.method import pretrained as pt
     from g2g.method.cli import TranslateError, translate_command
     from g2g.method.object_energy import ContactEnergy
-    from g2g.objects import load_object_set, object_set_from_table
 
-    if ("human", "allegro") not in pt.available_pairs():
-        pytest.skip("no committed human -> allegro package")
-    cfg = pt.pretrained_config("human", "allegro")
-    probe = np.load(pt.package_dir() / pt.resolve("human", "allegro")["probe"])
-    table = json.loads(str(probe["object_set"]))
-    objects = load_object_set(object_set_from_table(table))
-    oid = str(probe["object_id"][0])
-    g = torch.as_tensor(probe["g"][probe["object_id"] == oid])
-    obs = observe(H.load_hand("human"), objects.get(oid), g, cfg.loader.observation, seed=0)
-    path = tmp_path / "obs.npz"
-    np.savez(path, hand_points=obs.hand_points.numpy(), object_points=obs.object_points.numpy(),
-             source_hand=np.array("human"), object_id=np.array(oid), object_set=np.array(json.dumps(table)))
+    cfg, objects, oid, g, path = _pretrained_probe_observation(tmp_path)
     assert translate_command(None, path, tmp_path / "all.npz", pretrained=("human", "allegro"), samples=4, device="cpu") == 0
     assert translate_command(None, path, tmp_path / "best.npz", pretrained=("human", "allegro"), candidates=4,
                              device="cpu") == 0

@@ -115,18 +115,16 @@ def translate_stage(cfg: ExperimentConfig, stage_dir: Path, inputs: dict[str, di
         g_src, rows = select_source_grasps(ecfg, root, tr.source_hand.name, oid)
         if len(g_src) == 0:
             continue
-        g = torch.as_tensor(g_src)
-        obs = observe(tr.source_hand, objects.get(oid), g, cfg.loader.observation, seed=ecfg.seed)
+        g, obj, device = torch.as_tensor(g_src), objects.get(oid), getattr(tr, "device", "cpu")
+        obs = observe(tr.source_hand, obj, g, cfg.loader.observation, seed=ecfg.seed)
         gen = torch.Generator().manual_seed(ecfg.seed)
         k = cfg.guidance.candidates  # beyond the paper: best of k draws by contact energy (g2g.method.select)
-        res = tr.translate(TranslationQuery(oid, objects.get(oid), obs, g), num_samples=ecfg.samples_per_grasp * k,
+        res = tr.translate(TranslationQuery(oid, obj, obs, g), num_samples=ecfg.samples_per_grasp * k,
                            generator=gen, trajectory=cfg.method in ("bridge", "diffusion"))
         if k > 1:
-            res = select_candidates(res, k, tr.target_hand, objects.get(oid), cfg.guidance, cfg.data,
-                                    getattr(tr, "device", "cpu"))
+            res = select_candidates(res, k, tr.target_hand, obj, cfg.guidance, cfg.data, device)
         if cfg.refine.steps > 0:  # beyond the paper: the grasps tightened on the object (its time counts too)
-            res = refine_translation(res, tr.target_hand, objects.get(oid), cfg.refine, cfg.data,
-                                     getattr(tr, "device", "cpu"))
+            res = refine_translation(res, tr.target_hand, obj, cfg.refine, cfg.data, device)
         traj = res.trajectory.numpy() if res.trajectory is not None else None
         times = np.linspace(0.0, 1.0, traj.shape[2]) if traj is not None else None
         write_translations(folder, ObjectTranslations(oid, np.asarray(g_src), res.g.numpy(), res.seconds, rows,

@@ -87,9 +87,6 @@ def _kernels() -> Any:
     return damp_push, gather, clear_bits
 
 
-_DETERMINISM = {"all": lambda D: D.ALL, "contacts": lambda D: D.CONTACTS, "none": lambda D: D.NONE}
-"""MujocoWarpConfig.determinism -> MuJoCo Warp's DeterminismType (looked up on use: importing this needs no Warp)."""
-
 _STATE = ("qpos", "qvel", "act", "qacc_warmstart", "ctrl")
 """What mj_setState(mjSTATE_INTEGRATION) restores and the protocol uses (no mocap, plugins or equality toggles)."""
 
@@ -111,7 +108,7 @@ class WarpWorlds:
         mjm = mujoco.MjModel.from_xml_string(scene.xml)
         with wp.ScopedDevice(self.device):
             self.m = mjw.put_model(mjm)
-            self.m.opt.deterministic = int(_DETERMINISM[ecfg.determinism](mjw.DeterminismType))
+            self.m.opt.deterministic = int(getattr(mjw.DeterminismType, ecfg.determinism.upper()))  # ALL, CONTACTS, NONE
             for key, value in (opt or {}).items():
                 _set_option(self.m.opt, key, value)
             self.d = mjw.make_data(mjm, nworld=nworld, nconmax=nconmax, njmax=njmax)

@@ -336,7 +336,8 @@ def cmd_pretrained_check(args: argparse.Namespace) -> int:
         raise CLIError(f"g2g pretrained check: --physics-workers must be >= 1, got {args.physics_workers}")
     try:
         return check_command(args.source, args.target, args.dir, json_out=args.json, workers=args.physics_workers,
-                             guidance_steps=args.guidance_steps, guidance_scale=args.guidance_scale)
+                             guidance_steps=args.guidance_steps, guidance_scale=args.guidance_scale,
+                             candidates=args.candidates)
     except PretrainedError as err:
         raise CLIError(str(err)) from None
 
@@ -605,12 +606,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=1, help="target grasps per source grasp (default 1)")
     p.add_argument("--steps", type=int, default=None, help="integration steps (default: the run's sampler)")
     p.add_argument("--physics", action="store_true", help="also run the six-push test (needs object_id in the file)")
-    p.add_argument("--guidance-steps", type=int, default=0, metavar="K",
+    p.add_argument("--guidance-steps", type=int, default=None, metavar="K",
                    help="physics-guided sampling (beyond the paper): the last K sampler steps follow the penetration "
-                        "and contact-distance energy through the decoder (needs the object; default 0 = off)")
-    p.add_argument("--candidates", type=int, default=1, metavar="K",
+                        "and contact-distance energy through the decoder (needs the object; default: a pretrained "
+                        "pair's own [guidance] steps, 0 = off for a run)")
+    p.add_argument("--candidates", type=int, default=None, metavar="K",
                    help="best of K (beyond the paper): draw K candidates per sample and keep the one of lowest "
-                        "contact energy (needs the object; default 1 = off)")
+                        "contact energy (needs the object; default: a pretrained pair's own [guidance] candidates, "
+                        "1 = off for a run)")
     p.add_argument("--refine-steps", type=int, default=0, metavar="N",
                    help="tighten each translated grasp on the object with N gradient steps (beyond the paper; "
                         "needs object_id in the file; default 0: off)")
@@ -648,10 +651,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true",
                    help="one JSON object per pair: source, target, grasps, success, strict_success (counts)")
     p.add_argument("--physics-workers", type=int, default=None, help="physics test processes (default: physics.workers)")
-    p.add_argument("--guidance-steps", type=int, default=0, metavar="K",
-                   help="physics-guided sampling (beyond the paper): guide the last K sampler steps (default 0 = off)")
+    p.add_argument("--guidance-steps", type=int, default=None, metavar="K",
+                   help="physics-guided sampling (beyond the paper): guide the last K sampler steps (default: the "
+                        "pair's own [guidance] steps; 0 = off, the paper's sampler)")
     p.add_argument("--guidance-scale", type=float, default=None, metavar="S",
-                   help="with --guidance-steps: guided step length per unit time (default: guidance.scale)")
+                   help="guided step length per unit time (default: the pair's guidance.scale)")
+    p.add_argument("--candidates", type=int, default=None, metavar="K",
+                   help="best of K (beyond the paper): K draws per probe grasp, the lowest contact energy judged "
+                        "(default: the pair's own [guidance] candidates; 1 = off)")
     p.set_defaults(func=cmd_pretrained_check)
 
     p = sub.add_parser("sweep", help="run a sweep file (sweeps/*.toml): shared stages once, resumable")

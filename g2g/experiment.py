@@ -64,10 +64,15 @@ class GuidanceConfig:
     whose grasp has the lowest contact energy (this table's, with the [data] weights); 1 = off. Any method; with or
     without guided steps."""
 
+    select_contacts: int = relevant(0, neutral=0)
+    """Contact candidates in best of K's contact-distance term (those nearest the surface); 0 = num_contacts, the
+    guided steps' count. 8 picked passing grasps more often than 4 on judged candidates (bench/selection_study.py)."""
+
     def __post_init__(self) -> None:
         from g2g.config import check_ranges
 
-        check_ranges(self, steps=">=0", scale=">=0", num_contacts=">=1", w_fc=">=0", candidates=">=1")
+        check_ranges(self, steps=">=0", scale=">=0", num_contacts=">=1", w_fc=">=0", candidates=">=1",
+                     select_contacts=">=0")
 
 
 @dataclass

@@ -63,3 +63,18 @@ def test_contact_energy_and_its_gradient_follow_the_device(scene):
         assert isinstance(es, OnSim) and isinstance(grad_s, OnSim)
         es, grad_s = es.cpu(), grad_s.cpu()
     assert torch.allclose(es, e) and torch.allclose(grad_s, grad)
+
+
+def test_best_of_k_runs_on_the_grasps_device_with_a_cpu_hand(scene):
+    """Best-of-K selection (g2g.method.select) with device = the grasps' device and the translator's CPU hand: the
+    CPU's energies and choice. Before the fix, every `guidance.candidates > 1` translate stage on a GPU failed with
+    "Expected all tensors to be on the same device" (the CPU hand's FK inside the GPU energy context)."""
+    from g2g.experiment import GuidanceConfig
+    from g2g.method.select import candidate_energy
+
+    hand, obj, cfg, g0 = scene
+    want = candidate_energy(hand, obj, g0, GuidanceConfig(), cfg)
+    with SimulatedDevice():
+        got = candidate_energy(hand, obj, g0.to("meta"), GuidanceConfig(), cfg, device="meta")
+    assert not isinstance(got, OnSim) and got.device.type == "cpu"
+    assert torch.allclose(got, want) and hand.device.type == "cpu"

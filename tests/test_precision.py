@@ -290,7 +290,7 @@ def test_translate_guidance_steps_on_a_pretrained_pair(tmp_path):
     outs = {}
     for k in (0, 10):
         assert translate_command(None, path, tmp_path / f"out{k}.npz", pretrained=("human", "allegro"),
-                                 guidance_steps=k, device="cpu") == 0
+                                 guidance_steps=k, candidates=1, device="cpu") == 0
         outs[k] = torch.as_tensor(np.load(tmp_path / f"out{k}.npz")["g"]).reshape(len(g), -1)
     energy = ContactEnergy(H.load_hand("allegro"), cfg.data, cfg.data.w_pen, cfg.data.w_dis, 4)
     with torch.no_grad():
@@ -309,12 +309,14 @@ def test_translate_candidates_keeps_the_lowest_energy_of_the_same_draws(tmp_path
     from g2g.method.object_energy import ContactEnergy
 
     cfg, objects, oid, g, path = _pretrained_probe_observation(tmp_path)
-    assert translate_command(None, path, tmp_path / "all.npz", pretrained=("human", "allegro"), samples=4, device="cpu") == 0
+    assert translate_command(None, path, tmp_path / "all.npz", pretrained=("human", "allegro"), samples=4, candidates=1,
+                             device="cpu") == 0
     assert translate_command(None, path, tmp_path / "best.npz", pretrained=("human", "allegro"), candidates=4,
                              device="cpu") == 0
     drawn = torch.as_tensor(np.load(tmp_path / "all.npz")["g"])  # (B, 4, P)
     best = torch.as_tensor(np.load(tmp_path / "best.npz")["g"])  # (B, 1, P)
-    energy = ContactEnergy(H.load_hand("allegro"), cfg.data, cfg.data.w_pen, cfg.data.w_dis, cfg.guidance.num_contacts)
+    energy = ContactEnergy(H.load_hand("allegro"), cfg.data, cfg.data.w_pen, cfg.data.w_dis,
+                           cfg.guidance.select_contacts or cfg.guidance.num_contacts)  # the pair's selection energy
     with torch.no_grad():
         e = energy.terms(objects.get(oid), drawn.reshape(-1, drawn.shape[-1]))["total"].reshape(len(g), 4)
     assert best.shape == (len(g), 1, drawn.shape[-1])
@@ -360,3 +362,56 @@ def test_best_of_k_keeps_each_samples_lowest_energy_candidate_and_its_trajectory
     assert torch.equal(one.g.nan_to_num(7.0), g.nan_to_num(7.0))  # the NaN candidate included
     with pytest.raises(ValueError, match="multiple"):
         select_candidates(TranslationResult(g=g, seconds=0.0), 4, hand, obj, gcfg, synth)
+
+
+def test_best_of_k_select_contacts_sets_the_contact_count_of_its_energy(hand, scene):
+    """guidance.select_contacts = n: candidate_energy is the contact energy over the n contacts nearest the surface
+    (computed here with ContactEnergy(n)), not over guidance.num_contacts; 0 keeps num_contacts; < 0 is refused."""
+    from g2g.data.config import SynthConfig
+    from g2g.experiment import GuidanceConfig
+    from g2g.method.object_energy import ContactEnergy
+    from g2g.method.select import candidate_energy
+
+    obj, g4 = scene
+    synth = SynthConfig()
+    with torch.no_grad():
+        want = {n: ContactEnergy(hand, synth, synth.w_pen, synth.w_dis, n).terms(obj, g4)["total"] for n in (4, 8)}
+    assert not torch.allclose(want[4], want[8])  # the count matters on these grasps
+    for sel, n in ((0, 4), (8, 8), (4, 4)):
+        got = candidate_energy(hand, obj, g4, GuidanceConfig(num_contacts=4, select_contacts=sel), synth)
+        assert torch.allclose(got, want[n].float()), sel
+    with pytest.raises(ValueError, match="select_contacts"):
+        GuidanceConfig(select_contacts=-1)
+
+
+def test_translate_pretrained_samples_with_the_pairs_own_design(tmp_path, capsys):
+    """A pretrained pair's [guidance] table is its sampling design: `g2g translate --pretrained` without flags gives
+    what the same flags give explicitly, `--guidance-steps 0 --candidates 1` the plain sampler; with no object to
+    guide or select by it says so in one line and samples plainly (not an error: nothing was asked for)."""
+    import json
+
+    import numpy as np
+
+    from g2g.method.cli import translate_command
+
+    cfg, objects, oid, g, path = _pretrained_probe_observation(tmp_path)
+    gd = cfg.guidance
+    assert gd.steps > 0 and gd.candidates > 1  # the shipped pairs sample with guidance and best of K
+    pair = ("human", "allegro")
+    runs = {"default": {}, "explicit": {"guidance_steps": gd.steps, "candidates": gd.candidates},
+            "plain": {"guidance_steps": 0, "candidates": 1}}
+    out = {}
+    for name, kw in runs.items():
+        assert translate_command(None, path, tmp_path / f"{name}.npz", pretrained=pair, device="cpu", **kw) == 0
+        out[name] = np.load(tmp_path / f"{name}.npz")["g"]
+    assert np.array_equal(out["default"], out["explicit"]) and not np.array_equal(out["default"], out["plain"])
+    data = dict(np.load(path))
+    data["object_id"] = np.array("not_in_the_set")
+    np.savez(tmp_path / "unknown.npz", **data)
+    capsys.readouterr()
+    assert translate_command(None, tmp_path / "unknown.npz", tmp_path / "u.npz", pretrained=pair, device="cpu") == 0
+    assert "plain sampler" in capsys.readouterr().out
+    assert translate_command(None, tmp_path / "unknown.npz", tmp_path / "p.npz", pretrained=pair, device="cpu",
+                             guidance_steps=0, candidates=1) == 0
+    assert np.array_equal(np.load(tmp_path / "u.npz")["g"], np.load(tmp_path / "p.npz")["g"])
+    assert json.loads(str(data["object_set"]))  # the file kept its object set: only the id is unknown

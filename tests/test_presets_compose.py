@@ -18,6 +18,9 @@ ROOT = Path(__file__).resolve().parents[1]
 BEFORE = "f001da7ffdb59b0cf35a42f34f3120d11c4f8aba"  # main before the presets used extends
 PAPER = ["human_allegro", "human_shadow", "shadow_allegro"]
 SWEEPS = sorted(p.name for p in (ROOT / "sweeps").glob("*.toml"))
+SAMPLING_CHANGED = {"pretrained.toml"}
+"""Sweeps whose rows have since set [guidance] on purpose (the shipped pairs sample with guidance and best of K,
+issue 30); every other field of their runs must still equal the old file's."""
 
 
 def _before(path: str) -> str:
@@ -65,4 +68,8 @@ def test_every_sweep_run_config_is_unchanged(sweep: str, smoke: bool, tmp_path: 
     assert [r.name for r in kept] == [r.name for r in old.runs]
     assert all(r.overrides[-1].startswith(("refine.steps=", "guidance.steps=")) or smoke for r in twins)
     for a, b in zip(kept, old.runs):
-        assert resolve_run(a, new_path) == resolve_run(b, old_path), a.name
+        got, want = resolve_run(a, new_path), resolve_run(b, old_path)
+        if sweep in SAMPLING_CHANGED:  # a deliberate change since, of the sampling table alone
+            assert got.guidance != want.guidance, f"{sweep}: no longer changed, drop it from SAMPLING_CHANGED"
+            got = dataclasses.replace(got, guidance=want.guidance)
+        assert got == want, a.name

@@ -309,3 +309,48 @@ def test_pretrained_check_translates_and_judges_each_probe(trained, package):
     bad = subprocess.run([sys.executable, "-m", "g2g", "pretrained", "check", "--dir", str(folder), "--guidance-steps",
                           "2", "--guidance-scale", "-1"], capture_output=True, text=True)
     assert bad.returncode == 2 and "scale" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_pretrained_check_best_of_k_judges_the_lowest_energy_draw(trained, package):
+    """`g2g pretrained check --candidates K`: per probe grasp, K draws (seed 0) and the one of lowest contact energy
+    judged, energies computed here one grasp at a time; still one judged grasp a probe grasp. --candidates 0 is one
+    line, exit 2."""
+    import subprocess
+    import sys
+
+    from g2g.data.observe import observe
+    from g2g.method.guidance import GuidanceConfig
+    from g2g.method.object_energy import ContactEnergy
+    from g2g.objects import load_object_set, object_set_from_table
+    from g2g.physics import run_physics_test
+    from g2g.translator import TranslationQuery
+
+    folder, entry, _ = package
+    k = 3
+    got = pt.check_pair("human", "allegro", folder, 1, GuidanceConfig(candidates=k))
+    cfg = pt.pretrained_config("human", "allegro", folder)
+    tr = pt.load_pretrained("human", "allegro", folder)
+    probe = np.load(folder / entry["probe"])
+    objects = load_object_set(object_set_from_table(json.loads(str(probe["object_set"]))))
+    energy = ContactEnergy(tr.target_hand, cfg.data, cfg.data.w_pen, cfg.data.w_dis, cfg.guidance.num_contacts)
+    want = {"source": "human", "target": "allegro", "grasps": 0, "success": 0, "strict_success": 0}
+    not_first = 0
+    for oid in sorted(set(probe["object_id"].tolist())):
+        obj = objects.get(oid)
+        g = torch.as_tensor(probe["g"][probe["object_id"] == oid])
+        obs = observe(tr.source_hand, obj, g, cfg.loader.observation, seed=cfg.eval.seed)
+        res = tr.translate(TranslationQuery(oid, obj, obs, g), num_samples=k, generator=torch.Generator().manual_seed(0))
+        picked = []
+        for row in res.g:  # (k, P): the k draws of one probe grasp
+            e = [float(energy.terms(obj, c[None].float())["total"]) for c in row]
+            picked.append(row[int(np.argmin(e))])
+            not_first += int(np.argmin(e)) != 0
+        recs = run_physics_test(tr.target_hand, obj, torch.stack(picked), cfg.physics, 1)
+        want["grasps"] += len(recs)
+        want["success"] += sum(r.success for r in recs)
+        want["strict_success"] += sum(r.strict_success for r in recs)
+    assert got == want and got["grasps"] == len(probe["g"])
+    assert not_first > 0  # the draws differ, and selection is not the first draw
+    bad = subprocess.run([sys.executable, "-m", "g2g", "pretrained", "check", "--dir", str(folder), "--candidates", "0"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "--candidates" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1

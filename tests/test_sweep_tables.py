@@ -99,7 +99,8 @@ def test_rows_of_a_column_are_different_experiments(table: int, smoke: bool, tmp
 @pytest.mark.parametrize("smoke", [False, True])
 def test_precision_sweep_validates_rows_differ_and_todays_row_is_the_shipped_one(smoke: bool, tmp_path: Path) -> None:
     """sweeps/precision.toml (issue 30): every run validates, no two rows of a column are one experiment, and its
-    'pose' row is today's: every stage of it is the pretrained sweep's (nothing retrained for the baseline row)."""
+    'pose' row is today's: every trained stage of it is the pretrained sweep's (nothing retrained for the baseline
+    row; the shipped row samples with its own guidance and best of K, so only its translate and eval differ)."""
     from g2g.experiments.runner import plan_sweep
 
     validate_sweep(SWEEPS / "precision.toml", smoke=smoke)
@@ -113,7 +114,10 @@ def test_precision_sweep_validates_rows_differ_and_todays_row_is_the_shipped_one
     if not smoke:
         assert [r for r, _ in s.rows] == ["pose", "precise-pose", "precise-gwh", "object_head", "guidance", "all"]
         shipped = parse_sweep(SWEEPS / "pretrained.toml")
-        ours = {p.run.column: {n.hash for n in p.nodes} for p in plan_sweep(shipped, shipped.runs, tmp_path)}
+        sampled = ("translate", "eval")
+        ours = {p.run.column: {n.hash for n in p.nodes if n.kind not in sampled}
+                for p in plan_sweep(shipped, shipped.runs, tmp_path)}
         for p in plans:
             if p.run.name.startswith("pose."):
-                assert {n.hash for n in p.nodes} == ours[p.run.column], p.run.name
+                assert {n.hash for n in p.nodes if n.kind not in sampled} == ours[p.run.column], p.run.name
+                assert {n.kind for n in p.nodes} >= {"fit_bridge", "vae", "translate", "eval"}

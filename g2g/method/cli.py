@@ -153,12 +153,14 @@ def read_observation(path: str | Path, cfg: ExperimentConfig, source_hand: str) 
 def translate_command(run: str | Path | None, obs_path: str | Path, out: str | Path, samples: int = 1,
                       steps: int | None = None, physics: bool = False, device: str = "auto", seed: int = 0,
                       rerun: str | Path | None = None, pretrained: tuple[str | None, str] | None = None,
-                      pretrained_dir: str | Path | None = None, refine_steps: int = 0, guidance_steps: int = 0,
-                      candidates: int = 1) -> int:
+                      pretrained_dir: str | Path | None = None, refine_steps: int = 0,
+                      guidance_steps: int | None = None, candidates: int | None = None) -> int:
     """Translate the grasps of an observation file; write (B, K, 9 + dof) target grasps and, optionally, physics.
 
     The model is a trained run folder (``run``) or a pretrained pair ``(source or None, target)`` (source
     None: the observation's hand) from the package in ``pretrained_dir`` (default: g2g/pretrained/).
+    ``guidance_steps`` / ``candidates`` None: a pretrained pair's own sampling design (its [guidance] table);
+    for a run folder, off (0 / 1): its stage's config is shared by every sampling variant of a sweep.
     """
     if samples < 1:
         raise TranslateError(f"--samples must be >= 1, got {samples}")
@@ -166,9 +168,9 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         raise TranslateError(f"--steps must be >= 1, got {steps}")
     if refine_steps < 0:
         raise TranslateError(f"--refine-steps must be >= 0, got {refine_steps}")
-    if guidance_steps < 0:
+    if guidance_steps is not None and guidance_steps < 0:
         raise TranslateError(f"--guidance-steps must be >= 0, got {guidance_steps}")
-    if candidates < 1:
+    if candidates is not None and candidates < 1:
         raise TranslateError(f"--candidates must be >= 1, got {candidates}")
     if (run is None) == (pretrained is None):
         raise TranslateError("give either --run RUN or --pretrained --target HAND")
@@ -186,6 +188,12 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         src_name = Path(cfg.source_hand.spec_path).stem if getattr(cfg.source_hand, "spec_path", "") else cfg.source_hand.name
         obs = read_observation(obs_path, cfg, src_name)
         translator = load_translator(stage, dev, steps=steps)
+    design = pretrained is not None and (guidance_steps is None or candidates is None)  # the package's own sampling
+    asked = bool(guidance_steps) or (candidates or 1) > 1  # asked for on the command line: needs the object
+    if guidance_steps is None:
+        guidance_steps = cfg.guidance.steps if pretrained is not None else 0
+    if candidates is None:
+        candidates = cfg.guidance.candidates if pretrained is not None else 1
     B = obs["hand_points"].shape[0]
     if B * samples * candidates > MAX_GRASPS:
         raise TranslateError(f"--samples {samples} --candidates {candidates}: {B} observed grasps x {samples * candidates} "
@@ -195,8 +203,11 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
     ocfg = cfg.loader.observation
     anchors, counts = contact_anchors(objp, obs["hand_points"], ocfg.anchor_threshold, ocfg.num_anchors)
     observation = Observation(obs["hand_points"], obs["object_points"], anchors, counts)
-    objects, obj = _observed_object(obs, cfg, obs_path, needed=physics or bool(rerun) or bool(refine_steps)
-                                    or bool(guidance_steps) or candidates > 1)
+    objects, obj = _observed_object(obs, cfg, obs_path, needed=physics or bool(rerun) or bool(refine_steps) or asked)
+    if design and not asked and obj is None and (guidance_steps or candidates > 1):  # nothing to guide or select by
+        print(f"{obs_path}: no object of the pair's object set (object_id {obs['object_id']!r}), so the pair's guided "
+              "sampling and best of K are off (plain sampler)")
+        guidance_steps, candidates = 0, 1
     if guidance_steps:  # beyond the paper: physics-guided sampling (g2g.method.guidance)
         if obj is None:
             raise TranslateError(f"--guidance-steps needs an object_id of the run's object set (or of the file's "

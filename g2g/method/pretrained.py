@@ -42,6 +42,7 @@ from g2g.experiment import ExperimentConfig
 from g2g.geometry import matrix_to_rot6d
 from g2g.method.coupling import LatentStandardiser
 from g2g.method.guidance import GuidanceConfig
+from g2g.method.select import select_candidates
 from g2g.method.runs import (
     TrainedParts, build_hand, input_dirs, load_latent_stage, make_bridge_nets, make_vae, read_run_config,
     read_stage_meta, read_summary,
@@ -497,9 +498,10 @@ def list_command(folder: str | os.PathLike | None = None, json_out: bool = False
 
 def check_pair(source: str, target: str, folder: str | os.PathLike | None = None,
                workers: int | None = None, guidance: Any = None) -> dict[str, Any]:
-    """Translate the pair's held-out probe (one sample per grasp, unrefined, seed 0) and judge it with the
-    physics test of the pair's config: {'source', 'target', 'grasps', 'success', 'strict_success'} (counts).
-    ``guidance``: a GuidanceConfig for physics-guided sampling (beyond the paper; None: the plain sampler)."""
+    """Translate the pair's held-out probe (one judged grasp per probe grasp, unrefined, seed 0) and judge it with
+    the physics test of the pair's config: {'source', 'target', 'grasps', 'success', 'strict_success'} (counts).
+    ``guidance``: the GuidanceConfig to sample with (guided steps, best of K; beyond the paper); None: the pair's
+    own [guidance] table (off where the package sets none: the paper's sampler)."""
     from g2g.physics import judge  # late: tests patch g2g.physics.judging.judge
 
     root = package_dir(folder)
@@ -507,9 +509,10 @@ def check_pair(source: str, target: str, folder: str | os.PathLike | None = None
     if not entry.get("probe"):
         raise PretrainedError(f"{root / 'index.json'}: pair {pair_key(source, target)} has no held-out probe ('probe')")
     cfg = pretrained_config(source, target, root)
+    gcfg = cfg.guidance if guidance is None else guidance
     tr = load_pretrained(source, target, root)
-    if guidance is not None:
-        tr.configure_guidance(guidance, cfg.data)
+    tr.configure_guidance(gcfg, cfg.data)
+    k = gcfg.candidates
     probe = np.load(root / entry["probe"], allow_pickle=False)
     objects = load_object_set(object_set_from_table(json.loads(str(probe["object_set"]))))
     counts = {"source": source, "target": target, "grasps": 0, "success": 0, "strict_success": 0}
@@ -517,7 +520,9 @@ def check_pair(source: str, target: str, folder: str | os.PathLike | None = None
         obj = objects.get(oid)
         g = torch.as_tensor(probe["g"][probe["object_id"] == oid])
         obs = observe(tr.source_hand, obj, g, cfg.loader.observation, seed=cfg.eval.seed)
-        res = tr.translate(TranslationQuery(oid, obj, obs, g), num_samples=1, generator=torch.Generator().manual_seed(0))
+        res = tr.translate(TranslationQuery(oid, obj, obs, g), num_samples=k, generator=torch.Generator().manual_seed(0))
+        if k > 1:
+            res = select_candidates(res, k, tr.target_hand, obj, gcfg, cfg.data)
         records = judge(tr.target_hand, obj, res.g.reshape(-1, res.g.shape[-1]), cfg.physics, workers)
         counts["grasps"] += len(records)
         counts["success"] += sum(bool(r.success) for r in records)
@@ -526,24 +531,24 @@ def check_pair(source: str, target: str, folder: str | os.PathLike | None = None
 
 
 def check_command(source: str | None = None, target: str | None = None, folder: str | os.PathLike | None = None,
-                  json_out: bool = False, workers: int | None = None, guidance_steps: int = 0,
-                  guidance_scale: float | None = None) -> int:
-    """``g2g pretrained check``: every shipped pair's probe (or those matching --source / --target), judged;
-    with ``guidance_steps`` the bridge's last sampler steps are physics-guided (``[guidance]``, beyond the paper)."""
-    guidance = None
-    if guidance_steps:
-        try:
-            guidance = GuidanceConfig(steps=int(guidance_steps), **({} if guidance_scale is None else
-                                                                   {"scale": float(guidance_scale)}))
-        except ValueError as err:
-            raise PretrainedError(f"g2g pretrained check: --guidance-steps / --guidance-scale: {err}") from None
+                  json_out: bool = False, workers: int | None = None, guidance_steps: int | None = None,
+                  guidance_scale: float | None = None, candidates: int | None = None) -> int:
+    """``g2g pretrained check``: every shipped pair's probe (or those matching --source / --target), judged with the
+    pair's own sampling design ([guidance]); ``guidance_steps``, ``guidance_scale`` and ``candidates`` override it."""
+    overrides = {k: v for k, v in (("steps", guidance_steps), ("scale", guidance_scale), ("candidates", candidates))
+                 if v is not None}
+    try:
+        GuidanceConfig(**overrides)
+    except (TypeError, ValueError) as err:
+        raise PretrainedError(f"g2g pretrained check: --guidance-steps / --guidance-scale / --candidates: {err}") from None
     pairs = [(s, t) for s, t in available_pairs(folder) if source in (None, s) and target in (None, t)]
     if not pairs:
         have = ", ".join(f"{s} -> {t}" for s, t in available_pairs(folder)) or "none"
         raise PretrainedError(f"g2g pretrained check: no pair matches --source {source} --target {target} "
                               f"(pairs: {have})")
     for s, t in pairs:
-        c = check_pair(s, t, folder, workers, guidance)
+        gcfg = dataclasses.replace(pretrained_config(s, t, folder).guidance, **overrides)
+        c = check_pair(s, t, folder, workers, gcfg)
         if json_out:
             print(json.dumps(c), flush=True)
         else:

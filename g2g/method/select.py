@@ -4,8 +4,9 @@ A stochastic translator (the bridge's SDE sampler, the diffusion baseline) gives
 With ``guidance.candidates = K > 1`` the translate stage draws K candidates for every requested sample and keeps
 the one whose grasp has the lowest object-contact energy (:mod:`g2g.method.object_energy`: penetration and contact
 distance with the ``[data]`` weights, plus ``guidance.w_fc`` times force closure), the energy that guided steps
-follow. It uses what guidance uses, the object's mesh, and no physics; the judged grasps stay one per requested
-sample, so success rates compare with K = 1 rows grasp for grasp. Deterministic translators give K equal
+follow, its contact-distance term over ``guidance.select_contacts`` contacts where set. It uses what guidance uses,
+the object's mesh, and no physics; the judged grasps stay one per requested sample, so success rates compare with
+K = 1 rows grasp for grasp. Deterministic translators give K equal
 candidates, so selection changes nothing for them.
 """
 
@@ -27,9 +28,13 @@ if TYPE_CHECKING:
 
 def candidate_energy(hand: Any, obj: Any, g: torch.Tensor, gcfg: GuidanceConfig, synth_cfg: SynthConfig,
                      device: Any = "cpu") -> torch.Tensor:
-    """(N,) object-contact energy of grasps g (N, P) on ``obj``; +inf where it is not finite (never chosen
+    """(N,) object-contact energy of grasps g (N, P) on ``obj``, computed on ``device`` with the hand's copy there
+    (the translator's own hand stays where it is), returned on the CPU; +inf where it is not finite (never chosen
     over a finite one)."""
-    energy = ContactEnergy(hand, synth_cfg, synth_cfg.w_pen, synth_cfg.w_dis, gcfg.num_contacts, gcfg.w_fc)
+    from g2g.hands.device import hand_on_device
+
+    energy = ContactEnergy(hand_on_device(hand, device), synth_cfg, synth_cfg.w_pen, synth_cfg.w_dis, gcfg.select_contacts or gcfg.num_contacts,
+                           gcfg.w_fc)
     with torch.no_grad():
         e = energy.terms(obj, g.to(device).float())["total"].detach().cpu()
     return torch.where(torch.isfinite(e), e, torch.full_like(e, float("inf")))

@@ -280,7 +280,8 @@ def cmd_translate(args: argparse.Namespace) -> int:
                                  physics=args.physics, device=args.device, seed=args.seed, rerun=args.rerun,
                                  pretrained=(args.source, args.target) if args.pretrained else None,
                                  pretrained_dir=args.pretrained_dir, refine_steps=args.refine_steps,
-                                 guidance_steps=args.guidance_steps, candidates=args.candidates)
+                                 guidance_steps=args.guidance_steps, candidates=args.candidates,
+                                 select_contacts=args.select_contacts)
     except (TranslateError, RunError, PretrainedError) as err:
         raise CLIError(str(err)) from None
 
@@ -614,6 +615,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="best of K (beyond the paper): draw K candidates per sample and keep the one of lowest "
                         "contact energy (needs the object; default: a pretrained pair's own [guidance] candidates, "
                         "1 = off for a run)")
+    p.add_argument("--select-contacts", type=int, default=None, metavar="N",
+                   help="with --candidates: score the contact distance over the N contacts nearest the surface "
+                        "(default: [guidance] select_contacts, else num_contacts; the pairs use 8)")
     p.add_argument("--refine-steps", type=int, default=0, metavar="N",
                    help="tighten each translated grasp on the object with N gradient steps (beyond the paper; "
                         "needs object_id in the file; default 0: off)")

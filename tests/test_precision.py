@@ -322,8 +322,18 @@ def test_translate_candidates_keeps_the_lowest_energy_of_the_same_draws(tmp_path
     assert best.shape == (len(g), 1, drawn.shape[-1])
     assert torch.allclose(best[:, 0], drawn[torch.arange(len(g)), e.argmin(1)], atol=1e-6)
     assert len(set(e.argmin(1).tolist())) > 1 or len(g) < 3  # not always the first draw
+    # --select-contacts N: the same draws scored over N contacts
+    assert translate_command(None, path, tmp_path / "best2.npz", pretrained=("human", "allegro"), candidates=4,
+                             select_contacts=2, device="cpu") == 0
+    best2 = torch.as_tensor(np.load(tmp_path / "best2.npz")["g"])
+    energy2 = ContactEnergy(H.load_hand("allegro"), cfg.data, cfg.data.w_pen, cfg.data.w_dis, 2)
+    with torch.no_grad():
+        e2 = energy2.terms(objects.get(oid), drawn.reshape(-1, drawn.shape[-1]))["total"].reshape(len(g), 4)
+    assert torch.allclose(best2[:, 0], drawn[torch.arange(len(g)), e2.argmin(1)], atol=1e-6)
     with pytest.raises(TranslateError, match="--candidates must be >= 1"):
         translate_command(None, path, tmp_path / "bad.npz", pretrained=("human", "allegro"), candidates=0)
+    with pytest.raises(TranslateError, match="--select-contacts must be >= 1"):
+        translate_command(None, path, tmp_path / "bad.npz", pretrained=("human", "allegro"), select_contacts=0)
 
 
 def test_best_of_k_keeps_each_samples_lowest_energy_candidate_and_its_trajectory(hand, scene):

@@ -154,7 +154,8 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
                       steps: int | None = None, physics: bool = False, device: str = "auto", seed: int = 0,
                       rerun: str | Path | None = None, pretrained: tuple[str | None, str] | None = None,
                       pretrained_dir: str | Path | None = None, refine_steps: int = 0,
-                      guidance_steps: int | None = None, candidates: int | None = None) -> int:
+                      guidance_steps: int | None = None, candidates: int | None = None,
+                      select_contacts: int | None = None) -> int:
     """Translate the grasps of an observation file; write (B, K, 9 + dof) target grasps and, optionally, physics.
 
     The model is a trained run folder (``run``) or a pretrained pair ``(source or None, target)`` (source
@@ -172,6 +173,8 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         raise TranslateError(f"--guidance-steps must be >= 0, got {guidance_steps}")
     if candidates is not None and candidates < 1:
         raise TranslateError(f"--candidates must be >= 1, got {candidates}")
+    if select_contacts is not None and select_contacts < 1:
+        raise TranslateError(f"--select-contacts must be >= 1, got {select_contacts}")
     if (run is None) == (pretrained is None):
         raise TranslateError("give either --run RUN or --pretrained --target HAND")
     dev = resolve_device(device)
@@ -188,6 +191,8 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         src_name = Path(cfg.source_hand.spec_path).stem if getattr(cfg.source_hand, "spec_path", "") else cfg.source_hand.name
         obs = read_observation(obs_path, cfg, src_name)
         translator = load_translator(stage, dev, steps=steps)
+    if select_contacts is not None:
+        cfg = dataclasses.replace(cfg, guidance=dataclasses.replace(cfg.guidance, select_contacts=select_contacts))
     design = pretrained is not None and (guidance_steps is None or candidates is None)  # the package's own sampling
     asked = bool(guidance_steps) or (candidates or 1) > 1  # asked for on the command line: needs the object
     if guidance_steps is None:

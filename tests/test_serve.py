@@ -59,7 +59,8 @@ def test_forwarded_translate_equals_in_process_and_stop_removes_the_socket(obser
     proc = _start(sock, "--idle-timeout", "120")
     try:
         assert sock.is_socket() and (sock.stat().st_mode & 0o777) == 0o600
-        translate = ["translate", "--pretrained", "--target", "allegro", "--obs", str(observation), "--seed", "3"]
+        translate = ["translate", "--pretrained", "--target", "allegro", "--obs", str(observation), "--seed", "3",
+                     "--guidance-steps", "0", "--candidates", "1"]  # the plain sampler: forwarding is the subject
         here = _g2g(sock, *translate, "--out", str(tmp_path / "here.npz"), G2G_SERVE="0")  # in-process
         assert here.returncode == 0, here.stderr
         for name in ("a.npz", "b.npz"):  # relative --out: the client's folder, not the server's

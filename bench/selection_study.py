@@ -97,6 +97,12 @@ def score(table, feats, weights) -> tuple[float, float]:
     return 100.0 * ok / n_src, 100.0 * strict / n_src
 
 
+def ms(v: list[float]) -> str:
+    """Mean ± standard error over seeds."""
+    se = float(np.std(v, ddof=1) / math.sqrt(len(v))) if len(v) > 1 else float("nan")
+    return f"{float(np.mean(v)):.1f} ± {se:.1f}"
+
+
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("sweep")
@@ -145,10 +151,6 @@ def main(argv: list[str]) -> int:
         print(f"{pr.run.name}: {n} sources x {len(next(iter(table.values())))} candidates", file=sys.stderr)
     print("| rule | success % | strict % | (per seed: success / strict) |\n| --- | --- | --- | --- |")
     for name, r in results.items():
-        def ms(v):
-            m = float(np.mean(v))
-            se = float(np.std(v, ddof=1) / math.sqrt(len(v))) if len(v) > 1 else float("nan")
-            return f"{m:.1f} ± {se:.1f}"
         per = ", ".join(f"{s:.1f} / {t:.1f}" for s, t in zip(r["success"], r["strict"]))
         print(f"| {name} | {ms(r['success'])} | {ms(r['strict'])} | {per} |")
     if a.json:

@@ -265,6 +265,33 @@ def test_committed_checkpoints_translate_held_out_objects_that_pass_physics():
         assert passed / total >= want, f"{source} -> {target}: {passed}/{total} passed, want >= {want:.0%}"
 
 
+def _probe_counts(folder, entry, num_samples, pick):
+    """The H->A package's probe translated here (``num_samples`` draws a grasp, sampling seed 0, the probe observed
+    with the pair's eval.seed), ``pick(tr, cfg, obj, draws (B, num_samples, P)) -> (N, P)`` grasps judged with the
+    pair's physics test: (the counts `g2g pretrained check` reports, the probe file)."""
+    from g2g.data.observe import observe
+    from g2g.objects import load_object_set, object_set_from_table
+    from g2g.physics import run_physics_test
+    from g2g.translator import TranslationQuery
+
+    cfg = pt.pretrained_config("human", "allegro", folder)
+    tr = pt.load_pretrained("human", "allegro", folder)
+    probe = np.load(folder / entry["probe"])
+    objects = load_object_set(object_set_from_table(json.loads(str(probe["object_set"]))))
+    counts = {"source": "human", "target": "allegro", "grasps": 0, "success": 0, "strict_success": 0}
+    for oid in sorted(set(probe["object_id"].tolist())):
+        obj = objects.get(oid)
+        g = torch.as_tensor(probe["g"][probe["object_id"] == oid])
+        obs = observe(tr.source_hand, obj, g, cfg.loader.observation, seed=cfg.eval.seed)
+        res = tr.translate(TranslationQuery(oid, obj, obs, g), num_samples=num_samples,
+                           generator=torch.Generator().manual_seed(0))
+        recs = run_physics_test(tr.target_hand, obj, pick(tr, cfg, obj, res.g), cfg.physics, 1)
+        counts["grasps"] += len(recs)
+        counts["success"] += sum(r.success for r in recs)
+        counts["strict_success"] += sum(r.strict_success for r in recs)
+    return counts, probe
+
+
 def test_pretrained_check_translates_and_judges_each_probe(trained, package):
     """`g2g pretrained check --json`: one object per pair with the probe's counts, equal to translating the probe
     here (one sample per grasp, seed 0, unrefined) and judging it with the pair's physics test; bad filters are one
@@ -272,11 +299,7 @@ def test_pretrained_check_translates_and_judges_each_probe(trained, package):
     import subprocess
     import sys
 
-    from g2g.data.observe import observe
     from g2g.method.guidance import GuidanceConfig
-    from g2g.objects import load_object_set, object_set_from_table
-    from g2g.physics import run_physics_test
-    from g2g.translator import TranslationQuery
 
     folder, entry, _ = package
     r = subprocess.run([sys.executable, "-m", "g2g", "pretrained", "check", "--dir", str(folder), "--json",
@@ -285,19 +308,7 @@ def test_pretrained_check_translates_and_judges_each_probe(trained, package):
     (line,) = r.stdout.strip().splitlines()
     got = json.loads(line)
     assert set(got) == {"source", "target", "grasps", "success", "strict_success"}
-    cfg = pt.pretrained_config("human", "allegro", folder)
-    tr = pt.load_pretrained("human", "allegro", folder)
-    probe = np.load(folder / entry["probe"])
-    objects = load_object_set(object_set_from_table(json.loads(str(probe["object_set"]))))
-    want = {"source": "human", "target": "allegro", "grasps": 0, "success": 0, "strict_success": 0}
-    for oid in sorted(set(probe["object_id"].tolist())):
-        g = torch.as_tensor(probe["g"][probe["object_id"] == oid])
-        obs = observe(tr.source_hand, objects.get(oid), g, cfg.loader.observation, seed=cfg.eval.seed)
-        res = tr.translate(TranslationQuery(oid, objects.get(oid), obs, g), generator=torch.Generator().manual_seed(0))
-        recs = run_physics_test(tr.target_hand, objects.get(oid), res.g.reshape(-1, res.g.shape[-1]), cfg.physics, 1)
-        want["grasps"] += len(recs)
-        want["success"] += sum(r.success for r in recs)
-        want["strict_success"] += sum(r.strict_success for r in recs)
+    want, probe = _probe_counts(folder, entry, 1, lambda tr, cfg, obj, g: g.reshape(-1, g.shape[-1]))
     assert got == want and got["grasps"] == len(probe["g"])
     bad = subprocess.run([sys.executable, "-m", "g2g", "pretrained", "check", "--dir", str(folder), "--target", "robo"],
                          capture_output=True, text=True)
@@ -318,37 +329,25 @@ def test_pretrained_check_best_of_k_judges_the_lowest_energy_draw(trained, packa
     import subprocess
     import sys
 
-    from g2g.data.observe import observe
     from g2g.method.guidance import GuidanceConfig
     from g2g.method.object_energy import ContactEnergy
-    from g2g.objects import load_object_set, object_set_from_table
-    from g2g.physics import run_physics_test
-    from g2g.translator import TranslationQuery
 
     folder, entry, _ = package
     k = 3
     got = pt.check_pair("human", "allegro", folder, 1, GuidanceConfig(candidates=k))
-    cfg = pt.pretrained_config("human", "allegro", folder)
-    tr = pt.load_pretrained("human", "allegro", folder)
-    probe = np.load(folder / entry["probe"])
-    objects = load_object_set(object_set_from_table(json.loads(str(probe["object_set"]))))
-    energy = ContactEnergy(tr.target_hand, cfg.data, cfg.data.w_pen, cfg.data.w_dis, cfg.guidance.num_contacts)
-    want = {"source": "human", "target": "allegro", "grasps": 0, "success": 0, "strict_success": 0}
     not_first = 0
-    for oid in sorted(set(probe["object_id"].tolist())):
-        obj = objects.get(oid)
-        g = torch.as_tensor(probe["g"][probe["object_id"] == oid])
-        obs = observe(tr.source_hand, obj, g, cfg.loader.observation, seed=cfg.eval.seed)
-        res = tr.translate(TranslationQuery(oid, obj, obs, g), num_samples=k, generator=torch.Generator().manual_seed(0))
+
+    def lowest(tr, cfg, obj, draws):  # (B, k, P) -> (B, P): each probe grasp's draw of lowest energy
+        nonlocal not_first
+        energy = ContactEnergy(tr.target_hand, cfg.data, cfg.data.w_pen, cfg.data.w_dis, cfg.guidance.num_contacts)
         picked = []
-        for row in res.g:  # (k, P): the k draws of one probe grasp
+        for row in draws:  # (k, P): the k draws of one probe grasp
             e = [float(energy.terms(obj, c[None].float())["total"]) for c in row]
             picked.append(row[int(np.argmin(e))])
             not_first += int(np.argmin(e)) != 0
-        recs = run_physics_test(tr.target_hand, obj, torch.stack(picked), cfg.physics, 1)
-        want["grasps"] += len(recs)
-        want["success"] += sum(r.success for r in recs)
-        want["strict_success"] += sum(r.strict_success for r in recs)
+        return torch.stack(picked)
+
+    want, probe = _probe_counts(folder, entry, k, lowest)
     assert got == want and got["grasps"] == len(probe["g"])
     assert not_first > 0  # the draws differ, and selection is not the first draw
     bad = subprocess.run([sys.executable, "-m", "g2g", "pretrained", "check", "--dir", str(folder), "--candidates", "0"],

@@ -193,7 +193,6 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         translator = load_translator(stage, dev, steps=steps)
     if select_contacts is not None:
         cfg = dataclasses.replace(cfg, guidance=dataclasses.replace(cfg.guidance, select_contacts=select_contacts))
-    design = pretrained is not None and (guidance_steps is None or candidates is None)  # the package's own sampling
     asked = bool(guidance_steps) or (candidates or 1) > 1  # asked for on the command line: needs the object
     if guidance_steps is None:
         guidance_steps = cfg.guidance.steps if pretrained is not None else 0
@@ -209,7 +208,7 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
     anchors, counts = contact_anchors(objp, obs["hand_points"], ocfg.anchor_threshold, ocfg.num_anchors)
     observation = Observation(obs["hand_points"], obs["object_points"], anchors, counts)
     objects, obj = _observed_object(obs, cfg, obs_path, needed=physics or bool(rerun) or bool(refine_steps) or asked)
-    if design and not asked and obj is None and (guidance_steps or candidates > 1):  # nothing to guide or select by
+    if not asked and obj is None and (guidance_steps or candidates > 1):  # the pair's design, nothing to guide by
         print(f"{obs_path}: no object of the pair's object set (object_id {obs['object_id']!r}), so the pair's guided "
               "sampling and best of K are off (plain sampler)")
         guidance_steps, candidates = 0, 1

@@ -41,12 +41,11 @@ from g2g.eval.evaluate import evaluation_objects, select_source_grasps
 from g2g.experiment import ExperimentConfig
 from g2g.geometry import matrix_to_rot6d
 from g2g.method.coupling import LatentStandardiser
-from g2g.method.guidance import GuidanceConfig
-from g2g.method.select import select_candidates
 from g2g.method.runs import (
     TrainedParts, build_hand, input_dirs, load_latent_stage, make_bridge_nets, make_vae, read_run_config,
     read_stage_meta, read_summary,
 )
+from g2g.method.select import select_candidates
 from g2g.method.translators import translator_from_parts
 from g2g.models.object_encoder import ObjectEncoder
 from g2g.objects import load_object_set, object_set_from_table, object_set_table
@@ -537,17 +536,16 @@ def check_command(source: str | None = None, target: str | None = None, folder: 
     pair's own sampling design ([guidance]); ``guidance_steps``, ``guidance_scale`` and ``candidates`` override it."""
     overrides = {k: v for k, v in (("steps", guidance_steps), ("scale", guidance_scale), ("candidates", candidates))
                  if v is not None}
-    try:
-        GuidanceConfig(**overrides)
-    except (TypeError, ValueError) as err:
-        raise PretrainedError(f"g2g pretrained check: --guidance-steps / --guidance-scale / --candidates: {err}") from None
     pairs = [(s, t) for s, t in available_pairs(folder) if source in (None, s) and target in (None, t)]
     if not pairs:
         have = ", ".join(f"{s} -> {t}" for s, t in available_pairs(folder)) or "none"
         raise PretrainedError(f"g2g pretrained check: no pair matches --source {source} --target {target} "
                               f"(pairs: {have})")
-    for s, t in pairs:
-        gcfg = dataclasses.replace(pretrained_config(s, t, folder).guidance, **overrides)
+    try:  # each pair's own design with the flags over it, all checked before any pair is judged
+        designs = [dataclasses.replace(pretrained_config(s, t, folder).guidance, **overrides) for s, t in pairs]
+    except ValueError as err:
+        raise PretrainedError(f"g2g pretrained check: --guidance-steps / --guidance-scale / --candidates: {err}") from None
+    for (s, t), gcfg in zip(pairs, designs):
         c = check_pair(s, t, folder, workers, gcfg)
         if json_out:
             print(json.dumps(c), flush=True)

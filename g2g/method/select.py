@@ -6,8 +6,7 @@ the one whose grasp has the lowest object-contact energy (:mod:`g2g.method.objec
 distance with the ``[data]`` weights, plus ``guidance.w_fc`` times force closure), the energy that guided steps
 follow, its contact-distance term over ``guidance.select_contacts`` contacts where set. It uses what guidance uses,
 the object's mesh, and no physics; the judged grasps stay one per requested sample, so success rates compare with
-K = 1 rows grasp for grasp. Deterministic translators give K equal
-candidates, so selection changes nothing for them.
+K = 1 rows grasp for grasp. Deterministic translators give K equal candidates, so selection changes nothing for them.
 """
 
 from __future__ import annotations
@@ -33,8 +32,8 @@ def candidate_energy(hand: Any, obj: Any, g: torch.Tensor, gcfg: GuidanceConfig,
     over a finite one)."""
     from g2g.hands.device import hand_on_device
 
-    energy = ContactEnergy(hand_on_device(hand, device), synth_cfg, synth_cfg.w_pen, synth_cfg.w_dis, gcfg.select_contacts or gcfg.num_contacts,
-                           gcfg.w_fc)
+    energy = ContactEnergy(hand_on_device(hand, device), synth_cfg, synth_cfg.w_pen, synth_cfg.w_dis,
+                           gcfg.select_contacts or gcfg.num_contacts, gcfg.w_fc)
     with torch.no_grad():
         e = energy.terms(obj, g.to(device).float())["total"].detach().cpu()
     return torch.where(torch.isfinite(e), e, torch.full_like(e, float("inf")))

@@ -6,7 +6,10 @@ candidate per source from its features alone (never the verdicts) and reports th
 strict success, beside the first draw (K = 1), the best possible pick (any candidate passes) and the rule in use
 (w_pen E_pen + w_dis E_dis), which must reproduce the guidance_best8 rows.
 
-    python bench/selection_study.py sweeps/selection_study.toml --root runs/device [--json OUT]
+    python bench/selection_study.py sweeps/selection_study.toml --root runs/device [--json OUT] [--sdf-grid N]
+
+``--sdf-grid N`` scores every rule on an N^3 lattice of each object's SDF (guidance.sdf_grid) instead of the exact
+mesh SDF: the same verdicts, so the difference is the lattice's alone.
 
 Rules are weightings of the contact-energy terms (g2g.method.object_energy: penetration, contact distance over
 the n contact candidates nearest the surface, force closure); the rule in use takes the row's [data] w_pen and
@@ -50,11 +53,13 @@ CONTACT_COUNTS = (4, 6, 8, 12)
 """Contact counts of the contact-distance term scored (guidance.select_contacts; the guided steps use 4)."""
 
 
-def features(cfg, table) -> dict[tuple[str, int], dict[str, np.ndarray]]:
-    """Per source: the K candidates' pen, fc and dis<n> terms (the guidance energy's with n contacts), on the CPU."""
+def features(cfg, table, sdf_grid: int = 0) -> dict[tuple[str, int], dict[str, np.ndarray]]:
+    """Per source: the K candidates' pen, fc and dis<n> terms (the guidance energy's with n contacts), on the CPU;
+    ``sdf_grid`` > 0: on that lattice of the object's SDF (g2g.objects.sdfgrid)."""
     from g2g.method.object_energy import ContactEnergy
     from g2g.method.runs import build_hand
     from g2g.objects import load_object_set
+    from g2g.objects.sdfgrid import cached_grid_object
 
     hand = build_hand(cfg.target_hand)
     objects = load_object_set(cfg.objects)
@@ -64,7 +69,7 @@ def features(cfg, table) -> dict[tuple[str, int], dict[str, np.ndarray]]:
     for key in table:
         by_obj[key[0]].append(key)
     for oid, keys in sorted(by_obj.items()):
-        obj = objects.get(oid)
+        obj = cached_grid_object(objects.get(oid), sdf_grid)
         g = torch.as_tensor(np.stack([c[1] for k in keys for c in table[k]]))
         cols = {}
         with torch.no_grad():
@@ -109,6 +114,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--root", default="runs/device")
     p.add_argument("--json", default="")
     p.add_argument("--smoke", action="store_true", help="the sweep's [smoke] variant")
+    p.add_argument("--sdf-grid", type=int, default=0, metavar="N", help="score on an N^3 SDF lattice (0: exact)")
     a = p.parse_args(argv)
     from g2g.experiments.runner import plan_sweep
     from g2g.experiments.sweep import parse_sweep
@@ -122,7 +128,7 @@ def main(argv: list[str]) -> int:
             print(f"{pr.run.name}: not judged yet, left out", file=sys.stderr)
             continue
         table = row_table(pr, root / "stages")
-        feats = features(pr.cfg, table)
+        feats = features(pr.cfg, table, a.sdf_grid)
         d = pr.cfg.data
         nc = pr.cfg.guidance.num_contacts
         rules = {

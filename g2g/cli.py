@@ -281,7 +281,7 @@ def cmd_translate(args: argparse.Namespace) -> int:
                                  pretrained=(args.source, args.target) if args.pretrained else None,
                                  pretrained_dir=args.pretrained_dir, refine_steps=args.refine_steps,
                                  guidance_steps=args.guidance_steps, candidates=args.candidates,
-                                 select_contacts=args.select_contacts)
+                                 select_contacts=args.select_contacts, sdf_grid=args.sdf_grid)
     except (TranslateError, RunError, PretrainedError) as err:
         raise CLIError(str(err)) from None
 
@@ -338,7 +338,7 @@ def cmd_pretrained_check(args: argparse.Namespace) -> int:
     try:
         return check_command(args.source, args.target, args.dir, json_out=args.json, workers=args.physics_workers,
                              guidance_steps=args.guidance_steps, guidance_scale=args.guidance_scale,
-                             candidates=args.candidates)
+                             candidates=args.candidates, sdf_grid=args.sdf_grid)
     except PretrainedError as err:
         raise CLIError(str(err)) from None
 
@@ -618,6 +618,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--select-contacts", type=int, default=None, metavar="N",
                    help="with --candidates: score the contact distance over the N contacts nearest the surface "
                         "(default: [guidance] select_contacts, else num_contacts; the pairs use 8)")
+    p.add_argument("--sdf-grid", type=int, default=None, metavar="N",
+                   help="guided steps and best of K ask an N^3 lattice of the object's SDF, cached under G2G_CACHE, "
+                        "instead of the exact mesh SDF (default: [guidance] sdf_grid; 0 = exact; the pairs use 64)")
     p.add_argument("--refine-steps", type=int, default=0, metavar="N",
                    help="tighten each translated grasp on the object with N gradient steps (beyond the paper; "
                         "needs object_id in the file; default 0: off)")
@@ -663,6 +666,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--candidates", type=int, default=None, metavar="K",
                    help="best of K (beyond the paper): K draws per probe grasp, the lowest contact energy judged "
                         "(default: the pair's own [guidance] candidates; 1 = off)")
+    p.add_argument("--sdf-grid", type=int, default=None, metavar="N",
+                   help="guided steps and best of K ask an N^3 lattice of the object's SDF (default: the pair's own "
+                        "[guidance] sdf_grid; 0 = the exact SDF)")
     p.set_defaults(func=cmd_pretrained_check)
 
     p = sub.add_parser("sweep", help="run a sweep file (sweeps/*.toml): shared stages once, resumable")

@@ -130,3 +130,38 @@ def test_jobs_1_runs_on_the_cpus_this_process_may_use(threads, want, monkeypatch
     finally:
         torch.set_num_threads(before)
     assert seen and set(seen) == {want}
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_a_batched_engine_judges_a_round_in_one_call_even_with_a_progress_bar(batched, monkeypatch):
+    """With progress shown the judge is called per PHYSICS_CHUNK grasps (the bar moves); a batched engine (MuJoCo
+    Warp: a model build and a graph capture per call) gets the whole round at once. Same records either way."""
+    import g2g.data.synth as synth
+    import g2g.physics.judging as judging
+    from g2g.data.config import SynthConfig
+    from g2g.hands import load_hand
+    from g2g.objects import load_object_set
+    from g2g.physics.config import PhysicsTestConfig
+
+    calls: list[int] = []
+
+    def counting_judge(hand, obj, g, cfg, workers=None):
+        calls.append(len(g))
+        return fake_physics(hand, obj, g)
+
+    monkeypatch.setattr(judging, "judge", counting_judge)
+    monkeypatch.setattr(synth, "PHYSICS_CHUNK", 2)
+    monkeypatch.setattr(synth, "judges_in_one_batch", lambda cfg: batched)
+    cfg = SynthConfig(candidates=5, iterations=2, rounds=1, num_valid=1, object_points=32, hand_points=32, sdf_grid=16)
+    rs = synth.synthesize_pair(load_hand("allegro"), load_object_set("procedural").get("box_000"), cfg,
+                               physics_config=PhysicsTestConfig(), progress=lambda m: None)
+    assert calls == ([5] if batched else [2, 2, 1])
+    assert rs.records["index"].tolist() == [0, 1, 2, 3, 4]
+
+
+def test_only_mujoco_warp_says_it_judges_in_one_batch():
+    from g2g.physics.config import PhysicsTestConfig
+    from g2g.physics.judging import judges_in_one_batch
+
+    assert [judges_in_one_batch(PhysicsTestConfig(engine=e)) for e in ("sapien", "mujoco", "mujoco_warp")] == [
+        False, False, True]

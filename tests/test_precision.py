@@ -330,10 +330,21 @@ def test_translate_candidates_keeps_the_lowest_energy_of_the_same_draws(tmp_path
     with torch.no_grad():
         e2 = energy2.terms(objects.get(oid), drawn.reshape(-1, drawn.shape[-1]))["total"].reshape(len(g), 4)
     assert torch.allclose(best2[:, 0], drawn[torch.arange(len(g)), e2.argmin(1)], atol=1e-6)
+    # --sdf-grid N: the same draws scored on the object's N^3 SDF lattice (g2g.objects.sdfgrid)
+    from g2g.objects.sdfgrid import cached_grid_object
+
+    assert translate_command(None, path, tmp_path / "bestg.npz", pretrained=("human", "allegro"), candidates=4,
+                             sdf_grid=24, device="cpu") == 0
+    bestg = torch.as_tensor(np.load(tmp_path / "bestg.npz")["g"])
+    with torch.no_grad():
+        eg = energy.terms(cached_grid_object(objects.get(oid), 24), drawn.reshape(-1, drawn.shape[-1]))["total"]
+    assert torch.allclose(bestg[:, 0], drawn[torch.arange(len(g)), eg.reshape(len(g), 4).argmin(1)], atol=1e-6)
     with pytest.raises(TranslateError, match="--candidates must be >= 1"):
         translate_command(None, path, tmp_path / "bad.npz", pretrained=("human", "allegro"), candidates=0)
     with pytest.raises(TranslateError, match="--select-contacts must be >= 1"):
         translate_command(None, path, tmp_path / "bad.npz", pretrained=("human", "allegro"), select_contacts=0)
+    with pytest.raises(TranslateError, match="--sdf-grid must be 0"):
+        translate_command(None, path, tmp_path / "bad.npz", pretrained=("human", "allegro"), sdf_grid=1)
 
 
 def test_best_of_k_keeps_each_samples_lowest_energy_candidate_and_its_trajectory(hand, scene):

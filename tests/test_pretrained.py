@@ -320,6 +320,9 @@ def test_pretrained_check_translates_and_judges_each_probe(trained, package):
     bad = subprocess.run([sys.executable, "-m", "g2g", "pretrained", "check", "--dir", str(folder), "--guidance-steps",
                           "2", "--guidance-scale", "-1"], capture_output=True, text=True)
     assert bad.returncode == 2 and "scale" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    bad = subprocess.run([sys.executable, "-m", "g2g", "pretrained", "check", "--dir", str(folder), "--sdf-grid", "1"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "sdf_grid" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
 
 
 def test_pretrained_check_best_of_k_judges_the_lowest_energy_draw(trained, package):

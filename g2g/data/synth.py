@@ -44,6 +44,7 @@ from g2g.data.storage import (
 from g2g.geometry import matrix_to_rot6d
 from g2g.hands import load_hand
 from g2g.objects import load_object_set, object_set_from_table, object_set_table
+from g2g.physics.judging import judges_in_one_batch
 from g2g.objects.sdfgrid import FastSDFObject
 from g2g.physics.config import PhysicsTestConfig
 from g2g.physics.record import valid_verdicts
@@ -52,7 +53,8 @@ from g2g.runtime import cpu_count as _cpu_count, die_with_parent, resolve_device
 
 
 PHYSICS_CHUNK = 64
-"""Grasps per physics-test call when progress is shown (the bar updates after each)."""
+"""Grasps per physics-test call when progress is shown (the bar updates after each); a batched engine
+(g2g.physics.judging.judges_in_one_batch) judges a round in one call instead."""
 PROGRESS_POLL_S = 0.25
 """How often the parent reads the workers' progress messages (seconds)."""
 
@@ -259,7 +261,8 @@ def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", obje
             lambda it, r=r: progress(f"round {r}: optimising {it + 1}/{cfg.iterations}") if (it + 1) % step_every == 0 else None)
         res = optimise(hand_d, fast, g0.to(device), cfg, gen, ctx=ctx, device=device, on_step=on_step)
         tb = time.perf_counter()
-        chunk = PHYSICS_CHUNK if progress is not None else len(res.g)
+        whole = progress is None or (pcfg is not None and judges_in_one_batch(pcfg))  # a GPU engine: one batch a round
+        chunk = len(res.g) if whole else PHYSICS_CHUNK
         records = []
         for start in range(0, len(res.g), max(1, chunk)):  # per chunk, so the bar moves during the test
             part = list(run_physics(hand, obj, res.g[start:start + chunk]))

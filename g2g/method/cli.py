@@ -155,7 +155,7 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
                       rerun: str | Path | None = None, pretrained: tuple[str | None, str] | None = None,
                       pretrained_dir: str | Path | None = None, refine_steps: int = 0,
                       guidance_steps: int | None = None, candidates: int | None = None,
-                      select_contacts: int | None = None) -> int:
+                      select_contacts: int | None = None, sdf_grid: int | None = None) -> int:
     """Translate the grasps of an observation file; write (B, K, 9 + dof) target grasps and, optionally, physics.
 
     The model is a trained run folder (``run``) or a pretrained pair ``(source or None, target)`` (source
@@ -175,6 +175,8 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         raise TranslateError(f"--candidates must be >= 1, got {candidates}")
     if select_contacts is not None and select_contacts < 1:
         raise TranslateError(f"--select-contacts must be >= 1, got {select_contacts}")
+    if sdf_grid is not None and (sdf_grid < 0 or sdf_grid == 1):
+        raise TranslateError(f"--sdf-grid must be 0 (the exact SDF) or >= 2, got {sdf_grid}")
     if (run is None) == (pretrained is None):
         raise TranslateError("give either --run RUN or --pretrained --target HAND")
     dev = resolve_device(device)
@@ -193,6 +195,8 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         translator = load_translator(stage, dev, steps=steps)
     if select_contacts is not None:
         cfg = dataclasses.replace(cfg, guidance=dataclasses.replace(cfg.guidance, select_contacts=select_contacts))
+    if sdf_grid is not None:
+        cfg = dataclasses.replace(cfg, guidance=dataclasses.replace(cfg.guidance, sdf_grid=sdf_grid))
     asked = bool(guidance_steps) or (candidates or 1) > 1  # asked for on the command line: needs the object
     if guidance_steps is None:
         guidance_steps = cfg.guidance.steps if pretrained is not None else 0

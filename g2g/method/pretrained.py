@@ -531,11 +531,13 @@ def check_pair(source: str, target: str, folder: str | os.PathLike | None = None
 
 def check_command(source: str | None = None, target: str | None = None, folder: str | os.PathLike | None = None,
                   json_out: bool = False, workers: int | None = None, guidance_steps: int | None = None,
-                  guidance_scale: float | None = None, candidates: int | None = None) -> int:
+                  guidance_scale: float | None = None, candidates: int | None = None,
+                  sdf_grid: int | None = None) -> int:
     """``g2g pretrained check``: every shipped pair's probe (or those matching --source / --target), judged with the
-    pair's own sampling design ([guidance]); ``guidance_steps``, ``guidance_scale`` and ``candidates`` override it."""
-    overrides = {k: v for k, v in (("steps", guidance_steps), ("scale", guidance_scale), ("candidates", candidates))
-                 if v is not None}
+    pair's own sampling design ([guidance]); ``guidance_steps``, ``guidance_scale``, ``candidates`` and ``sdf_grid``
+    override it."""
+    overrides = {k: v for k, v in (("steps", guidance_steps), ("scale", guidance_scale), ("candidates", candidates),
+                                   ("sdf_grid", sdf_grid)) if v is not None}
     pairs = [(s, t) for s, t in available_pairs(folder) if source in (None, s) and target in (None, t)]
     if not pairs:
         have = ", ".join(f"{s} -> {t}" for s, t in available_pairs(folder)) or "none"
@@ -544,7 +546,8 @@ def check_command(source: str | None = None, target: str | None = None, folder: 
     try:  # each pair's own design with the flags over it, all checked before any pair is judged
         designs = [dataclasses.replace(pretrained_config(s, t, folder).guidance, **overrides) for s, t in pairs]
     except ValueError as err:
-        raise PretrainedError(f"g2g pretrained check: --guidance-steps / --guidance-scale / --candidates: {err}") from None
+        raise PretrainedError(f"g2g pretrained check: --guidance-steps / --guidance-scale / --candidates / --sdf-grid: "
+                              f"{err}") from None
     for (s, t), gcfg in zip(pairs, designs):
         c = check_pair(s, t, folder, workers, gcfg)
         if json_out:

@@ -14,6 +14,7 @@ from g2g.method.coupling import encode_mean, object_condition
 from g2g.method.guidance import energy_gradient
 from g2g.method.object_energy import ContactEnergy
 from g2g.method.runs import load_latent_stage
+from g2g.objects.sdfgrid import cached_grid_object
 from g2g.translator import TranslationQuery, TranslationResult, Translator
 
 if TYPE_CHECKING:
@@ -73,7 +74,8 @@ class _LatentTranslator(Translator):
         if self._energy is None:
             self._energy = ContactEnergy(self.parts.tgt_vae.hand, synth, synth.w_pen, synth.w_dis, gcfg.num_contacts,
                                          gcfg.w_fc)
-        return {"guide": energy_gradient(lambda z: self._decode(z, obj), self._energy, obj),
+        grid_obj = cached_grid_object(obj, gcfg.sdf_grid)  # the energy's SDF; the decoder still sees obj itself
+        return {"guide": energy_gradient(lambda z: self._decode(z, obj), self._energy, grid_obj),
                 "guide_steps": gcfg.steps, "guide_scale": gcfg.scale}
 
 

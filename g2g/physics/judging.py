@@ -15,12 +15,19 @@ from g2g import registry
 from g2g.physics.config import PhysicsTestConfig
 from g2g.physics.record import PhysicsRecord
 
-__all__ = ["judge", "judge_many", "engine"]
+__all__ = ["judge", "judge_many", "engine", "judges_in_one_batch"]
 
 
 def engine(cfg: PhysicsTestConfig) -> Any:
     """The engine object ``cfg.engine`` names (registry kind 'physics_engine')."""
     return registry.get("physics_engine", cfg.engine, where="[physics] engine").cls()
+
+
+def judges_in_one_batch(cfg: PhysicsTestConfig) -> bool:
+    """True for an engine that runs a call's grasps as one batch (``batched`` on its class: MuJoCo Warp's worlds),
+    where splitting a batch into calls costs a model build and a graph capture each; a caller that would judge in
+    small chunks (for a progress bar) then makes one call."""
+    return bool(getattr(registry.get("physics_engine", cfg.engine, where="[physics] engine").cls, "batched", False))
 
 
 def _check(cfg: Any, caller: str) -> None:

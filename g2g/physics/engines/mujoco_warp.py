@@ -16,6 +16,8 @@ class MujocoWarpEngine:
     """MuJoCo Warp, batched worlds on the GPU (or Warp's CPU device), [physics.mujoco] contacts, [physics.mujoco_warp]."""
 
     name = "mujoco_warp"
+    batched = True
+    """A call's grasps run as one batch of worlds: callers judge a round at once, not in progress-bar chunks."""
 
     def judge(self, hand: Any, jobs: Sequence[tuple[Any, Any]], cfg: PhysicsTestConfig,
               workers: int | None = None) -> list[list[PhysicsRecord]]:

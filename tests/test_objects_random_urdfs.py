@@ -151,13 +151,31 @@ def test_data_synth_from_a_config_file_alone(tmp_path):
 @pytest.mark.slow
 @pytest.mark.skipif(os.environ.get("G2G_SLOW") != "1", reason="scans all 1000 blobs (~40 s on 2 cores); set G2G_SLOW=1")
 def test_unusable_list_is_exact():
-    """Every number outside UNUSABLE builds into one watertight solid, and every number in it fails."""
+    """Every number outside UNUSABLE builds into one watertight solid, and every number in it fails (but those
+    kept out only so that ids stay, which build since their union is repaired)."""
     ok = load_object_set("random_urdfs", count=len(ru.usable_numbers()))
     for obj in ok:
         assert obj.mesh.is_watertight and obj.mesh.body_count == 1, obj.id
     probe = ru.RandomURDFsObjectSet.__new__(ru.RandomURDFsObjectSet)
     probe.config, probe.root, probe._objects = ok.config, ok.root, {}
-    probe._numbers = {f"blob_{n:03d}": n for n in ru.UNUSABLE}
+    probe._numbers = {f"blob_{n:03d}": n for n, why in ru.UNUSABLE.items() if "left out since" not in why}
     for oid in probe._numbers:
         with pytest.raises(ObjectSetError):
             probe._build(oid)
+
+
+def test_a_union_left_with_open_edges_is_repaired_with_its_volume():
+    """blob_028 and blob_037 (tables' dataset objects) fuse into unions with 3 open or non-manifold edges under
+    trimesh 5.2.5; they build, capped, one watertight solid of the union's own volume (not an error that drops
+    six pairs of the tables' dataset)."""
+    from g2g.objects.random_urdfs import data_root, fuse_pieces, read_pieces, read_urdf_mesh
+    from g2g.objects.remesh import enclosed_volume
+
+    objects = load_object_set("random_urdfs", count=40)
+    for n in (28, 37):
+        obj = objects.get(f"blob_{n:03d}")
+        assert obj.mesh.is_watertight and obj.mesh.body_count == 1
+        path, scale = read_urdf_mesh(data_root() / f"{n:03d}" / f"{n:03d}.urdf")
+        fused = fuse_pieces([p * scale for p in read_pieces(path)], "test")
+        k = float(np.max(obj.mesh.extents) / np.max(fused.extents))  # the set rescales to its size range
+        assert obj.mesh.volume == pytest.approx(abs(enclosed_volume(fused)) * k ** 3, rel=0.02)

@@ -39,7 +39,8 @@ PIECE_GROW = 0.005
 UNUSABLE: dict[int, str] = {
     **{n: "its convex pieces do not form one connected solid" for n in (
         72, 86, 217, 232, 350, 439, 479, 497, 556, 578, 580, 668, 706, 777, 781, 784, 815, 840, 897, 990)},
-    **{n: "the union of its pieces keeps a non-manifold edge" for n in (230, 432)},
+    **{n: "the union of its pieces kept a non-manifold edge when the list was made (left out since, so that ids stay)"
+       for n in (230, 432)},
     168: "its OBJ has non-finite vertex coordinates",
 }
 """Object numbers left out of the set, and why (23 of pybullet 3.2.7's 1000; 977 usable)."""
@@ -256,7 +257,10 @@ class RandomURDFsObjectSet(ObjectSet):
         urdf = self.root / f"{n:03d}" / f"{n:03d}.urdf"
         obj_path, scale = read_urdf_mesh(urdf)
         pieces = [p * scale for p in read_pieces(obj_path)]
-        mesh = prepare_mesh(fuse_pieces(pieces, f"random_urdfs {id} ({obj_path})"), f"random_urdfs {id}", repair=False)
+        # repair: a union that comes out with a few open or non-manifold edges (blob_028 and blob_037 with trimesh
+        # 5.2.5: 3 each, none with the trimesh that made the tables' dataset) is capped, its volume unchanged; a
+        # union that closed is untouched, so every object that built before is the same
+        mesh = prepare_mesh(fuse_pieces(pieces, f"random_urdfs {id} ({obj_path})"), f"random_urdfs {id}", repair=True)
         size = float(np.max(mesh.extents))
         want = cfg.target_size if cfg.target_size > 0 else float(np.clip(size, cfg.min_size, cfg.max_size))
         mesh, _, convex = fit_mesh(mesh, want, cfg.max_faces, cfg.convex_tolerance)

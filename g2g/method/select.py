@@ -5,8 +5,9 @@ With ``guidance.candidates = K > 1`` the translate stage draws K candidates for 
 the one whose grasp has the lowest object-contact energy (:mod:`g2g.method.object_energy`: penetration and contact
 distance with the ``[data]`` weights, plus ``guidance.w_fc`` times force closure), the energy that guided steps
 follow, its contact-distance term over ``guidance.select_contacts`` contacts where set, the SDF a lattice where
-``guidance.sdf_grid`` says so. It uses what guidance uses, the object's mesh, and no physics; the judged grasps stay one per requested sample, so success rates compare with
-K = 1 rows grasp for grasp. Deterministic translators give K equal candidates, so selection changes nothing for them.
+``guidance.sdf_grid`` says so. It uses what guidance uses, the object's mesh, and no physics; the judged grasps stay
+one per requested sample, so success rates compare with K = 1 rows grasp for grasp. Deterministic translators give
+K equal candidates, so selection changes nothing for them.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ def candidate_energy(hand: Any, obj: Any, g: torch.Tensor, gcfg: GuidanceConfig,
     (the translator's own hand stays where it is), returned on the CPU; +inf where it is not finite (never chosen
     over a finite one)."""
     from g2g.hands.device import hand_on_device
+
     obj = cached_grid_object(obj, gcfg.sdf_grid)  # the exact SDF itself at sdf_grid = 0
     energy = ContactEnergy(hand_on_device(hand, device), synth_cfg, synth_cfg.w_pen, synth_cfg.w_dis,
                            gcfg.select_contacts or gcfg.num_contacts, gcfg.w_fc)

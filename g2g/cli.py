@@ -619,8 +619,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --candidates: score the contact distance over the N contacts nearest the surface "
                         "(default: [guidance] select_contacts, else num_contacts; the pairs use 8)")
     p.add_argument("--sdf-grid", type=int, default=None, metavar="N",
-                   help="guided steps and best of K ask an N^3 lattice of the object's SDF, cached under G2G_CACHE, "
-                        "instead of the exact mesh SDF (default: [guidance] sdf_grid; 0 = exact; the pairs use 64)")
+                   help="guided steps, best of K and refinement ask an N^3 lattice of the object's SDF, cached under "
+                        "G2G_CACHE, instead of the exact mesh SDF (default: [guidance] / [refine] sdf_grid; 0 = exact; "
+                        "the pairs' guidance uses 64)")
     p.add_argument("--refine-steps", type=int, default=0, metavar="N",
                    help="tighten each translated grasp on the object with N gradient steps (beyond the paper; "
                         "needs object_id in the file; default 0: off)")

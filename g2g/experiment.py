@@ -38,11 +38,16 @@ class RefineConfig:
     """Joint steps are this many times the pose steps (the synthesis' default)."""
     num_contacts: int = 4
     """Contact candidates per grasp pulled onto the surface: the ones nearest it at the start."""
+    sdf_grid: int = relevant(0, neutral=0)
+    """Refinement asks a resolution^3 lattice of the object's SDF (g2g.objects.sdfgrid, kept under G2G_CACHE) instead
+    of its exact mesh SDF; 0 = the exact SDF. At 64: 5.5x faster on mug_001 (64 grasps, 30 steps), the same energies."""
 
     def __post_init__(self) -> None:
         from g2g.config import check_ranges
 
-        check_ranges(self, steps=">=0", step_size=">0", joint_step_scale=">=0", num_contacts=">=1")
+        check_ranges(self, steps=">=0", step_size=">0", joint_step_scale=">=0", num_contacts=">=1", sdf_grid=">=0")
+        if self.sdf_grid == 1:
+            raise ValueError("'sdf_grid' must be 0 (the exact SDF) or a lattice of >= 2 points an axis, got 1")
 
 
 @dataclass

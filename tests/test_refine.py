@@ -102,3 +102,23 @@ def test_refine_command_refines_stored_translations_as_refine_grasps_does(scene,
                         "--steps", "2"], capture_output=True, text=True)
     assert r.returncode == 2 and "no translations" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_refinement_on_the_sdf_lattice_is_refinement_of_the_lattice_object(tmp_path, monkeypatch):
+    """refine.sdf_grid = N refines against the object's cached N^3 SDF lattice (g2g.objects.sdfgrid): the same
+    grasps as refining the lattice object itself, the lattice kept on disk, the energy still lowered; 1 is an error."""
+    from g2g.objects import sdfgrid
+
+    monkeypatch.setenv("G2G_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(sdfgrid, "_MEMO", {})
+    hand, cfg = load_hand("allegro"), SynthConfig()
+    mug = load_object_set("procedural", count=16).get("mug_000")
+    assert mug.sdf_kind == "mesh"
+    g0 = initial_grasps(hand, mug, 4, cfg, torch.Generator().manual_seed(0))
+    g, info = refine_grasps(hand, mug, g0, RefineConfig(steps=5, sdf_grid=24), cfg)
+    assert list((tmp_path / "cache" / "objects" / "sdfgrid").glob("*.npz"))
+    want, _ = refine_grasps(hand, sdfgrid.cached_grid_object(mug, 24), g0, RefineConfig(steps=5), cfg)
+    assert torch.equal(g, want)
+    assert (info["after"] < info["before"]).any()
+    with pytest.raises(ValueError, match="sdf_grid"):
+        RefineConfig(sdf_grid=1)

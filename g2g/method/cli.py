@@ -195,8 +195,9 @@ def translate_command(run: str | Path | None, obs_path: str | Path, out: str | P
         translator = load_translator(stage, dev, steps=steps)
     if select_contacts is not None:
         cfg = dataclasses.replace(cfg, guidance=dataclasses.replace(cfg.guidance, select_contacts=select_contacts))
-    if sdf_grid is not None:
-        cfg = dataclasses.replace(cfg, guidance=dataclasses.replace(cfg.guidance, sdf_grid=sdf_grid))
+    if sdf_grid is not None:  # every object-energy query of the call: guided steps, best of K, refinement
+        cfg = dataclasses.replace(cfg, guidance=dataclasses.replace(cfg.guidance, sdf_grid=sdf_grid),
+                                  refine=dataclasses.replace(cfg.refine, sdf_grid=sdf_grid))
     asked = bool(guidance_steps) or (candidates or 1) > 1  # asked for on the command line: needs the object
     if guidance_steps is None:
         guidance_steps = cfg.guidance.steps if pretrained is not None else 0

@@ -26,6 +26,7 @@ from g2g.eval.evaluate import EvalError, read_translations, write_translations
 from g2g.experiment import RefineConfig  # noqa: F401  (the config lives in the config tree)
 from g2g.hands import load_hand
 from g2g.objects import load_object_set
+from g2g.objects.sdfgrid import cached_grid_object
 
 if TYPE_CHECKING:
     from g2g.data.config import SynthConfig
@@ -51,6 +52,7 @@ def refine_grasps(hand: Any, obj: Any, g: torch.Tensor, cfg: RefineConfig, synth
     if cfg.steps == 0 or len(g) == 0:
         return g.cpu(), {}
     hand = hand_on_device(hand, device)
+    obj = cached_grid_object(obj, cfg.sdf_grid)  # the exact SDF itself at sdf_grid = 0
     ctx = make_context(hand, obj, synth_cfg, device)
     idx = nearest_contacts(hand, obj, g, cfg.num_contacts)
     scale = torch.ones(g.shape[1], device=device)

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -28,21 +27,12 @@ THRESHOLDS_MM = (2, 5, 10)
 def extra_features(cfg, table, sdf_grid: int) -> dict:
     """Per source: the energy terms of selection_study.features plus the features named in the module doc."""
     from g2g.method.runs import build_hand
-    from g2g.objects import load_object_set
-    from g2g.objects.sdfgrid import cached_grid_object
 
-    feats = study.features(cfg, table, sdf_grid)
     hand = build_hand(cfg.target_hand)
-    objects = load_object_set(cfg.objects)
     link = hand.contact_candidate_link
-    by_obj: dict[str, list] = defaultdict(list)
-    for key in table:
-        by_obj[key[0]].append(key)
-    for oid, keys in sorted(by_obj.items()):
-        obj = cached_grid_object(objects.get(oid), sdf_grid)
-        g = torch.as_tensor(np.stack([c[1] for k in keys for c in table[k]]))
-        with torch.no_grad():
-            d_cc, d_sp, d_ft = (obj.sdf(f(g)) for f in (hand.contact_candidates, hand.surface_points, hand.fingertips))
+
+    def columns(obj, g):
+        d_cc, d_sp, d_ft = (obj.sdf(f(g)) for f in (hand.contact_candidates, hand.surface_points, hand.fingertips))
         cols = {}
         for mm in THRESHOLDS_MM:
             near = (d_cc.abs() < mm / 1000).float()
@@ -50,13 +40,12 @@ def extra_features(cfg, table, sdf_grid: int) -> dict:
             cols[f"tips{mm}"] = (d_ft.abs() < mm / 1000).sum(1)
         cols["deepest"] = (-d_sp).clamp(min=0).max(1).values
         cols["tips_sum"], cols["tips_max"] = d_ft.abs().sum(1), d_ft.abs().max(1).values
-        i = 0
-        for k in keys:
-            n = len(table[k])
-            gg = g[i:i + n].numpy().astype(np.float64)
-            feats[k].update({name: v[i:i + n].numpy().astype(np.float64) for name, v in cols.items()})
-            feats[k]["consensus"] = np.sqrt(((gg[:, None] - gg[None]) ** 2).sum(-1)).mean(1)
-            i += n
+        return cols
+
+    feats = study.features(cfg, table, sdf_grid)
+    for k, extra in study.per_source(cfg, table, sdf_grid, columns).items():
+        gg = np.stack([c[1] for c in table[k]]).astype(np.float64)
+        feats[k].update(extra, consensus=np.sqrt(((gg[:, None] - gg[None]) ** 2).sum(-1)).mean(1))
     return feats
 
 

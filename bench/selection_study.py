@@ -53,17 +53,14 @@ CONTACT_COUNTS = (4, 6, 8, 12)
 """Contact counts of the contact-distance term scored (guidance.select_contacts; the guided steps use 4)."""
 
 
-def features(cfg, table, sdf_grid: int = 0) -> dict[tuple[str, int], dict[str, np.ndarray]]:
-    """Per source: the K candidates' pen, fc and dis<n> terms (the guidance energy's with n contacts), on the CPU;
-    ``sdf_grid`` > 0: on that lattice of the object's SDF (g2g.objects.sdfgrid)."""
-    from g2g.method.object_energy import ContactEnergy
-    from g2g.method.runs import build_hand
+def per_source(cfg, table, sdf_grid: int, columns) -> dict[tuple[str, int], dict[str, np.ndarray]]:
+    """Per source: ``columns(obj, g)`` ({name: (N,) tensor or array} over all of an object's candidates g, N = the
+    object's sources x K), computed one object at a time and split back to each source's K candidates (float64).
+    ``sdf_grid`` > 0: ``obj`` answers its SDF from that lattice (g2g.objects.sdfgrid)."""
     from g2g.objects import load_object_set
     from g2g.objects.sdfgrid import cached_grid_object
 
-    hand = build_hand(cfg.target_hand)
     objects = load_object_set(cfg.objects)
-    energies = {n: ContactEnergy(hand, cfg.data, cfg.data.w_pen, cfg.data.w_dis, n, 1.0) for n in CONTACT_COUNTS}
     out = {}
     by_obj: dict[str, list] = defaultdict(list)
     for key in table:
@@ -71,20 +68,35 @@ def features(cfg, table, sdf_grid: int = 0) -> dict[tuple[str, int], dict[str, n
     for oid, keys in sorted(by_obj.items()):
         obj = cached_grid_object(objects.get(oid), sdf_grid)
         g = torch.as_tensor(np.stack([c[1] for k in keys for c in table[k]]))
-        cols = {}
         with torch.no_grad():
-            for n, energy in energies.items():
-                t = energy.terms(obj, g)
-                cols[f"dis{n}"] = t["dis"].numpy().astype(np.float64)
-                if n == cfg.guidance.num_contacts:
-                    cols["pen"] = t["pen"].numpy().astype(np.float64)
-                    cols["fc"] = t["fc"].numpy().astype(np.float64)
+            cols = {name: np.asarray(v, dtype=np.float64) for name, v in columns(obj, g).items()}
         i = 0
         for k in keys:
             n = len(table[k])
             out[k] = {name: v[i:i + n] for name, v in cols.items()}
             i += n
     return out
+
+
+def features(cfg, table, sdf_grid: int = 0) -> dict[tuple[str, int], dict[str, np.ndarray]]:
+    """Per source: the K candidates' pen, fc and dis<n> terms (the guidance energy's with n contacts), on the CPU;
+    ``sdf_grid`` > 0: on that lattice of the object's SDF (g2g.objects.sdfgrid)."""
+    from g2g.method.object_energy import ContactEnergy
+    from g2g.method.runs import build_hand
+
+    hand = build_hand(cfg.target_hand)
+    energies = {n: ContactEnergy(hand, cfg.data, cfg.data.w_pen, cfg.data.w_dis, n, 1.0) for n in CONTACT_COUNTS}
+
+    def columns(obj, g):
+        cols = {}
+        for n, energy in energies.items():
+            t = energy.terms(obj, g)
+            cols[f"dis{n}"] = t["dis"].numpy()
+            if n == cfg.guidance.num_contacts:
+                cols["pen"], cols["fc"] = t["pen"].numpy(), t["fc"].numpy()
+        return cols
+
+    return per_source(cfg, table, sdf_grid, columns)
 
 
 def score(table, feats, weights) -> tuple[float, float]:

@@ -241,6 +241,8 @@ def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", obje
         raise TypeError("synthesize_pair needs physics_config (the [physics] table) or a physics callable: no silent default")
     pcfg = physics_config if physics is None else None
     run_physics = physics or (lambda h, o, g: physics_test(h, o, g, pcfg))
+    # one physics call a round without a progress bar, and always for a batched (GPU) engine
+    whole_rounds = progress is None or (pcfg is not None and judges_in_one_batch(pcfg))
     gs, succ, rounds, recs, energies = [], [], [], [], {k: [] for k in (*TERMS, "total")}
     timings = {"optimise_s": 0.0, "physics_s": 0.0}
     accept = []
@@ -261,8 +263,7 @@ def synthesize_pair(hand: Any, obj: Any, cfg: SynthConfig, split: str = "", obje
             lambda it, r=r: progress(f"round {r}: optimising {it + 1}/{cfg.iterations}") if (it + 1) % step_every == 0 else None)
         res = optimise(hand_d, fast, g0.to(device), cfg, gen, ctx=ctx, device=device, on_step=on_step)
         tb = time.perf_counter()
-        whole = progress is None or (pcfg is not None and judges_in_one_batch(pcfg))  # a GPU engine: one batch a round
-        chunk = len(res.g) if whole else PHYSICS_CHUNK
+        chunk = len(res.g) if whole_rounds else PHYSICS_CHUNK
         records = []
         for start in range(0, len(res.g), max(1, chunk)):  # per chunk, so the bar moves during the test
             part = list(run_physics(hand, obj, res.g[start:start + chunk]))

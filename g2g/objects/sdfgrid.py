@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from g2g.atomic import atomic_path
 from g2g.runtime import cache_dir
 
 CACHE_VERSION = 1
@@ -136,18 +135,12 @@ def _read(path: Path, n: int) -> np.ndarray | None:
 
 
 def _write(path: Path, values: np.ndarray) -> None:
-    """Atomically (a temporary file renamed into place); a failure to write is not an error: the next call builds."""
+    """Atomically (g2g.atomic); a failure to write is not an error: the next call builds the lattice again."""
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
-    except OSError:
-        return
-    try:
-        with os.fdopen(fd, "wb") as fh:
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             np.savez(fh, values=values)
-        os.replace(tmp, path)
     except OSError:
-        Path(tmp).unlink(missing_ok=True)
+        pass
 
 
 def cached_grid_object(obj: Any, resolution: int = 64, margin: float = 0.03, root: Path | None = None) -> Any:

@@ -142,6 +142,8 @@ def cmd_hands_check(args: argparse.Namespace) -> int:
 def cmd_objects_show(args: argparse.Namespace) -> int:
     from g2g.objects import load_object_set  # lazy CLI
 
+    if args.sdf_grid < 0 or args.sdf_grid == 1:
+        raise CLIError(f"--sdf-grid must be >= 2 (the lattice's nodes a side), got {args.sdf_grid}")
     cfg = _experiment_config(args, [f"objects.name={args.set_name}"] if args.set_name else [])
     if _maybe_print_config(args, cfg):
         return 0
@@ -149,6 +151,11 @@ def cmd_objects_show(args: argparse.Namespace) -> int:
     if args.decompose:  # each prints its own progress line on first use (CoACD, then cached)
         for obj in objects:
             obj.decomposition()
+    if args.sdf_grid:  # the lattices that guidance, selection and the object-aware head read (built once, cached)
+        from g2g.objects.sdfgrid import cached_grid_object
+
+        for obj in objects:
+            cached_grid_object(obj, args.sdf_grid)
     rows = objects.describe()
     if args.json:
         print(json.dumps(rows, indent=2))
@@ -530,6 +537,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("set_name", metavar="SET", nargs="?", help="registered object set (default: the config's)")
     p.add_argument("--json", action="store_true", help="JSON list")
     p.add_argument("--decompose", action="store_true", help="compute missing convex decompositions now (cached)")
+    p.add_argument("--sdf-grid", type=int, default=0, metavar="N",
+                   help="build missing N^3 SDF lattices of the mesh objects now (cached; guidance.sdf_grid reads them)")
     _add_config_args(p)
     p.set_defaults(func=cmd_objects_show)
 

@@ -98,3 +98,44 @@ def test_sdf_grid_of_one_point_is_a_config_error():
 
     with pytest.raises(ValueError, match="sdf_grid"):
         GuidanceConfig(sdf_grid=1)
+
+
+def test_objects_show_builds_the_lattices_ahead_and_a_second_call_reads_them(fresh, monkeypatch, capsys):
+    """`g2g objects show --sdf-grid N` fills the cache that guidance, selection and the object-aware head read."""
+    from g2g.cli import main
+
+    objects = load_object_set("procedural")
+    meshes = [o for o in objects if getattr(o, "sdf_kind", "mesh") != "analytic"]
+    assert 0 < len(meshes) < len(list(objects))  # analytic SDFs are exact already: no lattice
+    args = ["objects", "show", "procedural", "--sdf-grid", "8"]
+    assert main(args) == 0
+    assert sorted(f.stem for f in fresh.glob("*.npz")) == sorted(grid_key(o, 8, 0.03) for o in meshes)
+    calls = []
+    cls = type(meshes[0])
+    real = cls.sdf
+    monkeypatch.setattr(cls, "sdf", lambda self, p: calls.append(1) or real(self, p))
+    monkeypatch.setattr(sdfgrid, "_MEMO", {})
+    assert main(args) == 0
+    assert not calls  # the second call reads the disk; no exact SDF is asked
+    assert main(["objects", "show", "procedural", "--sdf-grid", "1"]) == 2
+    assert "--sdf-grid must be >= 2" in capsys.readouterr().err
+
+
+def test_the_object_aware_head_reads_the_cached_lattice_on_its_own_copy(fresh):
+    """The head's training objects come from the same cache as guidance's; its copy moves, the shared one does not."""
+    from types import SimpleNamespace
+
+    from g2g.data.config import SynthConfig
+    from g2g.method.vae_stage import VAEModule
+
+    obj = _mug()
+    shared = cached_grid_object(obj, 16)
+    module = VAEModule.__new__(VAEModule)
+    module.synth_cfg = SynthConfig(sdf_grid=16)
+    module.train_pool = SimpleNamespace(objects=SimpleNamespace(get=lambda oid: obj))
+    module._head_objects = {}
+    head_obj = module._head_object("mug_000", torch.device("meta"))
+    assert head_obj.grid is not shared.grid
+    assert head_obj.grid.values.device.type == "meta" and shared.grid.values.device.type == "cpu"
+    assert len(list(fresh.glob("*.npz"))) == 1  # built once, on the disk
+    assert module._head_object("mug_000", torch.device("meta")) is head_obj

@@ -103,13 +103,15 @@ class VAEModule(TrainModule):
     def _head_object(self, oid: str, device: torch.device) -> Any:
         """The object as the synthesis energy sees it: mesh SDFs as the [data] sdf_grid lattice, on ``device``
         (the exact mesh SDF's closest-triangle search was 60 % of a head step on the CPU)."""
-        from g2g.objects.sdfgrid import FastSDFObject
+        from g2g.objects.sdfgrid import FastSDFObject, GridSDF, cached_grid_object
 
         key = (oid, str(device))
         if key not in self._head_objects:
-            fast = FastSDFObject(self.train_pool.objects.get(oid), self.synth_cfg.sdf_grid)
-            if fast.grid is not None:
-                fast.grid.to(device)
+            obj = self.train_pool.objects.get(oid)
+            fast = cached_grid_object(obj, self.synth_cfg.sdf_grid)  # built once, kept under G2G_CACHE
+            if isinstance(fast, FastSDFObject) and fast.grid is not None:  # its own copy on the training device
+                grid = GridSDF(obj, fast.grid.n, values=fast.grid.values.cpu().numpy()).to(device)
+                fast = FastSDFObject(obj, fast.grid.n, grid=grid)
             self._head_objects[key] = fast
         return self._head_objects[key]
 

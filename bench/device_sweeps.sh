@@ -18,7 +18,8 @@ export G2G_CACHE=/tmp/site/cache
 [ -d data/g2g-default ] || tar xJf "$PACK_DIR"/roots.tar.xz || exit 1
 if [ ! -f "$RUNS/.carried" ]; then
   cat "$PACK_DIR"/runs.tar.xz.part* | xz -dc | tar xf - -C "$RUNS" || exit 1
-  ls "$RUNS"/stages > "$RUNS/.carried"
+  # only the stages carried finished: one carried unfinished and finished here is made here (it comes back)
+  (cd "$RUNS"/stages && for s in *; do [ -f "$s/done.json" ] && echo "$s"; done) > "$RUNS/.carried"
 fi
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
 for sweep in "$@"; do

@@ -342,6 +342,30 @@ def test_a_vae_batch_observed_on_the_training_device_is_the_cpu_draw(tmp_path):
         pool.draw_unobserved(4, np.random.default_rng(0), ObservationConfig(kind="depth"))
 
 
+def test_the_object_heads_draw_leaves_the_fk_to_the_training_device(tmp_path):
+    """The object-aware head's grasps of one object come unobserved for surface observations (their FK then runs
+    where the head trains): each observed point is one of that grasp's posed surface points, no two alike."""
+    from g2g.data.config import ObservationConfig
+    from g2g.hands import load_hand
+    from g2g.method.grasp_pool import HandGraspPool, SurfaceDraw
+    from g2g.objects import load_object_set
+
+    root = tmp_path / "data"
+    fake_dataset(root)
+    hand = load_hand("allegro")
+    pool = HandGraspPool(root, hand, load_object_set("procedural", count=16), "train")
+    oid, draw, g = pool.draw_object(6, np.random.default_rng(2), ObservationConfig(hand_points=64))
+    assert isinstance(draw, SurfaceDraw) and torch.equal(draw.g, g)
+    assert any(torch.equal(g[0], torch.as_tensor(r).float()) for r in pool.g[oid])  # grasps of that object
+    points = draw.observe(hand)
+    surf = hand.surface_points(g).float()
+    for b in range(len(g)):
+        d = torch.cdist(points[b], surf[b])
+        assert float(d.min(1).values.max()) < 2e-4 and len(torch.unique(d.argmin(1))) == 64
+    oid, pts, g = pool.draw_object(3, np.random.default_rng(2), ObservationConfig(kind="depth"))
+    assert isinstance(pts, torch.Tensor) and pts.shape[0] == 3  # a depth view needs the object: observed here
+
+
 def test_the_translate_stage_samples_on_the_fit_stages_training_device(trained, monkeypatch):
     """The sweep's translate stage loads the model where it trained (``train.<method>.device``), not always on
     the CPU: on the GPU machine a mid-size U-ViT sampled on contended CPU threads did not finish in a call."""

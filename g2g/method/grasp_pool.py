@@ -132,12 +132,18 @@ class HandGraspPool:
         return SurfaceDraw(g.float(), surface_subset(len(g), self.hand.num_surface_points, obs_cfg.hand_points, rng))
 
     def draw_object(self, n: int, rng: np.random.Generator,
-                    obs_cfg: ObservationConfig) -> tuple[str, torch.Tensor, torch.Tensor]:
-        """(object id, points (n, Nh, 3), g (n, 9 + dof)): ``n`` grasps of one random object, observed."""
+                    obs_cfg: ObservationConfig) -> tuple[str, torch.Tensor | SurfaceDraw, torch.Tensor]:
+        """(object id, points (n, Nh, 3), g (n, 9 + dof)): ``n`` grasps of one random object, observed; for surface
+        observations the points come as a :class:`SurfaceDraw` (its FK on the training device, as :meth:`draw`'s:
+        observe() on the CPU took 111 ms for 32 grasps against 7 ms, most of the object-aware head's step)."""
         k = int(rng.integers(len(self.object_ids)))
-        rows = rng.choice(len(self.g[self.object_ids[k]]), size=n, replace=len(self.g[self.object_ids[k]]) < n)
+        oid = self.object_ids[k]
+        rows = rng.choice(len(self.g[oid]), size=n, replace=len(self.g[oid]) < n)
+        if obs_cfg.kind == "surface":
+            g = torch.as_tensor(self.g[oid][rows]).float()
+            return oid, SurfaceDraw(g, surface_subset(n, self.hand.num_surface_points, obs_cfg.hand_points, rng)), g
         pts, g = self._observe(np.stack([np.full(n, k), rows], 1), rng, obs_cfg)
-        return self.object_ids[k], pts, g
+        return oid, pts, g
 
     def fixed(self, n: int, seed: int, obs_cfg: ObservationConfig) -> tuple[torch.Tensor, torch.Tensor]:
         """The same ``n`` grasps every call (validation)."""

@@ -88,9 +88,11 @@ class VAEModule(TrainModule):
             metrics = {**metrics, **h_metrics}
         return loss, metrics
 
-    def _head_loss(self, oid: str, points: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, dict[str, Any]]:
+    def _head_loss(self, oid: str, points: torch.Tensor | SurfaceDraw, g: torch.Tensor) -> tuple[torch.Tensor, dict[str, Any]]:
         """The object-aware head on decoded grasps of one object (the decoder's output held fixed)."""
         vae = self.vae
+        if isinstance(points, SurfaceDraw):
+            points = points.observe(vae.hand)
         with torch.no_grad():
             if vae.encodes_params:
                 z = vae.encode_params(g)

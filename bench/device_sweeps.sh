@@ -4,7 +4,7 @@
 # the sweeps read (bench/device_sweep.sh --pack for the roots; the stages as runs.tar.xz.part00, a tar.xz of
 # stages/NAME folders relative to runs/device) into $PACK_DIR, then on the device, from the repo root:
 #   PACK_DIR=.devcarry/sweep2 OUT=$OUT LIMIT=480 WORKERS=6 bash bench/device_sweeps.sh sweeps/a.toml sweeps/b.toml
-# carrying the wheels (.whl-slim) and $PACK_DIR. On a warm machine a second call resumes the store it left
+# carrying the wheels (.whl-slim) and $PACK_DIR ($SWEEP_ARGS: more arguments for each sweep, e.g. "--only ROW ..."). On a warm machine a second call resumes the store it left
 # (runs/ is not carried, so it stays). What comes back in $OUT/results.tar.xz: every stage folder made on the
 # device and the sweeps' record folders, without weights (checkpoints/LEFT_ON_DEVICE.txt marks them). Untar it
 # into runs/device here and run `g2g report SWEEP --root runs/device`.
@@ -24,7 +24,7 @@ fi
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
 for sweep in "$@"; do
   name=$(basename "$sweep" .toml)
-  timeout -s INT "$LIMIT" python3 -m g2g sweep "$sweep" --out "$RUNS" --workers "$WORKERS" > "$OUT/$name.log" 2>&1 &
+  timeout -s INT "$LIMIT" python3 -m g2g sweep "$sweep" --out "$RUNS" --workers "$WORKERS" ${SWEEP_ARGS:-} > "$OUT/$name.log" 2>&1 &
 done
 wait
 for sweep in "$@"; do name=$(basename "$sweep" .toml); echo "== $name"; tail -4 "$OUT/$name.log"; done

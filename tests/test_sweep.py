@@ -317,6 +317,32 @@ def test_runner_reuses_shared_stages_and_skips_done(tmp_path: Path) -> None:
     assert "k8.HA" in plan and "eval.samples_per_grasp=8" in plan and "done" in plan and "shared with" in plan
 
 
+def _sweep_in_process(path: str, root: str, log: str, code: str) -> None:
+    sweep = parse_sweep(Path(path))
+    out = run_sweep(sweep, sweep.runs, Path(root), stages=fake_stages(Path(log), sleep_kind="vae", sleep=0.4),
+                    log=lambda s: None)
+    Path(code).write_text("ok" if out.ok and len(out.runs_done) == 6 else "failed")
+
+
+def test_two_sweeps_on_one_store_run_each_stage_once(tmp_path: Path) -> None:
+    """Two sweeps started together on one stage store: a stage one of them is running is waited for (its folder's
+    lock), then reused, so every stage function runs exactly once and both sweeps finish every run."""
+    import multiprocessing
+
+    path, log = write(tmp_path, SWEEP), tmp_path / "calls.log"
+    ctx = multiprocessing.get_context("fork")
+    procs = [ctx.Process(target=_sweep_in_process, args=(str(path), str(tmp_path / "runs"), str(log), str(tmp_path / f"rc{k}")))
+             for k in range(2)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(120)
+    assert [(tmp_path / f"rc{k}").read_text() for k in range(2)] == ["ok", "ok"]
+    c = calls(log)
+    assert c.count("data") == 3 and c.count("vae") == 3 and c.count("object_encoder") == 1
+    assert c.count("fit_bridge") == 4 and c.count("translate") == 6 and c.count("eval") == 6
+
+
 def test_a_run_folder_is_written_when_its_stages_are_done(tmp_path: Path) -> None:
     """A user watching a long sweep (or one that is killed) sees each finished row at once, not at the end."""
     sweep = parse_sweep(write(tmp_path, SWEEP))

@@ -11,7 +11,8 @@ Layout under the output root (default ``runs``)::
         metrics.json                 the terminal stage's metrics plus table bookkeeping (see g2g.eval.evaluate)
 
 A stage whose ``done.json`` exists is never run again; one without is called again and resumes from its
-own checkpoints. With ``workers > 1`` independent stages run in forked worker processes that die with the
+own checkpoints. A stage runs under an exclusive lock of its folder (``.lock``), so two sweeps sharing a store
+never train one stage at once: the second waits, then takes the first's result. With ``workers > 1`` independent stages run in forked worker processes that die with the
 runner (PR_SET_PDEATHSIG), so killing the sweep kills its workers.
 """
 
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import fcntl
 import json
 import multiprocessing
 import multiprocessing as mp
@@ -202,11 +204,46 @@ def _read_done(stage_dir: Path) -> dict[str, Any] | None:
         return None
 
 
+LOCK = ".lock"
+
+
+@contextlib.contextmanager
+def stage_lock(stage_dir: Path, log: Callable[[str], None] = print) -> Any:
+    """Hold ``stage_dir/.lock`` exclusively for the block, waiting (and saying so once) while another process
+    holds it. A ``flock``: the kernel releases it when its holder dies, so a killed sweep leaves none behind."""
+    with open(Path(stage_dir) / LOCK, "a+") as fh:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read().strip() or "another process"
+            log(f"  wait  {Path(stage_dir).name}: another g2g sweep is running it ({holder})")
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()} since {time.strftime('%Y-%m-%dT%H:%M:%S')}")
+        fh.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
 def _execute(kind: str, fn: StageFn, cfg: Any, stage_dir: str, inputs: dict[str, dict[str, Any]],
              node_hash: str, view: dict[str, Any]) -> dict[str, Any]:
-    """Run one stage function, capture its prints in log.txt, write done.json atomically."""
+    """Run one stage function under its folder's lock, capture its prints in log.txt, write done.json
+    atomically; a stage that another process finished while this one waited for the lock is not run again."""
     sdir = Path(stage_dir)
     sdir.mkdir(parents=True, exist_ok=True)
+    with stage_lock(sdir, lambda line: print(line, file=sys.stderr, flush=True)):
+        done = _read_done(sdir)
+        if done is not None:
+            return done["result"]
+        return _execute_unlocked(kind, fn, cfg, sdir, node_hash, view, inputs)
+
+
+def _execute_unlocked(kind: str, fn: StageFn, cfg: Any, sdir: Path, node_hash: str, view: dict[str, Any],
+                      inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     t0 = time.time()
     with open(sdir / "log.txt", "a") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
         print(f"--- {kind} {node_hash} started {time.strftime('%Y-%m-%d %H:%M:%S')}", flush=True)

@@ -120,6 +120,16 @@ def ms(v: list[float]) -> str:
     return f"{float(np.mean(v)):.1f} ± {se:.1f}"
 
 
+def print_rules(results: dict[str, dict[str, list[float]]], success: str = "success %") -> None:
+    """The rules' table, mean ± standard error over seeds and each seed's figures (a row without ``strict``:
+    its cell left empty)."""
+    print(f"| rule | {success} | strict % | (per seed: success / strict) |\n| --- | --- | --- | --- |")
+    for name, r in results.items():
+        per = ", ".join(f"{s:.1f} / {t:.1f}" for s, t in zip(r["success"], r.get("strict", [])))
+        strict = ms(r["strict"]) if r.get("strict") else ""
+        print(f"| {name} | {ms(r['success'])} | {strict} | {per} |")
+
+
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("sweep")
@@ -167,10 +177,7 @@ def main(argv: list[str]) -> int:
             results[name]["success"].append(s[0])
             results[name]["strict"].append(s[1])
         print(f"{pr.run.name}: {n} sources x {len(next(iter(table.values())))} candidates", file=sys.stderr)
-    print("| rule | success % | strict % | (per seed: success / strict) |\n| --- | --- | --- | --- |")
-    for name, r in results.items():
-        per = ", ".join(f"{s:.1f} / {t:.1f}" for s, t in zip(r["success"], r["strict"]))
-        print(f"| {name} | {ms(r['success'])} | {ms(r['strict'])} | {per} |")
+    print_rules(results)
     if a.json:
         Path(a.json).write_text(json.dumps(results, indent=1))
     return 0

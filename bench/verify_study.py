@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from selection_study import _eval_stage, features, ms, row_table  # noqa: E402
+from selection_study import _eval_stage, features, print_rules, row_table  # noqa: E402
 
 
 def verdicts(cfg, table, engine: str, workers: int) -> dict[tuple[str, int], np.ndarray]:
@@ -110,11 +110,7 @@ def main(argv: list[str]) -> int:
         results[f"{a.engine} seconds a candidate"]["success"].append(seconds / n_cand)
         print(f"{pr.run.name}: {len(table)} sources, {n_cand} candidates judged by {a.engine} in {seconds:.0f} s",
               file=sys.stderr)
-    print("| rule | SAPIEN success % | strict % | (per seed: success / strict) |\n| --- | --- | --- | --- |")
-    for name, r in results.items():
-        per = ", ".join(f"{s:.1f} / {t:.1f}" for s, t in zip(r["success"], r.get("strict", [])))
-        strict = ms(r["strict"]) if r.get("strict") else ""
-        print(f"| {name} | {ms(r['success'])} | {strict} | {per} |")
+    print_rules(results, "SAPIEN success %")
     if a.json:
         Path(a.json).write_text(json.dumps(results, indent=1))
     return 0

@@ -12,8 +12,9 @@ Layout under the output root (default ``runs``)::
 
 A stage whose ``done.json`` exists is never run again; one without is called again and resumes from its
 own checkpoints. A stage runs under an exclusive lock of its folder (``.lock``), so two sweeps sharing a store
-never train one stage at once: the second waits, then takes the first's result. With ``workers > 1`` independent stages run in forked worker processes that die with the
-runner (PR_SET_PDEATHSIG), so killing the sweep kills its workers.
+never train one stage at once: the second waits, then takes the first's result. With ``workers > 1``
+independent stages run in forked worker processes that die with the runner (PR_SET_PDEATHSIG), so killing the
+sweep kills its workers.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import torch
 
@@ -208,7 +209,7 @@ LOCK = ".lock"
 
 
 @contextlib.contextmanager
-def stage_lock(stage_dir: Path, log: Callable[[str], None] = print) -> Any:
+def stage_lock(stage_dir: Path, log: Callable[[str], None] = print) -> Iterator[None]:
     """Hold ``stage_dir/.lock`` exclusively for the block, waiting (and saying so once) while another process
     holds it. A ``flock``: the kernel releases it when its holder dies, so a killed sweep leaves none behind."""
     with open(Path(stage_dir) / LOCK, "a+") as fh:
@@ -239,11 +240,11 @@ def _execute(kind: str, fn: StageFn, cfg: Any, stage_dir: str, inputs: dict[str,
         done = _read_done(sdir)
         if done is not None:
             return done["result"]
-        return _execute_unlocked(kind, fn, cfg, sdir, node_hash, view, inputs)
+        return _execute_unlocked(kind, fn, cfg, sdir, inputs, node_hash, view)
 
 
-def _execute_unlocked(kind: str, fn: StageFn, cfg: Any, sdir: Path, node_hash: str, view: dict[str, Any],
-                      inputs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def _execute_unlocked(kind: str, fn: StageFn, cfg: Any, sdir: Path, inputs: dict[str, dict[str, Any]],
+                      node_hash: str, view: dict[str, Any]) -> dict[str, Any]:
     t0 = time.time()
     with open(sdir / "log.txt", "a") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
         print(f"--- {kind} {node_hash} started {time.strftime('%Y-%m-%d %H:%M:%S')}", flush=True)

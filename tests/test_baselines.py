@@ -127,6 +127,17 @@ def test_dex_retargeting_reaches_a_reachable_pose(hands):
     assert tip_err < 0.5 * start_err
 
 
+@needs_dex
+def test_dex_retargeting_leaves_no_temporary_folder(hands, tmp_path, monkeypatch):
+    """The package writes its URDF into a mkdtemp folder it never removes; building the baseline must not leave it."""
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    tr = make("dex_retargeting", hands["allegro"], hands["allegro"])
+    assert tr.translate(query(posed(hands["allegro"], 1, seed=5))).g.shape[0] == 1  # built from the folder, then usable
+    assert list(tmp_path.iterdir()) == [] and tempfile.tempdir == str(tmp_path)
+
+
 def test_rfp_sphere_geometry_and_matching():
     pole, equator = torch.tensor([[math.pi / 2, 0.0]]), torch.tensor([[0.0, 1.0], [0.0, 1.0 + math.pi]])
     assert torch.allclose(haversine(pole, equator), torch.full((1, 2), math.pi / 2), atol=1e-6)

@@ -19,6 +19,7 @@ six, which dex-retargeting uses without declaring it).
 from __future__ import annotations
 
 import hashlib
+import tempfile
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -142,6 +143,17 @@ def write_retargeting_config(hand: Any, cfg: DexRetargetingConfig | None = None)
     return yaml_path
 
 
+def _build_without_leaving_files(config: Any) -> Any:
+    """``RetargetingConfig.build`` writes its URDF into a fresh ``tempfile.mkdtemp`` folder and never removes it (one
+    folder a baseline, left in /tmp by every sweep and test run); pinocchio has parsed the file when build returns."""
+    with tempfile.TemporaryDirectory(prefix="g2g_dex_retargeting_") as folder:
+        before, tempfile.tempdir = tempfile.tempdir, folder
+        try:
+            return config.build()
+        finally:
+            tempfile.tempdir = before
+
+
 @register("baseline", "dex_retargeting", config=DexRetargetingConfig)
 class DexRetargetingTranslator(Translator):
     """dex-retargeting 0.5.0 position retargeting of the source keypoints, free base, warm-started."""
@@ -154,7 +166,7 @@ class DexRetargetingTranslator(Translator):
         from dex_retargeting.retargeting_config import RetargetingConfig
 
         self.config_path = write_retargeting_config(target_hand, cfg)
-        self.retargeting = RetargetingConfig.load_from_file(self.config_path).build()
+        self.retargeting = _build_without_leaving_files(RetargetingConfig.load_from_file(self.config_path))
         self.indices = list(self.retargeting.optimizer.target_link_human_indices.reshape(-1).astype(int))
         robot = self.retargeting.optimizer.robot
         self.robot = robot

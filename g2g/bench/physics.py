@@ -144,11 +144,17 @@ def run(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     torch.set_num_threads(1)  # small ops; more threads only spin against the workers on few cores
 
-    from g2g.hands import load_hand, registered_spec_paths  # light: g2g bench imports every benchmark module to list them
+    from g2g.hands import registered_spec_paths  # light: g2g bench imports every benchmark module to list them
 
     names = args.hands or sorted(registered_spec_paths())
     cfg = PhysicsTestConfig(workers=args.workers)
-    tmp = Path(tempfile.mkdtemp(prefix="g2g_bench_physics_"))
+    with tempfile.TemporaryDirectory(prefix="g2g_bench_physics_") as tmp:  # the objects' files go with the run
+        return _run(args, names, cfg, Path(tmp))
+
+
+def _run(args: argparse.Namespace, names: list[str], cfg: PhysicsTestConfig, tmp: Path) -> dict:
+    from g2g.hands import load_hand
+
     objs = bench_objects(args.objects, tmp)
     hands = {n: load_hand(n) for n in names}
     per = max(1, args.grasps // len(objs))

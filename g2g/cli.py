@@ -497,21 +497,8 @@ def cmd_view(args: argparse.Namespace) -> int:
 # ----------------------------------------------------------------------------- parser
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="g2g", description="Dexterous grasp translation between hands (Grasp2Grasp).")
-    parser.add_argument("--version", action="version", version=f"g2g {g2g.__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-
-    p = sub.add_parser("list", help="list registered components")
-    p.add_argument("kind", nargs="?", choices=registry.KINDS, help="only this kind")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
-    p.set_defaults(func=cmd_list)
-
-    p = sub.add_parser("config", help="print the resolved experiment config (or --explain its fields)")
-    _add_config_args(p)
-    p.add_argument("--explain", action="store_true", help="list every key with its documentation")
-    p.set_defaults(func=cmd_config)
-
+def _add_hands_commands(sub: Any) -> None:
+    """g2g's hand models: show, init (draft a spec from a URDF), check."""
     hands = sub.add_parser("hands", help="hand models").add_subparsers(dest="hands_command", metavar="ACTION", required=True)
     p = hands.add_parser("show", help="print a hand's kinematic summary")
     p.add_argument("name", help="registered hand name (g2g list hand) or a hand spec .toml path")
@@ -532,6 +519,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="results as JSON")
     p.set_defaults(func=cmd_hands_check)
 
+
+def _add_objects_commands(sub: Any) -> None:
+    """g2g's object sets: show (and prepare ahead)."""
     objects = sub.add_parser("objects", help="object sets").add_subparsers(dest="objects_command", metavar="ACTION", required=True)
     p = objects.add_parser("show", help="list a set's objects with sizes, split and convex decomposition")
     p.add_argument("set_name", metavar="SET", nargs="?", help="registered object set (default: the config's)")
@@ -542,6 +532,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.set_defaults(func=cmd_objects_show)
 
+
+def _add_physics_commands(sub: Any) -> None:
+    """g2g's the physics test: test a grasps file, rejudge a data root."""
     physics = sub.add_parser("physics", help="physics success test").add_subparsers(dest="physics_command", metavar="ACTION", required=True)
     p = physics.add_parser("test", help="run the six-push test on a grasps file")
     p.add_argument("--hand", required=True, help="registered hand name")
@@ -562,6 +555,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.set_defaults(func=cmd_physics_rejudge)
 
+
+def _add_data_commands(sub: Any) -> None:
+    """g2g's grasp datasets: synth, show, observe."""
     data = sub.add_parser("data", help="grasp datasets").add_subparsers(dest="data_command", metavar="ACTION", required=True)
     p = data.add_parser("synth", help="synthesise a physics-checked grasp dataset")
     p.add_argument("--out", type=Path, default=None, help="dataset folder (overrides data.root, default data/g2g-default)")
@@ -591,6 +587,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.set_defaults(func=cmd_data_observe)
 
+
+def _add_training_commands(sub: Any) -> None:
+    """g2g's training and serving: train a stage, keep a warm g2g serve."""
     p = sub.add_parser("train", help="train a stage: vae (both hands), objects, bridge, diffusion (resumable)")
     p.add_argument("stage", choices=["vae", "objects", "bridge", "diffusion"], help="which stage to train")
     p.add_argument("--hand", choices=["both", "source", "target"], default="both", help="vae: which hand(s)")
@@ -604,6 +603,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop", action="store_true", help="ask the running g2g serve to exit")
     p.set_defaults(func=cmd_serve)
 
+
+def _add_translate_commands(sub: Any) -> None:
+    """g2g's translate observed grasps with a run or a pretrained pair."""
     p = sub.add_parser("translate", help="translate observed source grasps with a trained run or a pretrained bridge")
     p.add_argument("--run", type=Path, default=None, help="run folder (output_dir holding bridge/, or the stage folder)")
     p.add_argument("--pretrained", action="store_true", help="use the pretrained --source -> --target bridge instead of --run")
@@ -639,6 +641,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
                    help="also write a Rerun recording: object, source hand, each sample's bridge trajectory")
     p.set_defaults(func=cmd_translate)
+
+
+def _add_pretrained_commands(sub: Any) -> None:
+    """g2g's the pretrained package: list, export, build, check."""
     pretrained = sub.add_parser("pretrained", help="pretrained checkpoints: list, export a run, build all").add_subparsers(
         dest="pretrained_command", metavar="ACTION", required=True)
     p = pretrained.add_parser("list", help="the pretrained (source, target) pairs, their files and sizes")
@@ -681,6 +687,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "[guidance] sdf_grid; 0 = the exact SDF)")
     p.set_defaults(func=cmd_pretrained_check)
 
+
+def _add_experiments_commands(sub: Any) -> None:
+    """g2g's experiments: sweep, run, eval, refine, report, judges."""
     p = sub.add_parser("sweep", help="run a sweep file (sweeps/*.toml): shared stages once, resumable")
     p.add_argument("file", type=Path, help="sweep file, e.g. sweeps/table2.toml")
     p.add_argument("--dry-run", action="store_true", help="print each run's differences and shared stages; run nothing")
@@ -742,6 +751,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="physics processes (default: physics.workers)")
     p.set_defaults(func=cmd_judges)
 
+
+def _add_view_commands(sub: Any) -> None:
+    """g2g's the Rerun viewer."""
     p = sub.add_parser("view", help="open a run's Rerun recording (.rrd), or log a translations file into one")
     p.add_argument("target", type=Path, help="run folder, .rrd file, or translations .npz / folder")
     p.add_argument("--out", type=Path, default=None, help=".rrd to write when logging (default RUN/translations.rrd)")
@@ -751,6 +763,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-only", action="store_true", help="write the .rrd and exit without opening a viewer")
     p.set_defaults(func=cmd_view)
 
+
+def build_parser() -> argparse.ArgumentParser:
+    """The whole command line: each group of subcommands is added by its own function above."""
+    parser = argparse.ArgumentParser(prog="g2g", description="Dexterous grasp translation between hands (Grasp2Grasp).")
+    parser.add_argument("--version", action="version", version=f"g2g {g2g.__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("list", help="list registered components")
+    p.add_argument("kind", nargs="?", choices=registry.KINDS, help="only this kind")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_list)
+
+    p = sub.add_parser("config", help="print the resolved experiment config (or --explain its fields)")
+    _add_config_args(p)
+    p.add_argument("--explain", action="store_true", help="list every key with its documentation")
+    p.set_defaults(func=cmd_config)
+
+    _add_hands_commands(sub)
+    _add_objects_commands(sub)
+    _add_physics_commands(sub)
+    _add_data_commands(sub)
+    _add_training_commands(sub)
+    _add_translate_commands(sub)
+    _add_pretrained_commands(sub)
+    _add_experiments_commands(sub)
+    _add_view_commands(sub)
     add_bench_parser(sub)
     return parser
 
@@ -774,6 +812,8 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     return (ConfigError, registry.RegistryError, CLIError, FileNotFoundError, DatasetError, ObjectSetError, HandSpecError,
             OutputPathError, RunError, TranslateError, PretrainedError, EvalError, GraspFileError, DeviceError,
             CheckpointError, IsADirectoryError, NotADirectoryError, PermissionError, UnicodeDecodeError)
+
+
 def _relax_required(parser: argparse.ArgumentParser) -> None:
     """--print-config needs none of a subcommand's other arguments: make them all optional."""
     for action in parser._actions:

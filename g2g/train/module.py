@@ -3,14 +3,22 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, Any, Iterable
+from typing import TYPE_CHECKING, Any, Iterable, Protocol
 
 import torch
 from torch import nn
 
 if TYPE_CHECKING:
     from g2g.train.config import TrainerConfig
-    from g2g.train.trainer import Trainer
+    from g2g.runtime import DistInfo
+
+
+class FitState(Protocol):
+    """What ``on_fit_start`` may read of the Trainer that calls it (the Trainer is one; the module needs no more)."""
+
+    device: torch.device
+    step: int
+    dist: "DistInfo"
 
 
 class TrainModule(nn.Module):
@@ -61,7 +69,7 @@ class TrainModule(nn.Module):
         for a module that names none."""
         return []
 
-    def on_fit_start(self, trainer: "Trainer") -> None:
+    def on_fit_start(self, trainer: FitState) -> None:
         """Called once per ``fit`` after placement and resume, before the first step (e.g. to read trainer.device)."""
 
 

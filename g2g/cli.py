@@ -569,7 +569,8 @@ def _add_data_commands(sub: Any) -> None:
                         "fill one shared --out; docs/DATASET.md)")
     _add_config_args(p)
     p.set_defaults(func=cmd_data_synth)
-    p = data.add_parser("show", help="summarise a data root, a grasp .npz or a MultiGripperGrasp .json")
+    p = data.add_parser("show", help="summarise a data root, a grasp .npz (a dataset pair, translate's output, an "
+                                        "observation) or a MultiGripperGrasp .json")
     p.add_argument("path", type=Path, help="data root, grasp file, or MultiGripperGrasp JSON")
     p.add_argument("--hand", default=None, help="hand of a MultiGripperGrasp file (default: from its name)")
     p.set_defaults(func=cmd_data_show)

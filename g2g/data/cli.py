@@ -102,6 +102,29 @@ def _check_hand(rs: Any, path: Path, hand: str | None) -> None:
         raise DatasetError(f"{path}: key 'g' has shape {tuple(rs.g.shape)}; hand {rs.hand!r} needs (N, {want})")
 
 
+def _other_grasp_file(path: Path) -> dict[str, Any] | None:
+    """The summary of a `g2g translate --out` file or a `g2g data observe` observation, else None (a dataset file, or
+    something its reader will name)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files if k != "object_set"}
+    except Exception:  # noqa: BLE001 - not an archive: load_grasps says so in one line
+        return None
+    text = {k: str(data[k]) for k in ("hand", "source_hand", "object_id") if k in data and data[k].ndim == 0}
+    if "g" in data and data["g"].ndim == 3 and "source_hand" in text:
+        s, k, _ = data["g"].shape
+        return {"file": "translations (g2g translate --out)", "hand": text.get("hand"), "source_hand": text["source_hand"],
+                "object": text.get("object_id"), "source_grasps": s, "samples_per_grasp": k, "g": list(data["g"].shape),
+                **({"seconds": float(data["seconds"])} if "seconds" in data else {}),
+                "read_by": "g2g eval --grasps, g2g physics test --grasps, g2g refine, g2g view"}
+    if "hand_points" in data:
+        return {"file": "observation (g2g data observe)", "source_hand": text.get("source_hand"),
+                "object": text.get("object_id"), "hand_points": list(data["hand_points"].shape),
+                **({"object_points": list(data["object_points"].shape)} if "object_points" in data else {}),
+                "read_by": "g2g translate --obs"}
+    return None
+
+
 def data_show_command(path: str | Path, hand: str | None = None) -> int:
     """Summarise a data root, a grasp file, or a MultiGripperGrasp JSON file."""
     path = Path(path)
@@ -117,6 +140,8 @@ def data_show_command(path: str | Path, hand: str | None = None) -> int:
             if not rs.meta.get("label_version", 1):  # no labels: nothing is known about success
                 info.update(untested=True, num_success=None, success_rate=None)
             print(_json(info))
+        elif (other := _other_grasp_file(path)) is not None:  # translate's output or an observation: say what it holds
+            print(_json(other))
         else:
             rs = load_grasps(path)
             _check_hand(rs, path, hand)

@@ -53,6 +53,18 @@ def _is_translations(path: Path) -> bool:
         return False
 
 
+def _what_file(path: Path) -> str:
+    """What a --grasps file is, for the error that refuses it: not an .npz, an observation, or its keys."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            keys = sorted(z.files)
+    except Exception:  # noqa: BLE001 - any unreadable file gets the same one line
+        return "not a readable .npz"
+    if "hand_points" in keys:
+        return "an observation (`g2g data observe`: translate it first, `g2g translate --obs`)"
+    return f"a file of keys {', '.join(keys)}"
+
+
 def _file_hand(path: Path) -> str | None:
     """The ``hand`` key of a grasps file (dataset and translate files have one), or None."""
     try:
@@ -115,6 +127,11 @@ def eval_command(cfg: Any, run: Path | None = None, grasps: Path | None = None, 
             _same_hand("--source-hand" if source_hand else "[source_hand]", src, _file_hand(Path(source_grasps)), source_grasps)
             check_columns(Path(grasps), items, src, tgt)
             out = Path(out or beside(grasps, Path(grasps).stem + ".eval"))
+        elif grasps is not None and not Path(grasps).exists():
+            raise EvalError(f"--grasps {grasps}: no such file")
+        elif grasps is not None:
+            raise EvalError(f"--grasps {grasps}: {_what_file(Path(grasps))}, not a `g2g translate --out` file (g of shape "
+                            "(S, K, P) with source_hand); a dataset grasps file needs --source-grasps FILE beside it")
         else:
             raise EvalError("g2g eval: give --run RUN, or --grasps FILE (a `g2g translate --out` file, or with "
                             "--source-grasps FILE)")

@@ -40,7 +40,7 @@ def fixture_runs(root: Path) -> Path:
     for run in sweep.runs:
         doc = {"format": "g2g.metrics/1", "metrics": metrics(*values[run.row]), "oracle": metrics(95.0, 0.5, 30.0),
                "table": "table2", "run": run.name, "row": run.row, "row_label": run.row_label,
-               "column": run.column, "column_label": run.column_label}
+               "column": run.column, "column_label": run.column_label, "physics_engine": "sapien"}
         (base / run.name).mkdir(parents=True)
         (base / run.name / "metrics.json").write_text(json.dumps(doc))
     return base
@@ -70,12 +70,22 @@ def test_caption_says_what_the_table_holds(tmp_path: Path) -> None:
     assert md[0] == "### Table 2: effect of the diffusion rate σ (H→A)" and md[1] == ""
     assert md[2] == ("Each cell: g2g's measured value, the paper's in brackets where it reports one; **best** and "
                      "<u>second</u> among the methods (the oracle, the target hand's own dataset grasps, is not "
-                     "ranked). Runs with metrics: 3 of 3.")
+                     "ranked). Runs with metrics: 3 of 3. Physics judge: sapien.")
     # a folder of metrics of a table the paper does not have, without an oracle: neither is mentioned
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "a.json").write_text(json.dumps({"table": "mine", "row": "a", "metrics": {"success_rate": 50.0}}))
     assert render_markdown(load_table(tmp_path / "mine")).splitlines()[2] == (
-        "Each cell: g2g's measured value; **best** and <u>second</u> among the methods. Runs with metrics: 1 of 1.")
+        "Each cell: g2g's measured value; **best** and <u>second</u> among the methods. Runs with metrics: 1 of 1. "
+        "Physics judge: not recorded.")  # metrics written before they named their engine
+
+
+def test_caption_names_each_physics_judge_with_its_runs(tmp_path: Path) -> None:
+    """Every table says which engine judged it (issue 31); a table of mixed judges counts each."""
+    for row, engine in [("a", "sapien"), ("b", "sapien"), ("c", "mujoco_warp")]:
+        (tmp_path / f"{row}.json").write_text(json.dumps({"table": "mine", "row": row, "physics_engine": engine,
+                                                          "metrics": {"success_rate": 50.0}}))
+    assert render_markdown(load_table(tmp_path)).splitlines()[2].endswith(
+        "Runs with metrics: 3 of 3. Physics judges: mujoco_warp (1 run), sapien (2 runs).")
 
 
 def test_lower_is_better_and_mean_column(tmp_path: Path) -> None:

@@ -58,6 +58,8 @@ class TableData:
     paper: dict[str, Any] = field(default_factory=dict)
     found: int = 0
     expected: int = 0
+    engines: dict[str, int] = field(default_factory=dict)
+    """physics engine -> how many runs it judged ('' = a run evaluated before metrics named their engine)."""
 
     @property
     def column_keys(self) -> list[tuple[str, str]]:
@@ -103,6 +105,21 @@ def _add_metrics(td: TableData, row: str, col: str, metrics: dict[str, Any]) -> 
             td.ours[(row, col, name)] = (float(m), math.nan)
 
 
+def _count_engine(td: TableData, metrics_json: dict[str, Any]) -> None:
+    engine = str(metrics_json.get("physics_engine") or "")
+    td.engines[engine] = td.engines.get(engine, 0) + 1
+
+
+def judged_by(td: TableData) -> str:
+    """Which physics engine judged the table's runs: one name, or each with its count where they differ."""
+    if not td.engines:
+        return ""
+    named = {e or "not recorded": n for e, n in sorted(td.engines.items())}
+    if len(named) == 1:
+        return f"Physics judge: {next(iter(named))}."
+    return "Physics judges: " + ", ".join(f"{e} ({n} run{'' if n == 1 else 's'})" for e, n in named.items()) + "."
+
+
 def load_table(source: str | Path, smoke: bool = False, root: str | Path | None = None) -> TableData:
     """A sweep file's runs (their metrics.json under the runs root) or every metrics JSON under a folder."""
     source = Path(source)
@@ -120,6 +137,7 @@ def load_table(source: str | Path, smoke: bool = False, root: str | Path | None 
             if path.exists():
                 data = json.loads(path.read_text())
                 _add_metrics(td, run.row, run.column, data.get("metrics", {}))
+                _count_engine(td, data)
                 if data.get("oracle") and (ORACLE, run.column, next(iter(data["oracle"]), "")) not in td.ours:
                     _add_metrics(td, ORACLE, run.column, data["oracle"])
                 td.found += 1
@@ -146,6 +164,7 @@ def load_table(source: str | Path, smoke: bool = False, root: str | Path | None 
                    found=len(docs), expected=len(docs))
     for d in docs:
         _add_metrics(td, d["row"], d.get("column", ""), d["metrics"])
+        _count_engine(td, d)
         if d.get("oracle"):
             _add_metrics(td, ORACLE, d.get("column", ""), d["oracle"])
     return td
@@ -175,8 +194,9 @@ def caption(td: TableData) -> str:
     oracle = " (the oracle, the target hand's own dataset grasps, is not ranked)" if any(
         r == ORACLE for r, _ in td.all_rows()) else ""
     missing = "; – where a run has no metrics yet" if td.found < td.expected else ""
+    judge = f" {judged_by(td)}" if td.engines else ""
     return (f"Each cell: g2g's measured value{paper}; **best** and <u>second</u> among the methods{oracle}. "
-            f"Runs with metrics: {td.found} of {td.expected}{missing}.")
+            f"Runs with metrics: {td.found} of {td.expected}{missing}.{judge}")
 
 
 def render_markdown(td: TableData) -> str:

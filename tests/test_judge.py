@@ -133,6 +133,11 @@ def test_legacy_judge_preset_equals_the_set_lines() -> None:
                                                 "physics.velocity_iterations=0"])
     assert preset.physics == sets.physics
     assert preset.physics.sapien.max_depenetration_velocity == 1000.0 and preset.physics.sapien.velocity_iterations == 0
+    # the CPU-scale tables' preset: the whole config equals cpu.toml with the two lines (so the same stage ids)
+    cpu_legacy = load_config(ExperimentConfig, ROOT / "conf" / "cpu_judge_legacy.toml")
+    assert cpu_legacy == load_config(ExperimentConfig, ROOT / "conf" / "cpu.toml", ["physics.max_depenetration_velocity=1000",
+                                                                                  "physics.velocity_iterations=0"])
+    assert cpu_legacy != load_config(ExperimentConfig, ROOT / "conf" / "cpu.toml")
 
 
 def test_mujoco_through_judge_equals_the_engine(tmp_path: Path) -> None:

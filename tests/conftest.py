@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+import tempfile
 
 import pytest
 
@@ -42,8 +43,6 @@ _MKDTEMP_DEFAULT = re.compile(r"tmp[a-z0-9_]{8}")
 
 
 def _temp_folders() -> set[str]:
-    import tempfile
-
     root = tempfile.gettempdir()
     try:
         return {e.name for e in os.scandir(root) if e.is_dir(follow_symlinks=False)
@@ -63,8 +62,6 @@ def pytest_sessionfinish(session, exitstatus):
         return
     left = sorted(_temp_folders() - before)
     if left:
-        import tempfile
-
         print(f"\nerror: the suite left {len(left)} folder(s) in {tempfile.gettempdir()}: {', '.join(left[:10])} "
               "(write under tmp_path, or remove what a library leaves)")
         session.exitstatus = 1

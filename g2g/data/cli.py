@@ -33,7 +33,7 @@ from g2g import registry
 from g2g.data.config import SynthConfig
 from g2g.data.mgg import read_mgg_file
 from g2g.data.stats import dataset_stats, format_object_stats, format_stats, object_stats, pair_stats
-from g2g.data.storage import DatasetError, load_grasps
+from g2g.data.storage import DatasetError, load_grasps, npz_kind
 from g2g.data.synth import synthesize
 from g2g.hands import HandSpecError, load_hand
 from g2g.objects import ObjectSetError
@@ -105,23 +105,23 @@ def _check_hand(rs: Any, path: Path, hand: str | None) -> None:
 def _other_grasp_file(path: Path) -> dict[str, Any] | None:
     """The summary of a `g2g translate --out` file or a `g2g data observe` observation, else None (a dataset file, or
     something its reader will name)."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files if k != "object_set"}
-    except Exception:  # noqa: BLE001 - not an archive: load_grasps says so in one line
+    kind = npz_kind(path)
+    if kind not in ("translations", "observation"):
         return None
-    text = {k: str(data[k]) for k in ("hand", "source_hand", "object_id") if k in data and data[k].ndim == 0}
-    if "g" in data and data["g"].ndim == 3 and "source_hand" in text:
-        s, k, _ = data["g"].shape
-        return {"file": "translations (g2g translate --out)", "hand": text.get("hand"), "source_hand": text["source_hand"],
-                "object": text.get("object_id"), "source_grasps": s, "samples_per_grasp": k, "g": list(data["g"].shape),
-                **({"seconds": float(data["seconds"])} if "seconds" in data else {}),
-                "read_by": "g2g eval --grasps, g2g physics test --grasps, g2g refine, g2g view"}
-    if "hand_points" in data:
-        return {"file": "observation (g2g data observe)", "source_hand": text.get("source_hand"),
-                "object": text.get("object_id"), "hand_points": list(data["hand_points"].shape),
-                **({"object_points": list(data["object_points"].shape)} if "object_points" in data else {}),
-                "read_by": "g2g translate --obs"}
+    with np.load(path, allow_pickle=False) as z:
+        text = {k: str(z[k]) for k in ("hand", "source_hand", "object_id") if k in z.files and z[k].ndim == 0}
+        if kind == "translations" and "g" in z.files and "source_hand" in text:
+            shape = list(z["g"].shape)
+            return {"file": "translations (g2g translate --out)", "hand": text.get("hand"),
+                    "source_hand": text["source_hand"], "object": text.get("object_id"), "source_grasps": shape[0],
+                    "samples_per_grasp": shape[1], "g": shape,
+                    **({"seconds": float(z["seconds"])} if "seconds" in z.files else {}),
+                    "read_by": "g2g eval --grasps, g2g physics test --grasps, g2g refine, g2g view"}
+        if kind == "observation":
+            return {"file": "observation (g2g data observe)", "source_hand": text.get("source_hand"),
+                    "object": text.get("object_id"), "hand_points": list(z["hand_points"].shape),
+                    **({"object_points": list(z["object_points"].shape)} if "object_points" in z.files else {}),
+                    "read_by": "g2g translate --obs"}
     return None
 
 

@@ -226,6 +226,23 @@ def load_grasps(path: str | os.PathLike) -> GraspRecordSet:
 # ----------------------------------------------------------------------------- the data root
 
 
+def npz_kind(path: str | os.PathLike) -> str | None:
+    """Which of g2g's .npz files ``path`` is, from its keys (no array is read except a translate file's ``g``):
+    "dataset" (a (hand, object) grasp file), "translations" (a sweep's ``target_g`` file, or what ``g2g translate
+    --out`` writes: ``g`` of shape (S, K, P) with ``source_hand``), "observation" (``g2g data observe``), "other",
+    or None where it is no readable .npz."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            keys = set(z.files)
+            if "format_version" in keys:
+                return "dataset"
+            if "target_g" in keys or ("g" in keys and "source_hand" in keys and z["g"].ndim == 3):
+                return "translations"
+    except Exception:  # noqa: BLE001 - missing, a folder, not a zip, truncated: none of ours
+        return None
+    return "observation" if "hand_points" in keys else "other"
+
+
 def grasp_path(root: Path, hand: str, object_id: str) -> Path:
     """Where the file of (hand, object) lives under a data root."""
     return Path(root) / "grasps" / hand / f"{object_id}.npz"

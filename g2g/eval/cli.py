@@ -16,6 +16,7 @@ from typing import Any, Callable
 import numpy as np
 
 from g2g import registry
+from g2g.data.storage import npz_kind
 from g2g.eval.evaluate import EvalError, EvalResult, write_translations
 from g2g.objects import load_object_set
 from g2g.outputs import OutputPathError, beside, check_output
@@ -44,25 +45,18 @@ def format_metrics(result: EvalResult, oracle: EvalResult | None = None) -> str:
 
 def _is_translations(path: Path) -> bool:
     """A translations file (``target_g``) or what ``g2g translate --out`` writes (``g`` of shape (S, K, P))."""
-    if not path.is_file():
-        return False
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return "target_g" in z.files or ("g" in z.files and "source_hand" in z.files and z["g"].ndim == 3)
-    except Exception:  # noqa: BLE001 - not an npz: the reader that follows says so
-        return False
+    return path.is_file() and npz_kind(path) == "translations"
 
 
 def _what_file(path: Path) -> str:
     """What a --grasps file is, for the error that refuses it: not an .npz, an observation, or its keys."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            keys = sorted(z.files)
-    except Exception:  # noqa: BLE001 - any unreadable file gets the same one line
+    kind = npz_kind(path)
+    if kind is None:
         return "not a readable .npz"
-    if "hand_points" in keys:
+    if kind == "observation":
         return "an observation (`g2g data observe`: translate it first, `g2g translate --obs`)"
-    return f"a file of keys {', '.join(keys)}"
+    with np.load(path, allow_pickle=False) as z:
+        return f"a file of keys {', '.join(sorted(z.files))}"
 
 
 def _file_hand(path: Path) -> str | None:

@@ -111,7 +111,8 @@ def _count_engine(td: TableData, metrics_json: dict[str, Any]) -> None:
 
 
 def judged_by(td: TableData) -> str:
-    """Which physics engine judged the table's runs: one name, or each with its count where they differ."""
+    """Which physics engine judged the table's runs: one name, or each with its count where they differ ('' for a
+    table without runs)."""
     if not td.engines:
         return ""
     named = {e or "not recorded": n for e, n in sorted(td.engines.items())}
@@ -194,9 +195,9 @@ def caption(td: TableData) -> str:
     oracle = " (the oracle, the target hand's own dataset grasps, is not ranked)" if any(
         r == ORACLE for r, _ in td.all_rows()) else ""
     missing = "; – where a run has no metrics yet" if td.found < td.expected else ""
-    judge = f" {judged_by(td)}" if td.engines else ""
+    judge = judged_by(td)
     return (f"Each cell: g2g's measured value{paper}; **best** and <u>second</u> among the methods{oracle}. "
-            f"Runs with metrics: {td.found} of {td.expected}{missing}.{judge}")
+            f"Runs with metrics: {td.found} of {td.expected}{missing}.{' ' + judge if judge else ''}")
 
 
 def render_markdown(td: TableData) -> str:
